@@ -1,0 +1,41 @@
+"""Shared fixtures: tiny frame stores written with the real writer."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from distill.data.framestore import Camera, FrameStoreWriter, Lidar, StoreMeta
+
+H, W = 12, 16
+
+
+def make_meta(modalities=("rgb", "tof", "conf", "gt", "teacher", "seg", "scan"),
+              teacher_kind="relative_depth", n_beams=8) -> StoreMeta:
+    lidar = Lidar(np.eye(4), -np.pi, -np.pi + 2 * np.pi / n_beams * (n_beams - 1),
+                  2 * np.pi / n_beams, 0.05, 10.0)
+    return StoreMeta(name="tiny", camera=Camera(W, H, 20.0, 20.0, W / 2, H / 2),
+                     lidar=lidar, modalities=tuple(modalities),
+                     teacher_kind=teacher_kind if "teacher" in modalities else None,
+                     sequences=["seq"], splits={"train": ["seq[0:2]"], "val": ["seq[2:]"]})
+
+
+def frame_arrays(i: int, n_beams: int = 8) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(i)
+    tof = rng.uniform(0.5, 4.0, (H, W)).astype(np.float32)
+    tof[0, :] = 0.0
+    return {"rgb": rng.integers(0, 256, (H, W, 3), dtype=np.uint8), "tof": tof,
+            "conf": rng.uniform(0, 1, (H, W)).astype(np.float32), "gt": tof + 0.01,
+            "teacher": (tof * 0.5).astype(np.float32),
+            "seg": rng.integers(0, 6, (H, W)).astype(np.uint8),
+            "scan": rng.uniform(0.5, 5, n_beams).astype(np.float32)}
+
+
+@pytest.fixture
+def tiny_store(tmp_path):
+    """A 4-frame store with every modality; returns its path."""
+    root = tmp_path / "store"
+    with FrameStoreWriter(root, make_meta()) as w:
+        for i in range(4):
+            w.write("seq", i, i * 33_000_000, (0.1 * i, 0.0, 0.0), **frame_arrays(i))
+    return root

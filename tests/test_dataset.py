@@ -1,0 +1,238 @@
+"""FrameDataset / MixedDataset over tiny frame stores written by the tests."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from distill.config import compose
+from distill.data.augment import AugConfig
+from distill.data.dataset import (
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    BatchTally,
+    FrameDataset,
+    MixedDataset,
+    build_dataset,
+    make_loader,
+)
+from distill.data.framestore import Camera, FrameStore, FrameStoreError, FrameStoreWriter, StoreMeta
+from distill.data.hybrid import SOURCE_TEACHER, SOURCE_TOF, HybridConfig
+
+H, W = 12, 16
+ALL = ("rgb", "tof", "conf", "gt", "teacher", "seg")
+
+
+def write_store(root: Path, modalities=ALL, n: int = 3, low_conf_frames=(), name="tiny",
+                teacher_scale: float = 0.5) -> Path:
+    """n frames: truth 1..4 m; ToF = truth but 0 in the 4 left columns and confidence 0.2 in
+    the 4 right columns; teacher = truth * teacher_scale (relative depth, true scale
+    1 / teacher_scale); rgb constant (255, 0, 0); seg = column // 3 (classes 0..5)."""
+    cam = Camera(W, H, 20.0, 20.0, W / 2, H / 2)
+    meta = StoreMeta(name=name, camera=cam, modalities=tuple(modalities),
+                     teacher_kind="relative_depth" if "teacher" in modalities else None,
+                     sequences=["seq"], splits={"train": ["seq[0:2]"], "val": ["seq[2:]"]})
+    gt = np.linspace(1.0, 4.0, H * W, dtype=np.float32).reshape(H, W)
+    tof = gt.copy()
+    tof[:, :4] = 0.0
+    rgb = np.zeros((H, W, 3), np.uint8)
+    rgb[..., 0] = 255
+    seg = np.broadcast_to(np.arange(W) // 3, (H, W)).astype(np.uint8)
+    with FrameStoreWriter(root, meta) as w:
+        for i in range(n):
+            conf = np.full((H, W), 0.9, np.float32)
+            conf[:, -4:] = 0.2
+            if i in low_conf_frames:
+                conf[:] = 0.1
+            arrays = {"rgb": rgb, "tof": tof * (1 + 0.1 * i), "conf": conf, "gt": gt,
+                      "teacher": gt * teacher_scale * (1 + 0.1 * i), "seg": seg}
+            w.write("seq", i, 1000 * i, None, **{m: arrays[m] for m in modalities})
+    return root
+
+
+@pytest.fixture
+def store(tmp_path: Path) -> Path:
+    return write_store(tmp_path / "store")
+
+
+def test_item_keys_shapes_dtypes_and_values(store):
+    ds = FrameDataset(store, split=None, size=(6, 8), aug=None)
+    assert len(ds) == 3
+    item = ds[0]
+    expect = {"image": ((3, 6, 8), torch.float32), "tof": ((1, 6, 8), torch.float32),
+              "conf": ((1, 6, 8), torch.float32), "teacher": ((1, 6, 8), torch.float32),
+              "target": ((1, 6, 8), torch.float32), "target_mask": ((1, 6, 8), torch.bool),
+              "source": ((1, 6, 8), torch.uint8), "seg": ((6, 8), torch.int64),
+              "gt": ((1, 6, 8), torch.float32)}
+    for k, (shape, dtype) in expect.items():
+        assert tuple(item[k].shape) == shape and item[k].dtype == dtype, k
+    # ImageNet normalisation of the constant (255, 0, 0) image
+    want = [(1 - IMAGENET_MEAN[0]) / IMAGENET_STD[0], -IMAGENET_MEAN[1] / IMAGENET_STD[1],
+            -IMAGENET_MEAN[2] / IMAGENET_STD[2]]
+    for c in range(3):
+        assert torch.allclose(item["image"][c], torch.tensor(want[c]), atol=1e-6)
+    assert item["has_tof"] and item["has_gt"] and item["has_teacher"] and item["align_ok"]
+    assert item["align_rule"] == "median" and item["id"] == "seq/000000"
+    assert item["scale"] == pytest.approx(2.0, rel=2e-3)  # mm and float16 rounding
+    # ToF where valid, the aligned teacher in the 2 left (no ToF) and right (low conf) columns
+    assert torch.all(item["source"][0, :, :2] == SOURCE_TEACHER)
+    assert torch.all(item["source"][0, :, 2:-2] == SOURCE_TOF)
+    assert torch.all(item["source"][0, :, -2:] == SOURCE_TEACHER)
+    assert torch.allclose(item["target"], item["gt"], rtol=3e-3)
+    assert torch.equal(item["target_mask"], item["target"] > 0)
+    assert set(item["seg"].unique().tolist()) <= set(range(6))
+    assert item["n_skipped"] == 0 and ds.report()["items"] == 1
+
+
+def test_splits_and_native_size(store):
+    train = FrameDataset(store, split="train", size=None)
+    val = FrameDataset(store, split="val", size=None)
+    assert len(train) == 2 and len(val) == 1
+    assert val[0]["id"] == "seq/000002" and val[0]["image"].shape == (3, H, W)
+
+
+def test_missing_modalities(tmp_path):
+    no_teacher = FrameDataset(write_store(tmp_path / "a", ("rgb", "tof", "conf")), size=None)
+    it = no_teacher[0]
+    assert not it["has_teacher"] and it["align_rule"] == "none" and it["align_ok"]
+    assert torch.all(it["teacher"] == 0) and not it["has_gt"] and torch.all(it["gt"] == 0)
+    assert torch.all(it["seg"] == 255)
+    assert torch.equal(it["target_mask"][0], (it["tof"][0] > 0) & (it["conf"][0] >= 0.5))
+    assert torch.all(it["source"][it["target_mask"]] == SOURCE_TOF)
+
+    gt_only = FrameDataset(write_store(tmp_path / "b", ("rgb", "gt")), size=None)
+    it = gt_only[0]
+    assert not it["has_tof"] and torch.all(it["conf"] == 0) and it["has_gt"]
+    assert torch.equal(it["target"], it["gt"]) and bool(it["target_mask"].all())
+
+    no_conf = FrameDataset(write_store(tmp_path / "c", ("rgb", "tof")), size=None)[0]
+    assert torch.all(no_conf["conf"] == 1)
+    assert torch.equal(no_conf["target_mask"], no_conf["tof"] > 0)
+
+
+def test_skip_mode_counts_a_corrupt_png(store):
+    p = store / "seq" / "tof" / "000001.png"
+    p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2])
+    with pytest.raises(FrameStoreError, match="000001.png"):
+        FrameDataset(store, size=None)[1]
+    ds = FrameDataset(store, size=None, on_error="skip")
+    item = ds[1]
+    assert item["id"] == "seq/000002" and item["n_skipped"] == 1
+    assert ds[0]["n_skipped"] == 0
+    rep = ds.report()
+    assert rep["skipped"] == 1 and rep["bad_frames"] == ["seq/000001"]
+    assert rep["skip_reasons"] == {"truncated PNG": 1}
+    assert rep["items"] == 2
+    for i in (0, 2):
+        q = store / "seq" / "rgb" / f"{i:06d}.png"
+        q.write_bytes(b"not a png")
+    with pytest.raises(FrameStoreError, match="none of the 3 frames"):
+        FrameDataset(store, size=None, on_error="skip")[0]
+
+
+def test_alignment_fallback_is_counted(tmp_path):
+    root = write_store(tmp_path / "s", low_conf_frames=(2,))
+    ds = FrameDataset(root, size=None)
+    it = ds[2]
+    assert not it["align_ok"] and it["align_rule"] == "skip_teacher" and not it["has_teacher"]
+    assert not bool(it["target_mask"].any()) and torch.all(it["teacher"] == 0)
+    rep = ds.report()
+    assert rep["align_fallbacks"] == 1 and rep["align"] == {"skip_teacher": 1}
+    assert rep["align_reasons"] == {"too_few_pixels": 1}
+
+    # last_scale reuses frame 1's fit (its scale is 2 as well)
+    last = FrameDataset(root, size=None, hybrid=HybridConfig(fallback="last_scale"))
+    it = last[2]
+    assert it["align_rule"] == "last_scale" and not it["align_ok"] and it["has_teacher"]
+    assert it["scale"] == pytest.approx(last[1]["scale"])
+    assert torch.all(it["source"][0] == SOURCE_TEACHER)
+    assert last.report()["align"] == {"last_scale": 1, "median": 1}
+
+
+def test_augmentation_is_seeded_per_epoch(store):
+    aug = AugConfig(rotate_p=1.0, scale_p=1.0, hflip_p=0.5)
+    a = FrameDataset(store, size=(6, 8), aug=aug, seed=3)
+    b = FrameDataset(store, size=(6, 8), aug=aug, seed=3)
+    epoch0 = [a[i]["target"] for i in range(3)]
+    assert all(torch.equal(b[i]["target"], epoch0[i]) for i in range(3))
+    assert torch.equal(b[2]["target"], b[2]["target"])  # fetch order does not matter
+    a.set_epoch(1)
+    assert any(not torch.equal(a[i]["target"], epoch0[i]) for i in range(3))
+    a.set_epoch(0)
+    assert torch.equal(a[0]["target"], epoch0[0])
+    plain = FrameDataset(store, size=(6, 8), aug=AugConfig())
+    assert plain.augment is None
+
+
+def test_build_dataset_from_config_and_loader_with_workers(store):
+    cfg = compose("dataset/default", [f"dataset.path={store}", "dataset.split=null",
+                                      "dataset.size=[6,8]", "dataset.hybrid.tau=0.5",
+                                      "dataset.loader.batch_size=2",
+                                      "dataset.loader.drop_last=false"]).dataset
+    ds = build_dataset(cfg, compose("aug/deploy").aug)
+    assert isinstance(ds, FrameDataset) and ds.augment is not None and len(ds) == 3
+    loader = make_loader(ds, cfg.loader, shuffle=False)
+    assert loader.num_workers == 2
+    tally = BatchTally()
+    ids = []
+    for batch in loader:
+        assert batch["image"].shape[1:] == (3, 6, 8)
+        tally.update(batch)
+        ids += batch["id"]
+    assert ids == ["seq/000000", "seq/000001", "seq/000002"]
+    rep = tally.report()
+    assert rep["items"] == 3 and rep["skipped"] == 0 and rep["align"] == {"median": 3}
+    # the work happened in the workers: the main process's counts stay at zero (documented)
+    assert ds.report()["items"] == 0
+    assert sum(rep["target_fraction"].values()) == pytest.approx(1.0)
+
+    val = build_dataset(cfg, None, split=cfg.val_split)
+    assert len(val) == 1 and val.augment is None
+
+    mixed = compose("dataset/default", [
+        f"dataset.mix=[{{path:'{store}',weight:3.0}},{{path:'{store}',weight:1.0,split:val}}]",
+        "dataset.mix_length=8", "dataset.size=null"]).dataset
+    mix = build_dataset(mixed)
+    assert isinstance(mix, MixedDataset) and len(mix) == 8
+    assert [len(d) for d in mix.datasets] == [2, 1] and mix.weights.tolist() == [0.75, 0.25]
+
+
+def test_mixed_dataset_weights_and_epochs(tmp_path):
+    a = FrameDataset(write_store(tmp_path / "a", name="corridor"), size=None)
+    b = FrameDataset(write_store(tmp_path / "b", name="nyu", n=2), size=None)
+    mix = MixedDataset([a, b], [3.0, 1.0], length=4000, seed=0)
+    plan = mix.planned()
+    assert plan["corridor"] + plan["nyu"] == 4000
+    assert plan["corridor"] / 4000 == pytest.approx(0.75, abs=0.03)
+    # frames of a dataset are used round-robin over permutations: counts differ by <= 1
+    idx_a = mix._index[mix._which == 0]
+    assert np.ptp(np.bincount(idx_a, minlength=3)) <= 1
+    # deterministic per epoch, different across epochs
+    same = MixedDataset([a, b], [3.0, 1.0], length=4000, seed=0)
+    assert np.array_equal(same._which, mix._which)
+    same.set_epoch(1)
+    assert not np.array_equal(same._which, mix._which)
+
+    small = MixedDataset([a, b], [1.0, 1.0], seed=1)
+    assert len(small) == 5
+    items = [small[i] for i in range(len(small))]
+    assert {it["dataset"] for it in items} <= {"corridor", "nyu"}
+    for it in items:
+        assert it["dataset_index"] == ["corridor", "nyu"].index(it["dataset"])
+    rep = small.report()
+    assert rep["served"] == rep["planned"] and sum(rep["served"].values()) == 5
+    assert rep["weights"] == {"corridor": 0.5, "nyu": 0.5}
+    twin = MixedDataset([a, a], [1.0, 1.0])
+    assert twin.names == ["corridor", "corridor#2"]
+    with pytest.raises(ValueError, match="weights"):
+        MixedDataset([a, b], [1.0, -1.0])
+
+
+def test_store_instance_and_unknown_split(store):
+    ds = FrameDataset(FrameStore(store), split="val", size=None)
+    assert ds[0]["id"] == "seq/000002"
+    with pytest.raises(KeyError, match="no split"):
+        FrameDataset(store, split="test")
