@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml | $(PY)
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/distill data synth scene=corridor frames=300 out=$(DEMO)/corridor
+	$(VENV)/bin/distill data synth scene=corridor frames=600 out=$(DEMO)/corridor
 	$(VENV)/bin/distill data show $(DEMO)/corridor
 	@echo "demo: frame store $(DEMO)/corridor, statistics $(DEMO)/corridor/stats.json, contact sheet $(DEMO)/corridor/contact_sheet.png"
 

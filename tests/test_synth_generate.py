@@ -1,0 +1,85 @@
+"""distill data synth: the store it writes, its statistics, reuse and worker independence."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from distill.config import compose
+from distill.data.framestore import FrameStore, FrameStoreError
+from distill.data.synthetic.generate import generate, job_from_config, run
+from distill.data.true_occupancy import read_dynamic
+
+TINY = ["rig.width=32", "rig.height=24", "rig.lidar_increment_deg=5"]
+
+
+def job(out, *extra):
+    return job_from_config(compose("synth", [f"out={out}", "frames=6", "sequence_length=3",
+                                             "workers=0", *TINY, *extra]))
+
+
+def test_store_layout_splits_and_stats(tmp_path):
+    out = tmp_path / "corr"
+    stats = generate(job(out), progress=False)
+    store = FrameStore(out)
+    assert store.sequences == ["corridor_000", "corridor_001"]
+    assert store.validate() == {"ok": 6}
+    assert [str(r) for r in store.frames("val")] == [f"corridor_001/{i:06d}" for i in range(3)]
+    assert store.meta.teacher_kind == "relative_depth" and store.meta.lidar.num_beams == 72
+    fr = store.read(store.frames()[0])
+    assert fr.rgb.shape == (24, 32, 3) and fr.pose is not None
+    m = store.read_map("corridor_000")
+    assert m.resolution == 0.05 and (m.grid == 1).any()
+    dyn = read_dynamic(out / "corridor_000" / "dynamic.csv")
+    assert sorted(dyn) == [0, 1, 2] and dyn[0].shape[1] == 7
+    saved = json.loads((out / "stats.json").read_text())
+    assert saved == json.loads(json.dumps(stats))
+    for key in ("tof_invalid_fraction", "tof_invalid_by_class", "tof_invalid_causes",
+                "confidence_histogram", "lidar", "teacher", "target_source", "timing"):
+        assert key in saved
+    assert 0 <= saved["tof_invalid_fraction"]["mean"] <= 1
+    assert sum(saved["confidence_histogram"]["fraction"]) == pytest.approx(1.0)
+    assert saved["teacher"]["abs_rel_truth_aligned"]["n"] == 6
+
+
+def test_rerun_reuses_same_config_and_refuses_a_different_one(tmp_path, capsys):
+    out = tmp_path / "s"
+    cfg = compose("synth", [f"out={out}", "frames=2", "workers=0", *TINY])
+    assert run(cfg) == 0
+    mtime = (out / "dataset.yaml").stat().st_mtime_ns
+    assert run(cfg) == 0
+    assert "up to date" in capsys.readouterr().out
+    assert (out / "dataset.yaml").stat().st_mtime_ns == mtime
+    with pytest.raises(FrameStoreError, match="different config"):
+        run(compose("synth", [f"out={out}", "frames=2", "workers=0", "seed=5", *TINY]))
+    assert run(compose("synth", [f"out={out}", "frames=3", "workers=0", "sequence_length=1",
+                                 "overwrite=true", *TINY])) == 0
+    assert FrameStore(out).sequences == ["corridor_000", "corridor_001", "corridor_002"]
+
+
+def test_workers_do_not_change_the_result(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    generate(job(a, "frames=4", "scene=lobby"), progress=False)
+    jb = job(b, "frames=4", "scene=lobby")
+    jb.workers = 2
+    generate(jb, progress=False)
+    for rel in ("lobby_000/tof/000001.png", "lobby_001/rgb/000000.png",
+                "lobby_001/teacher/000000.npy", "lobby_000/frames.csv"):
+        assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
+
+
+def test_bad_config_values_are_named(tmp_path):
+    with pytest.raises(ValueError, match="out: give the output folder"):
+        job_from_config(compose("synth", []))
+    with pytest.raises(ValueError, match=r"rig: unknown keys \['fov'\]"):
+        job(tmp_path / "x", "+rig.fov=3")
+    with pytest.raises(ValueError, match="unknown keys"):
+        job(tmp_path / "x", "+scene.windows=3")
+
+
+@pytest.mark.parametrize("scene", ["glass_corridor", "rooms", "nav_corridor"])
+def test_every_scene_renders(tmp_path, scene):
+    stats = generate(job(tmp_path / scene, "frames=2", f"scene={scene}"), progress=False)
+    assert stats["frames"] == 2 and np.isfinite(stats["tof_invalid_fraction"]["mean"])
