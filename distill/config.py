@@ -18,12 +18,13 @@ class ConfigError(ValueError):
 
 
 def conf_dir() -> Path:
-    """The Hydra config folder: $DISTILL_CONF_DIR, else ``conf/`` beside the package."""
+    """The Hydra config folder: $DISTILL_CONF_DIR, else the package's ``_conf`` (the
+    repository's ``conf/``: a symlink in a checkout, a copy in an installed wheel)."""
     env = os.environ.get("DISTILL_CONF_DIR")
-    path = Path(env) if env else Path(__file__).resolve().parents[1] / "conf"
+    path = Path(env) if env else Path(__file__).resolve().parent / "_conf"
     if not path.is_dir():
-        raise ConfigError(f"config folder {path} not found: install the project from its "
-                          f"checkout (pip install -e .) or set DISTILL_CONF_DIR")
+        raise ConfigError(f"config folder {path} not found: set DISTILL_CONF_DIR to a copy "
+                          f"of the repository's conf/")
     return path
 
 

@@ -113,7 +113,8 @@ def corridor(cfg: CorridorConfig, rng: np.random.Generator) -> Scene:
     # right side: doors (slightly recessed panels) and clutter against the wall
     for xd in np.sort(rng.uniform(1.5, L - 1.5, cfg.doors)):
         mat = "door_dark" if rng.random() < cfg.dark_door_fraction else "door_wood"
-        b.box((xd - 0.45, -hw + 0.06, 0), (xd + 0.45, -hw + 0.09, 2.1), mat, WALL)
+        # doors are "other", as in the NYU class table: a doorway must stay passable
+        b.box((xd - 0.45, -hw + 0.06, 0), (xd + 0.45, -hw + 0.09, 2.1), mat, OTHER)
     for xc in rng.uniform(1.0, L - 1.0, cfg.clutter):
         _clutter(b, rng, float(xc), -hw + 0.35)
     for k in range(cfg.pedestrians):
@@ -234,7 +235,7 @@ def rooms(cfg: RoomsConfig, rng: np.random.Generator) -> Scene:
     b.wall(0, 0, 0, Y, wall)
     if rng.random() < 0.6:
         xd = float(rng.uniform(0.5, X - 1.5))
-        b.box((xd, Y - 0.1, 0), (xd + 0.9, Y - 0.07, 2.05), "door_wood", WALL)
+        b.box((xd, Y - 0.1, 0), (xd + 0.9, Y - 0.07, 2.05), "door_wood", OTHER)
     n = int(rng.integers(cfg.furniture[0], cfg.furniture[1] + 1))
     for _ in range(n):
         kind = rng.integers(0, 6)

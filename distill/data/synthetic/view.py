@@ -66,6 +66,25 @@ def _sample(prims: Primitives, hits: Hits, origin: np.ndarray, dirs: np.ndarray,
         cls=np.where(hit, classes[safe], 255).astype(np.uint8), uv=uv)
 
 
+def _behind(prims: Primitives, opaque: Hits, origin: np.ndarray, dirs: np.ndarray,
+            optical_z: np.ndarray, primary: SurfaceSample, glass_idx: np.ndarray
+            ) -> SurfaceSample:
+    """The first opaque surface: the primary one except at glass pixels, which are sampled
+    from the opaque buffer (only those, since glass rarely covers most of the image)."""
+    if glass_idx.size == 0:
+        return primary
+    sub = _sample(prims, Hits(opaque.t.reshape(-1)[glass_idx], opaque.obj.reshape(-1)[glass_idx]),
+                  origin, dirs.reshape(-1, 3)[glass_idx], optical_z.reshape(-1)[glass_idx])
+    out = {}
+    for name in ("depth", "range", "point", "normal", "cos_incidence", "material", "obj",
+                 "cls", "uv"):
+        a = getattr(primary, name).copy()
+        flat = a.reshape(-1, *a.shape[2:])
+        flat[glass_idx] = getattr(sub, name)
+        out[name] = a
+    return SurfaceSample(**out)
+
+
 def render_view(prims: Primitives, cam: Camera, T_world_cam: np.ndarray,
                 rays_optical: np.ndarray, lights: list[Light], ambient: float,
                 frame_index: int, time_s: float) -> View:
@@ -77,9 +96,6 @@ def render_view(prims: Primitives, cam: Camera, T_world_cam: np.ndarray,
     oz = rays_optical[..., 2]
     primary = _sample(prims, near, o, dirs, oz)
     glass = primary.hit & TABLE.transparent[np.maximum(primary.material, 0)]
-    if glass.any():
-        behind = _sample(prims, opaque, o, dirs, oz)
-    else:
-        behind = primary
+    behind = _behind(prims, opaque, o, dirs, oz, primary, np.flatnonzero(glass))
     return View(primary=primary, behind=behind, ray_dirs=dirs, cam_position=o, lights=lights,
                 ambient=ambient, frame_index=frame_index, time_s=time_s)

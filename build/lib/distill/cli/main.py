@@ -1,0 +1,168 @@
+"""The ``distill`` command line: a thin dispatcher over Hydra-composed configs.
+
+``distill <group> <command> [positional] [key=value ...]`` composes ``conf/<config>.yaml``
+with the Hydra overrides given and calls the command's ``run(cfg)``, the same function the
+tests call. ``--help`` on any level lists what is there; ``--cfg`` prints the composed config
+and exits. Errors about bad input (files, fields, values) print one clear line, exit code 2
+(set DISTILL_DEBUG=1 for the traceback).
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+from dataclasses import dataclass
+
+from distill import __version__
+
+
+@dataclass(frozen=True)
+class Command:
+    config: str  # primary config name under conf/
+    target: str  # "module:function" taking the composed config, returning an exit code
+    summary: str
+    positional: tuple[str, ...] = ()  # leading bare arguments become these keys
+    example: str = ""
+
+
+COMMANDS: dict[str, dict[str, Command]] = {
+    "data": {
+        "synth": Command(
+            "synth", "distill.data.synthetic.generate:run",
+            "render a synthetic frame store (RGB, ToF, truth, teacher, labels, LiDAR, map)",
+            ("out",), "distill data synth scene=glass_corridor frames=459 out=data/glass seed=1"),
+        "show": Command(
+            "show", "distill.data.show:run",
+            "write a contact sheet PNG of frames of a frame store", ("store",),
+            "distill data show data/glass frame=glass_corridor_000/120"),
+        "convert-nyu": Command(
+            "convert_nyu", "distill.data.convert.nyu:run",
+            "convert NYU Depth V2 labelled .mat (+ official split) to a frame store", (),
+            "distill data convert-nyu mat=nyu_depth_v2_labeled.mat splits=splits.mat out=data/nyu"),
+        "convert-rosbag": Command(
+            "convert_rosbag", "distill.data.convert.rosbag:run",
+            "convert a ROS 1/ROS 2 bag (sqlite3, mcap) to a frame store", (),
+            "distill data convert-rosbag bag=corridor.mcap out=data/corridor"),
+        "convert-lilocbench": Command(
+            "convert_lilocbench", "distill.data.convert.lilocbench:run",
+            "convert a LILocBench sequence folder to a frame store", (),
+            "distill data convert-lilocbench root=dynamics_0 out=data/dynamics_0"),
+    },
+}
+
+GROUP_SUMMARY = {"data": "make, convert and inspect frame stores"}
+
+
+def _usage() -> str:
+    lines = [f"distill {__version__}: distil depth + segmentation students for indoor robots",
+             "", "usage: distill <group> <command> [key=value ...] [--help] [--cfg]", "",
+             "groups:"]
+    for g in COMMANDS:
+        lines.append(f"  {g:<10} {GROUP_SUMMARY[g]}")
+        for name, cmd in COMMANDS[g].items():
+            lines.append(f"    {name:<20} {cmd.summary}")
+    lines += ["", "Overrides use Hydra's syntax (key=value, group=option, +new=value).",
+              "Run 'distill <group> <command> --help' for a command's options."]
+    return "\n".join(lines)
+
+
+def _group_usage(group: str) -> str:
+    lines = [f"usage: distill {group} <command> [key=value ...]", "", "commands:"]
+    lines += [f"  {n:<20} {c.summary}" for n, c in COMMANDS[group].items()]
+    return "\n".join(lines)
+
+
+def _command_help(group: str, name: str, cmd: Command) -> str:
+    from distill.config import conf_dir
+
+    root = conf_dir()
+    pos = " ".join(f"[{p}]" for p in cmd.positional)
+    lines = [f"usage: distill {group} {name} {pos} [key=value ...] [--cfg]".replace("  ", " "),
+             "", cmd.summary, ""]
+    if cmd.example:
+        lines += ["example:", f"  {cmd.example}", ""]
+    groups = sorted(p.name for p in root.iterdir() if p.is_dir())
+    primary = (root / f"{cmd.config}.yaml").read_text()
+    used = [g for g in groups if f"- {g}:" in primary]
+    if used:
+        lines.append("config groups (choose with group=option):")
+        for g in used:
+            opts = sorted(p.stem for p in (root / g).glob("*.yaml"))
+            lines.append(f"  {g}: {', '.join(opts)}")
+        lines.append("")
+    lines += [f"defaults ({root / (cmd.config + '.yaml')}):", primary.rstrip()]
+    return "\n".join(lines)
+
+
+def _error(msg: str) -> int:
+    print(f"distill: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0
+    if args[0] == "--version":
+        print(__version__)
+        return 0
+    group = args.pop(0)
+    if group not in COMMANDS:
+        return _error(f"unknown group {group!r}; groups: {', '.join(COMMANDS)}")
+    if not args or args[0] in ("-h", "--help"):
+        print(_group_usage(group))
+        return 0
+    name = args.pop(0)
+    if name not in COMMANDS[group]:
+        return _error(f"unknown command 'distill {group} {name}'; commands: "
+                      f"{', '.join(COMMANDS[group])}")
+    cmd = COMMANDS[group][name]
+    if any(a in ("-h", "--help") for a in args):
+        print(_command_help(group, name, cmd))
+        return 0
+    show_cfg = "--cfg" in args
+    args = [a for a in args if a != "--cfg"]
+    overrides, pos = [], list(cmd.positional)
+    for a in args:
+        if a.startswith("-"):
+            return _error(f"unknown option {a!r} (overrides are key=value; see --help)")
+        if "=" not in a:
+            if not pos:
+                return _error(f"unexpected argument {a!r}: overrides are key=value")
+            a = f"{pos.pop(0)}={a}"
+        overrides.append(a)
+    return _run(cmd, overrides, show_cfg)
+
+
+def _run(cmd: Command, overrides: list[str], show_cfg: bool) -> int:
+    from hydra.errors import HydraException
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    from distill.config import compose
+
+    try:
+        cfg = compose(cmd.config, overrides)
+    except (HydraException, OmegaConfBaseException) as e:
+        return _error(f"config: {e}")
+    if show_cfg:
+        print(OmegaConf.to_yaml(cfg))
+        return 0
+    module, func = cmd.target.split(":")
+    fn = getattr(importlib.import_module(module), func)
+    try:
+        return int(fn(cfg) or 0)
+    except (ValueError, KeyError, FileNotFoundError, OmegaConfBaseException) as e:
+        # FrameStoreError, ConfigError and MapError are ValueErrors that name the file/field
+        if os.environ.get("DISTILL_DEBUG"):
+            raise
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
+        return _error(str(msg))
+    except KeyboardInterrupt:
+        return _error("interrupted")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

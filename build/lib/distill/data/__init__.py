@@ -1,0 +1,1 @@
+"""Data: the frame store, the synthetic world, converters, datasets and hybrid targets."""

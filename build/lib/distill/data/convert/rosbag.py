@@ -1,0 +1,680 @@
+"""ROS bags (ROS1 .bag, ROS2 sqlite3 / mcap) -> frame store, read with ``rosbags``.
+
+Two passes over the bag. The first deserialises every configured message to learn its stamp
+(header stamp by default) and keeps the small ones (camera_info, LaserScan ranges, poses,
+transforms); it then synchronises every stream to the rgb stream by nearest stamp within a
+per-stream maximum skew (:mod:`distill.data.convert.sync`). The second pass decodes only
+the images the chosen frames need and writes each frame as soon as its parts are in, so a
+long bag never sits in memory.
+
+Mapping: rgb (Image rgb8/bgr8/rgba8/bgra8/mono8 or CompressedImage) -> rgb; depth (Image
+16UC1/mono16 millimetres times ``depth_scale``, or 32FC1 metres; NaN, inf and <= 0 invalid;
+or a PNG CompressedImage / compressedDepth 16UC1) -> tof; confidence (optional Image
+8UC1/16UC1/32FC1, e.g. the IR amplitude) -> conf = clip((v - low) / (high - low), 0, 1),
+0 where the depth is invalid; without it conf = 1 where the depth is valid. LaserScan ->
+scan (ranges verbatim, REP-117) with its angles and limits in dataset.yaml; Odometry or a
+tf chain -> pose (x, y, yaw).
+"""
+
+from __future__ import annotations
+
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from distill.config import ConfigError, to_dataclass
+from distill.data.convert import (
+    REPORT_FILE,
+    ConvertReport,
+    as_matrix,
+    check_required,
+    options_dict,
+    quaternion_matrix,
+    resize_nearest,
+    resize_rgb,
+    scale_camera,
+    skew_ns,
+    target_size,
+    yaw_from_quaternion,
+)
+from distill.data.convert.sync import StreamMatch, match_nearest
+from distill.data.framestore import Camera, FrameStoreError, FrameStoreWriter, Lidar, StoreMeta
+
+IMAGE = "sensor_msgs/msg/Image"
+COMPRESSED = "sensor_msgs/msg/CompressedImage"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+LASER_SCAN = "sensor_msgs/msg/LaserScan"
+ODOMETRY = "nav_msgs/msg/Odometry"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+
+# encoding -> (numpy dtype, channels)
+_ENCODINGS = {"rgb8": (np.uint8, 3), "bgr8": (np.uint8, 3), "rgba8": (np.uint8, 4),
+              "bgra8": (np.uint8, 4), "mono8": (np.uint8, 1), "8UC1": (np.uint8, 1),
+              "8UC3": (np.uint8, 3), "mono16": (np.uint16, 1), "16UC1": (np.uint16, 1),
+              "32FC1": (np.float32, 1)}
+_RGB_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8", "8UC3")
+_DEPTH_ENCODINGS = ("16UC1", "mono16", "32FC1")
+_CONF_ENCODINGS = ("8UC1", "mono8", "16UC1", "mono16", "32FC1")
+_CONF_RANGE = {np.dtype(np.uint8): (0.0, 255.0), np.dtype(np.uint16): (0.0, 65535.0),
+               np.dtype(np.float32): (0.0, 1.0)}
+
+
+@dataclass
+class RosbagTopics:
+    """Topic names; rgb and depth are required, the others optional (None = absent)."""
+
+    rgb: str | None = None
+    depth: str | None = None
+    confidence: str | None = None
+    camera_info: str | None = None
+    scan: str | None = None
+    odom: str | None = None
+    tf: str = "/tf"
+    tf_static: str = "/tf_static"
+
+
+@dataclass
+class RosbagOptions:
+    """Options of :func:`convert_rosbag` (``conf/convert_rosbag.yaml`` besides bag and out)."""
+
+    topics: RosbagTopics = field(default_factory=RosbagTopics)
+    name: str | None = None            # dataset name; None: the sequence name
+    sequence: str | None = None        # sequence name; None: the bag's file/folder name
+    split: str = "train"
+    overwrite: bool = False
+    tf_chain: list[str] | None = None  # e.g. [map, odom, base_link] -> pose of the last
+    max_skew_ms: dict[str, float] = field(default_factory=lambda: {
+        "depth": 20.0, "confidence": 20.0, "scan": 50.0, "pose": 50.0})
+    stamp: str = "header"              # header | bag (receive time)
+    every_n: int = 1
+    max_frames: int | None = None
+    resize_to: Any = None              # None | rgb | depth | [H, W]
+    depth_scale: float = 0.001         # metres per unit of 16UC1 depth
+    confidence_range: list[float] | None = None  # [low, high] raw -> 0..1; None: dtype range
+    intrinsics: dict[str, float] | None = None   # {fx, fy, cx, cy}; wins over camera_info
+    T_base_camera: Any = None
+    T_base_lidar: Any = None
+    require_pose: bool = True
+    typestore: str = "ros2_humble"     # for bags without embedded message definitions
+    rgb_ext: str = ".png"
+    on_error: str = "raise"            # raise | skip (undecodable frames dropped, counted)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.topics, dict):
+            self.topics = to_dataclass(RosbagTopics, self.topics, "convert_rosbag.topics")
+
+
+@dataclass
+class _Stream:
+    """Stamps (and, for small messages, payloads) of one topic from the first pass."""
+
+    topic: str
+    stamps: list[int] = field(default_factory=list)
+    keys: list[tuple[int, int]] = field(default_factory=list)  # (connection id, ordinal)
+    data: list[Any] = field(default_factory=list)
+
+    def array(self) -> np.ndarray:
+        return np.asarray(self.stamps, dtype=np.int64)
+
+
+# --------------------------------------------------------------------------- decoding
+
+
+def _stamp(msg: Any, bag_ns: int, mode: str, counts: Counter[str]) -> int:
+    if mode == "bag":
+        return int(bag_ns)
+    st = msg.header.stamp
+    ns = int(st.sec) * 1_000_000_000 + int(st.nanosec)
+    if ns == 0:
+        counts["header_stamp_zero_used_bag_time"] += 1
+        return int(bag_ns)
+    return ns
+
+
+def _raw_image(msg: Any, msgtype: str, where: str) -> tuple[np.ndarray, str]:
+    """(array (H, W) or (H, W, C) in its encoding's dtype, encoding) of an image message."""
+    if msgtype == COMPRESSED:
+        return _decode_compressed(msg, where)
+    enc = str(msg.encoding)
+    if enc not in _ENCODINGS:
+        raise FrameStoreError(f"{where}: field 'encoding' is {enc!r}, expected one of "
+                              f"{sorted(_ENCODINGS)}")
+    dtype, ch = _ENCODINGS[enc]
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    row = w * ch * np.dtype(dtype).itemsize
+    buf = np.asarray(msg.data, dtype=np.uint8).reshape(-1)
+    if step < row or buf.size < h * step:
+        raise FrameStoreError(f"{where}: {buf.size} data bytes with step {step} do not hold "
+                              f"{h}x{w} {enc} pixels ({row} bytes per row expected)")
+    rows = buf[: h * step].reshape(h, step)[:, :row].copy()
+    order = ">" if msg.is_bigendian else "<"
+    arr = rows.view(np.dtype(dtype).newbyteorder(order)).reshape(h, w, ch)
+    arr = arr.astype(np.dtype(dtype).newbyteorder("="))
+    return (arr[..., 0] if ch == 1 else arr), enc
+
+
+def _decode_compressed(msg: Any, where: str) -> tuple[np.ndarray, str]:
+    fmt = str(msg.format)
+    data = bytes(np.asarray(msg.data, dtype=np.uint8))
+    if "compresseddepth" in fmt.lower().replace(" ", ""):
+        if fmt.strip().startswith("32FC1"):
+            raise FrameStoreError(f"{where}: compressedDepth 32FC1 (quantised inverse depth) "
+                                  f"is not supported; record 16UC1 or raw 32FC1 depth")
+        data = data[12:]  # compressed_depth_image_transport's 12-byte config header
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise FrameStoreError(f"{where}: CompressedImage (format {fmt!r}) could not be decoded")
+    if img.ndim == 2:
+        return img, ("mono16" if img.dtype == np.uint16 else "mono8")
+    if img.dtype != np.uint8:
+        raise FrameStoreError(f"{where}: CompressedImage decodes to {img.dtype} colour, "
+                              f"expected 8-bit")
+    return img, ("bgra8" if img.shape[2] == 4 else "bgr8")  # OpenCV decodes to BGR
+
+
+def to_rgb(arr: np.ndarray, enc: str, where: str) -> np.ndarray:
+    """(H, W, 3) uint8 RGB from a decoded image."""
+    if enc not in _RGB_ENCODINGS:
+        raise FrameStoreError(f"{where}: rgb encoding {enc!r}, expected one of "
+                              f"{list(_RGB_ENCODINGS)} (or a jpeg/png CompressedImage)")
+    if enc in ("mono8",):
+        return np.repeat(arr[..., None], 3, axis=2)
+    if enc in ("bgr8", "bgra8", "8UC3"):
+        return np.ascontiguousarray(arr[..., 2::-1])
+    return np.ascontiguousarray(arr[..., :3])
+
+
+def to_depth(arr: np.ndarray, enc: str, depth_scale: float, where: str) -> np.ndarray:
+    """(H, W) float32 metres, 0 = invalid (16-bit: 0 invalid; float: NaN, inf, <= 0)."""
+    if enc in ("16UC1", "mono16"):
+        return arr.astype(np.float32) * np.float32(depth_scale)
+    if enc == "32FC1":
+        d = arr.astype(np.float32)
+        return np.where(np.isfinite(d) & (d > 0), d, np.float32(0)).astype(np.float32)
+    raise FrameStoreError(f"{where}: depth encoding {enc!r}, expected one of "
+                          f"{list(_DEPTH_ENCODINGS)} (16-bit millimetres or float metres)")
+
+
+def to_confidence(arr: np.ndarray, enc: str, value_range: list[float] | None,
+                  where: str) -> np.ndarray:
+    """(H, W) float32 in [0, 1]: clip((v - low) / (high - low)); default range by dtype."""
+    if enc not in _CONF_ENCODINGS:
+        raise FrameStoreError(f"{where}: confidence encoding {enc!r}, expected one of "
+                              f"{list(_CONF_ENCODINGS)}")
+    low, high = value_range if value_range is not None else _CONF_RANGE[arr.dtype]
+    v = np.nan_to_num(arr.astype(np.float32), nan=low)
+    return np.clip((v - np.float32(low)) / np.float32(high - low), 0, 1).astype(np.float32)
+
+
+def _transform(tf: Any) -> np.ndarray:
+    t, q = tf.translation, tf.rotation
+    m = np.eye(4)
+    m[:3, :3] = quaternion_matrix(q.x, q.y, q.z, q.w)
+    m[:3, 3] = (t.x, t.y, t.z)
+    return m
+
+
+def _pose_of(m: np.ndarray) -> tuple[float, float, float]:
+    return float(m[0, 3]), float(m[1, 3]), float(np.arctan2(m[1, 0], m[0, 0]))
+
+
+# --------------------------------------------------------------------------- conversion
+
+
+def convert_rosbag(bag: str | Path | list[str | Path], out: str | Path,
+                   options: RosbagOptions | None = None) -> ConvertReport:
+    """Convert a ROS1 bag (or several split .bag files) or a ROS2 bag folder; see module doc."""
+    opt = options or RosbagOptions()
+    paths = [Path(p) for p in (bag if isinstance(bag, list | tuple) else [bag])]
+    out = Path(out)
+    _check_options(opt)
+    topics = opt.topics
+    for p in paths:
+        if not p.exists():
+            raise FrameStoreError(f"{p}: bag not found (a ROS1 .bag file or a ROS2 bag folder)")
+    report = ConvertReport("rosbag", ", ".join(str(p) for p in paths), str(out))
+    seq = opt.sequence or paths[0].stem
+    reader = _open_reader(paths, opt.typestore)
+    with reader:
+        conns = _connections(reader, topics, opt.tf_chain is not None, paths[0])
+        index = _first_pass(reader, conns, opt, report)
+
+        rgb = index["rgb"]
+        if not rgb.stamps:
+            raise FrameStoreError(f"{paths[0]}: topic {topics.rgb} has no messages")
+        if not index["depth"].stamps:
+            raise FrameStoreError(f"{paths[0]}: topic {topics.depth} has no messages")
+        order = np.argsort(rgb.array(), kind="stable")
+        ref = rgb.array()[order]
+        matches = _synchronise(ref, index, opt, report)
+        frames = _select_frames(order, ref, matches, index, opt, report)
+
+        hw = target_size(opt.resize_to, index["rgb_hw"], index["depth_hw"],
+                         f"{paths[0]}: {topics.depth}")
+        camera = _camera(index, opt, hw, paths[0], report)
+        lidar = _lidar(index, opt, report) if topics.scan else None
+        mods = ("rgb", "tof", "conf") + (("scan",) if topics.scan else ())
+        T_base_camera = as_matrix(opt.T_base_camera, "convert_rosbag.T_base_camera")
+        if opt.T_base_camera is None:
+            report.notes.append("T_base_camera not configured: identity written")
+        meta = StoreMeta(
+            name=opt.name or seq, camera=camera, T_base_camera=T_base_camera, lidar=lidar,
+            modalities=mods, rgb_ext=opt.rgb_ext, splits={opt.split: [seq]}, sequences=[seq],
+            source=f"rosbag: {report.source}",
+            extra={"rosbag": {"bags": [str(p) for p in paths],
+                              "topics": {k: v for k, v in vars(topics).items() if v},
+                              "stamp": opt.stamp, "max_skew_ms": dict(opt.max_skew_ms),
+                              "pose": index["pose_source"],
+                              "confidence": _conf_doc(opt)}},
+        )
+        with FrameStoreWriter(out, meta, overwrite=opt.overwrite) as writer:
+            written = _second_pass(reader, conns, frames, hw, opt, writer, seq, report)
+        report.sequences[seq] = written
+        report.stream(topics.rgb)["written"] = written
+        if topics.camera_info and opt.intrinsics is None:
+            report.stream(topics.camera_info)["used"] = 1
+    report.write_json(out / REPORT_FILE)
+    return report
+
+
+def _check_options(opt: RosbagOptions) -> None:
+    t = opt.topics
+    missing = [k for k in ("rgb", "depth") if getattr(t, k) in (None, "", "???")]
+    if missing:
+        raise ConfigError(f"convert_rosbag: topics {missing} are required "
+                          f"(pass {' '.join(f'topics.{k}=/topic' for k in missing)})")
+    if t.odom and opt.tf_chain:
+        raise ConfigError("convert_rosbag: set either topics.odom or tf_chain for the pose, "
+                          "not both")
+    if opt.tf_chain is not None and len(opt.tf_chain) < 2:
+        raise ConfigError(f"convert_rosbag: tf_chain needs at least [parent, child], "
+                          f"got {opt.tf_chain}")
+    if opt.stamp not in ("header", "bag"):
+        raise ConfigError(f"convert_rosbag: stamp must be header or bag, got {opt.stamp!r}")
+    if opt.on_error not in ("raise", "skip"):
+        raise ConfigError(f"convert_rosbag: on_error must be raise or skip, got {opt.on_error!r}")
+    if int(opt.every_n) < 1:
+        raise ConfigError(f"convert_rosbag: every_n must be >= 1, got {opt.every_n}")
+    if opt.confidence_range is not None and (len(opt.confidence_range) != 2
+                                             or opt.confidence_range[1]
+                                             <= opt.confidence_range[0]):
+        raise ConfigError(f"convert_rosbag: confidence_range must be [low, high] with "
+                          f"high > low, got {opt.confidence_range}")
+    for key in ("depth", "confidence", "scan", "pose"):
+        skew_ns(opt.max_skew_ms, key, "convert_rosbag")
+
+
+def _open_reader(paths: list[Path], typestore: str):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    try:
+        store = get_typestore(Stores[typestore.upper()])
+    except KeyError:
+        raise ConfigError(f"convert_rosbag: typestore {typestore!r} unknown; one of "
+                          f"{[s.name.lower() for s in Stores]}") from None
+    return AnyReader(paths, default_typestore=store)
+
+
+def _connections(reader, topics: RosbagTopics, use_tf: bool, where: Path) -> dict[str, list]:
+    """Connections per role, checking that each configured topic exists with a usable type."""
+    allowed = {"rgb": (IMAGE, COMPRESSED), "depth": (IMAGE, COMPRESSED),
+               "confidence": (IMAGE, COMPRESSED), "camera_info": (CAMERA_INFO,),
+               "scan": (LASER_SCAN,), "odom": (ODOMETRY,), "tf": (TF_MESSAGE,),
+               "tf_static": (TF_MESSAGE,)}
+    by_topic: dict[str, list] = defaultdict(list)
+    for c in reader.connections:
+        by_topic[c.topic].append(c)
+    out: dict[str, list] = {}
+    for role, types in allowed.items():
+        topic = getattr(topics, role)
+        if not topic or (role in ("tf", "tf_static") and not use_tf):
+            continue
+        conns = by_topic.get(topic, [])
+        if not conns:
+            if role == "tf_static":   # static transforms are optional
+                continue
+            listing = ", ".join(f"{t} [{cs[0].msgtype}]" for t, cs in sorted(by_topic.items()))
+            raise FrameStoreError(f"{where}: topic {topic} (topics.{role}) is not in the bag; "
+                                  f"topics are: {listing}")
+        bad = [c.msgtype for c in conns if c.msgtype not in types]
+        if bad:
+            raise FrameStoreError(f"{where}: topic {topic} (topics.{role}) has type {bad[0]}, "
+                                  f"expected {' or '.join(types)}")
+        out[role] = conns
+    return out
+
+
+def _first_pass(reader, conns: dict[str, list], opt: RosbagOptions,
+                report: ConvertReport) -> dict[str, Any]:
+    topics = opt.topics
+    streams = {role: _Stream(getattr(topics, role)) for role in conns}
+    role_of = {c.id: role for role, cs in conns.items() for c in cs}
+    ordinal: Counter[int] = Counter()
+    hops = list(zip(opt.tf_chain[:-1], opt.tf_chain[1:], strict=True)) if opt.tf_chain else []
+    tf_dyn: dict[tuple[str, str], _Stream] = {h: _Stream(f"tf:{h[0]}->{h[1]}") for h in hops}
+    tf_static: dict[tuple[str, str], np.ndarray] = {}
+    tf_pairs: Counter[str] = Counter()
+    info: dict[str, Any] = {"rgb_hw": None, "depth_hw": None, "camera_info_msg": None,
+                            "scan_meta": None, "pose_source": None}
+    all_conns = [c for cs in conns.values() for c in cs]
+    for conn, bag_ns, raw in tqdm(reader.messages(connections=all_conns), desc="index bag",
+                                  total=sum(c.msgcount for c in all_conns), disable=None):
+        role = role_of[conn.id]
+        key = (conn.id, ordinal[conn.id])
+        ordinal[conn.id] += 1
+        st = streams[role]
+        counts = report.stream(st.topic)
+        counts["read"] += 1
+        msg = reader.deserialize(raw, conn.msgtype)
+        where = f"{conn.topic} message {key[1]}"
+        if role in ("tf", "tf_static"):
+            for tf in msg.transforms:
+                pair = (tf.header.frame_id.lstrip("/"), tf.child_frame_id.lstrip("/"))
+                tf_pairs[f"{pair[0]}->{pair[1]}"] += 1
+                for hop in hops:
+                    if pair not in (hop, hop[::-1]):
+                        continue
+                    m = _transform(tf.transform)
+                    m = m if pair == hop else np.linalg.inv(m)
+                    if role == "tf_static":
+                        tf_static[hop] = m
+                    else:
+                        s = tf_dyn[hop]
+                        s.stamps.append(_stamp(tf, bag_ns, opt.stamp, counts))
+                        s.data.append(m)
+            continue
+        stamp = _stamp(msg, bag_ns, opt.stamp, counts)
+        st.stamps.append(stamp)
+        st.keys.append(key)
+        if role in ("rgb", "depth") and info[f"{role}_hw"] is None:
+            arr, _ = _raw_image(msg, conn.msgtype, where)
+            info[f"{role}_hw"] = arr.shape[:2]
+        elif role == "camera_info" and info["camera_info_msg"] is None:
+            info["camera_info_msg"] = (msg, conn.topic)
+        elif role == "scan":
+            ranges = np.asarray(msg.ranges, dtype=np.float32).reshape(-1)
+            if info["scan_meta"] is None:
+                info["scan_meta"] = (msg, len(ranges))
+            elif len(ranges) != info["scan_meta"][1]:
+                raise FrameStoreError(f"{where}: {len(ranges)} ranges, but the first scan of "
+                                      f"the topic has {info['scan_meta'][1]}")
+            st.data.append(ranges)
+        elif role == "odom":
+            p, q = msg.pose.pose.position, msg.pose.pose.orientation
+            st.data.append((float(p.x), float(p.y), yaw_from_quaternion(q.x, q.y, q.z, q.w)))
+            if info["pose_source"] is None:
+                info["pose_source"] = (f"odometry {conn.topic}: {msg.child_frame_id} in "
+                                       f"{msg.header.frame_id}")
+    if hops:
+        for hop in hops:
+            if hop not in tf_static and not tf_dyn[hop].stamps:
+                raise FrameStoreError(
+                    f"{opt.topics.tf}: no transform {hop[0]} -> {hop[1]} (tf_chain "
+                    f"{opt.tf_chain}); transforms seen: {sorted(tf_pairs)}")
+        info["pose_source"] = f"tf chain {' -> '.join(opt.tf_chain)}"
+        for hop, s in tf_dyn.items():
+            report.stream(s.topic)["read"] = len(s.stamps)
+            if hop in tf_static:
+                report.stream(s.topic)["static"] = 1
+        report.counts["tf_transforms_seen"] = sum(tf_pairs.values())
+    info.update(streams)
+    info["tf_dynamic"] = {h: s for h, s in tf_dyn.items() if h not in tf_static}
+    info["tf_static"] = tf_static
+    info["tf_hops"] = hops
+    return info
+
+
+def _synchronise(ref: np.ndarray, index: dict[str, Any], opt: RosbagOptions,
+                 report: ConvertReport) -> dict[str, StreamMatch]:
+    """Match depth, confidence, scan and pose streams to the (sorted) rgb stamps."""
+    matches: dict[str, StreamMatch] = {}
+    skew_key = {"depth": "depth", "confidence": "confidence", "scan": "scan", "odom": "pose"}
+    for role, key in skew_key.items():
+        if role in index and isinstance(index[role], _Stream) and getattr(opt.topics, role):
+            s = index[role]
+            m = match_nearest(ref, s.array(), skew_ns(opt.max_skew_ms, key, "convert_rosbag"),
+                              s.topic)
+            matches[role] = m
+            report.stream(s.topic).update(m.fates)
+    for hop, s in index["tf_dynamic"].items():
+        m = match_nearest(ref, s.array(), skew_ns(opt.max_skew_ms, "pose", "convert_rosbag"),
+                          s.topic)
+        matches[f"tf:{hop[0]}->{hop[1]}"] = m
+        report.stream(s.topic).update(m.fates)
+    return matches
+
+
+def _select_frames(order: np.ndarray, ref: np.ndarray, matches: dict[str, StreamMatch],
+                   index: dict[str, Any], opt: RosbagOptions,
+                   report: ConvertReport) -> list[dict[str, Any]]:
+    """Frames that have every required part, then every_n / max_frames; drops counted."""
+    rgb_stream = index["rgb"]
+    use_pose = bool(opt.topics.odom) or bool(opt.tf_chain)
+    if not use_pose:
+        report.notes.append("no pose source configured (topics.odom or tf_chain): "
+                            "frames.csv has empty pose columns")
+    kept: list[dict[str, Any]] = []
+    for i in range(len(ref)):
+        reason = None
+        for role in ("depth", "confidence", "scan"):
+            if role in matches and not matches[role].ok[i]:
+                reason = f"no_{role}_within_{opt.max_skew_ms[role]:g}ms"
+                break
+        pose = None
+        if reason is None and use_pose:
+            pose = _frame_pose(i, matches, index)
+            if pose is None:
+                if opt.require_pose:
+                    reason = f"no_pose_within_{opt.max_skew_ms['pose']:g}ms"
+                else:
+                    report.counts["written_without_pose"] += 1
+        if reason is not None:
+            report.dropped[reason] += 1
+            continue
+        frame = {"stamp": int(ref[i]), "pose": pose, "rgb": rgb_stream.keys[order[i]]}
+        for role in ("depth", "confidence"):
+            if role in matches:
+                frame[role] = index[role].keys[matches[role].index[i]]
+        if "scan" in matches:
+            frame["scan"] = index["scan"].data[matches["scan"].index[i]]
+        kept.append(frame)
+    step = int(opt.every_n)
+    chosen = kept[::step]
+    if len(chosen) < len(kept):
+        report.dropped["every_n"] += len(kept) - len(chosen)
+    if opt.max_frames is not None and len(chosen) > int(opt.max_frames):
+        report.dropped["max_frames"] += len(chosen) - int(opt.max_frames)
+        chosen = chosen[: int(opt.max_frames)]
+    return chosen
+
+
+def _frame_pose(i: int, matches: dict[str, StreamMatch], index: dict[str, Any]
+                ) -> tuple[float, float, float] | None:
+    """Pose of reference frame i from odometry or the composed tf chain; None if unmatched."""
+    if "odom" in matches:
+        m = matches["odom"]
+        return index["odom"].data[m.index[i]] if m.ok[i] else None
+    T = np.eye(4)
+    for hop in index["tf_hops"]:
+        if hop in index["tf_static"]:
+            T = T @ index["tf_static"][hop]
+            continue
+        m = matches[f"tf:{hop[0]}->{hop[1]}"]
+        if not m.ok[i]:
+            return None
+        T = T @ index["tf_dynamic"][hop].data[m.index[i]]
+    return _pose_of(T)
+
+
+def _camera(index: dict[str, Any], opt: RosbagOptions, hw: tuple[int, int], where: Path,
+            report: ConvertReport) -> Camera:
+    """Intrinsics of the rgb image (config wins over camera_info), scaled to the output."""
+    h, w = index["rgb_hw"]
+    if opt.intrinsics is not None:
+        try:
+            k = opt.intrinsics
+            cam = Camera(w, h, float(k["fx"]), float(k["fy"]), float(k["cx"]), float(k["cy"]))
+        except (KeyError, TypeError, ValueError) as e:
+            raise ConfigError(f"convert_rosbag.intrinsics: expected fx, fy, cx, cy; got "
+                              f"{opt.intrinsics!r}") from e
+        report.notes.append("intrinsics from config (camera_info not used)")
+    elif index["camera_info_msg"] is not None:
+        msg, topic = index["camera_info_msg"]
+        K = np.asarray(msg.k if hasattr(msg, "k") else msg.K, np.float64).reshape(3, 3)
+        if (int(msg.width), int(msg.height)) != (w, h):
+            raise FrameStoreError(f"{where}: {topic} is {msg.width}x{msg.height} but the rgb "
+                                  f"images are {w}x{h}; topics.camera_info must describe the "
+                                  f"rgb camera")
+        if K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise FrameStoreError(f"{where}: {topic} field 'k' has no focal length "
+                                  f"(uncalibrated camera?); set intrinsics={{fx:..,fy:..,"
+                                  f"cx:..,cy:..}}")
+        cam = Camera(w, h, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+    else:
+        raise ConfigError("convert_rosbag: no intrinsics: set topics.camera_info or "
+                          "intrinsics={fx: .., fy: .., cx: .., cy: ..}")
+    if (h, w) != tuple(hw):
+        report.notes.append(f"frames resized from rgb {w}x{h} to {hw[1]}x{hw[0]} "
+                            f"(resize_to={opt.resize_to}); intrinsics scaled")
+        cam = scale_camera(cam, hw[1], hw[0])
+    return cam
+
+
+def _lidar(index: dict[str, Any], opt: RosbagOptions, report: ConvertReport) -> Lidar:
+    if index["scan_meta"] is None:
+        raise FrameStoreError(f"topic {opt.topics.scan} has no LaserScan messages")
+    msg, n = index["scan_meta"]
+    T = as_matrix(opt.T_base_lidar, "convert_rosbag.T_base_lidar")
+    if opt.T_base_lidar is None:
+        report.notes.append("T_base_lidar not configured: identity written")
+    lidar = Lidar(T, float(msg.angle_min), float(msg.angle_max), float(msg.angle_increment),
+                  float(msg.range_min), float(msg.range_max))
+    if lidar.num_beams != n:
+        fixed = lidar.angle_min + (n - 1) * lidar.angle_increment
+        report.notes.append(f"{opt.topics.scan}: angle_max {lidar.angle_max:.6f} does not give "
+                            f"{n} beams; written as angle_min + (n-1) * increment = {fixed:.6f}")
+        lidar.angle_max = fixed
+    return lidar
+
+
+def _conf_doc(opt: RosbagOptions) -> str:
+    if not opt.topics.confidence:
+        return "none: conf = 1 where depth is valid, else 0"
+    rng = opt.confidence_range or "the encoding's full range"
+    return (f"{opt.topics.confidence}: clip((v - low) / (high - low), 0, 1) with [low, high] = "
+            f"{rng}; 0 where depth is invalid")
+
+
+def _second_pass(reader, conns: dict[str, list], frames: list[dict[str, Any]],
+                 hw: tuple[int, int], opt: RosbagOptions, writer: FrameStoreWriter, seq: str,
+                 report: ConvertReport) -> int:
+    """Decode the needed images in bag order and write each frame once it is complete."""
+    roles = [r for r in ("rgb", "depth", "confidence") if r in conns]
+    needed: dict[tuple[int, int], list[tuple[int, str]]] = defaultdict(list)
+    for fi, fr in enumerate(frames):
+        for role in roles:
+            needed[fr[role]].append((fi, role))
+    missing = [len(roles)] * len(frames)
+    parts: list[dict[str, np.ndarray]] = [{} for _ in frames]
+    failed = [False] * len(frames)
+    todo = len(frames)
+    written = 0
+    ordinal: Counter[int] = Counter()
+    image_conns = [c for r in roles for c in conns[r]]
+    bar = tqdm(total=len(frames), desc=f"write {seq}", disable=None)
+    for conn, _bag_ns, raw in reader.messages(connections=image_conns):
+        if todo == 0:
+            break
+        key = (conn.id, ordinal[conn.id])
+        ordinal[conn.id] += 1
+        users = [(fi, role) for fi, role in needed.pop(key, ()) if not failed[fi]]
+        if not users:
+            continue
+        role = users[0][1]
+        where = f"{conn.topic} message {key[1]}"
+        try:
+            arr = _decode_role(reader.deserialize(raw, conn.msgtype), conn.msgtype, role, hw,
+                               opt, where)
+        except (FrameStoreError, ValueError) as e:
+            if opt.on_error == "raise":
+                raise
+            report.counts[f"decode_error:{conn.topic}"] += 1
+            if len(report.notes) < 50:
+                report.notes.append(f"skipped: {e}")
+            for fi, _ in users:
+                failed[fi] = True
+                parts[fi] = {}
+                report.dropped[f"decode_error:{role}"] += 1
+                todo -= 1
+            continue
+        for fi, r in users:
+            parts[fi][r] = arr
+            missing[fi] -= 1
+            if missing[fi] == 0:
+                _write_frame(writer, seq, written, frames[fi], parts[fi], opt)
+                parts[fi] = {}
+                written += 1
+                todo -= 1
+                bar.update(1)
+    bar.close()
+    if todo:
+        raise FrameStoreError(f"{report.source}: {todo} frames were still incomplete after the "
+                              f"second pass over the bag (bag changed while reading?)")
+    return written
+
+
+def _decode_role(msg: Any, msgtype: str, role: str, hw: tuple[int, int], opt: RosbagOptions,
+                 where: str) -> np.ndarray:
+    arr, enc = _raw_image(msg, msgtype, where)
+    if role == "rgb":
+        return resize_rgb(to_rgb(arr, enc, where), hw)
+    if role == "depth":
+        d = to_depth(arr, enc, opt.depth_scale, where)
+        if opt.resize_to is None and d.shape != tuple(hw):
+            raise FrameStoreError(f"{where}: depth is {d.shape[1]}x{d.shape[0]}, expected "
+                                  f"{hw[1]}x{hw[0]} like the rgb images")
+        return resize_nearest(d, hw)
+    c = to_confidence(arr, enc, opt.confidence_range, where)
+    if opt.resize_to is None and c.shape != tuple(hw):
+        raise FrameStoreError(f"{where}: confidence is {c.shape[1]}x{c.shape[0]}, expected "
+                              f"{hw[1]}x{hw[0]} (registered to rgb); set resize_to to resample")
+    return resize_nearest(c, hw)
+
+
+def _write_frame(writer: FrameStoreWriter, seq: str, index: int, frame: dict[str, Any],
+                 parts: dict[str, np.ndarray], opt: RosbagOptions) -> None:
+    rgb, depth = parts["rgb"], parts["depth"]
+    if rgb.shape[:2] != depth.shape:
+        raise FrameStoreError(f"{seq}/{index:06d}: rgb {rgb.shape[:2]} and depth {depth.shape} "
+                              f"differ (image size changed within the bag?)")
+    valid = depth > 0
+    if "confidence" in parts:
+        conf = np.where(valid, parts["confidence"], np.float32(0)).astype(np.float32)
+    else:
+        conf = valid.astype(np.float32)
+    arrays = {"rgb": rgb, "tof": depth, "conf": conf}
+    if "scan" in frame:
+        arrays["scan"] = frame["scan"]
+    writer.write(seq, index, frame["stamp"], frame["pose"], **arrays)
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def run(cfg: DictConfig) -> int:
+    """``distill data convert-rosbag bag=... out=... topics.rgb=... topics.depth=...``."""
+    check_required(cfg, ("bag", "out", "topics.rgb", "topics.depth"), "convert_rosbag")
+    d = options_dict(cfg, ("bag", "out"))
+    opts = to_dataclass(RosbagOptions, d, "convert_rosbag")
+    report = convert_rosbag(list(cfg.bag) if not isinstance(cfg.bag, str) else cfg.bag,
+                            cfg.out, opts)
+    print(report.table())
+    print(f"report: {Path(cfg.out) / REPORT_FILE}")
+    return 0

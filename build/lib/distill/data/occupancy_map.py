@@ -1,0 +1,82 @@
+"""True occupancy maps in the ROS map_server format (``map.yaml`` + trinary ``map.pgm``).
+
+In memory a map is a (rows, cols) int8 grid, row 0 at the minimum y (like a costmap and
+nav_msgs/OccupancyGrid): 1 occupied, 0 free, -1 unknown. On disk the PGM's first row is the
+top (maximum y) of the map, 0 = occupied, 254 = free, 205 = unknown (map_server trinary).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+
+OCCUPIED, FREE, UNKNOWN = 1, 0, -1
+_PGM = {OCCUPIED: 0, FREE: 254, UNKNOWN: 205}
+
+
+class MapError(ValueError):
+    """A map.yaml / map.pgm pair is missing or malformed; the message names the file."""
+
+
+@dataclass
+class OccupancyMap:
+    grid: np.ndarray  # (rows, cols) int8, row 0 = min y
+    resolution: float  # metres per cell
+    origin: tuple[float, float, float]  # pose of the corner of cell (0, 0): x, y, yaw
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.grid.shape  # type: ignore[return-value]
+
+    def world_to_cell(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(row, col) indices of world points (yaw of the origin must be 0)."""
+        col = np.floor((np.asarray(x) - self.origin[0]) / self.resolution).astype(np.int64)
+        row = np.floor((np.asarray(y) - self.origin[1]) / self.resolution).astype(np.int64)
+        return row, col
+
+    def cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """World x, y of every cell centre, each (rows, cols)."""
+        r, c = np.mgrid[0:self.grid.shape[0], 0:self.grid.shape[1]]
+        return (self.origin[0] + (c + 0.5) * self.resolution,
+                self.origin[1] + (r + 0.5) * self.resolution)
+
+    def save(self, yaml_path: str | os.PathLike, image_name: str = "map.pgm") -> None:
+        yaml_path = Path(yaml_path)
+        img = np.full(self.grid.shape, _PGM[UNKNOWN], np.uint8)
+        img[self.grid == OCCUPIED] = _PGM[OCCUPIED]
+        img[self.grid == FREE] = _PGM[FREE]
+        cv2.imwrite(str(yaml_path.parent / image_name), np.flipud(img))
+        meta = {"image": image_name, "mode": "trinary", "resolution": float(self.resolution),
+                "origin": [float(v) for v in self.origin], "negate": 0,
+                "occupied_thresh": 0.65, "free_thresh": 0.25}
+        yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
+
+    @classmethod
+    def load(cls, yaml_path: str | os.PathLike) -> OccupancyMap:
+        """Load a map_server map (trinary or thresholded 'scale'/'raw' images alike)."""
+        yaml_path = Path(yaml_path)
+        if not yaml_path.is_file():
+            raise MapError(f"{yaml_path}: missing")
+        meta = yaml.safe_load(yaml_path.read_text()) or {}
+        for key in ("image", "resolution", "origin"):
+            if key not in meta:
+                raise MapError(f"{yaml_path}: missing field '{key}'")
+        img_path = yaml_path.parent / meta["image"]
+        img = cv2.imread(str(img_path), cv2.IMREAD_GRAYSCALE)
+        if img is None:
+            raise MapError(f"{img_path}: missing or not a readable image")
+        p = (255 - img.astype(np.float32)) / 255.0
+        if meta.get("negate", 0):
+            p = 1.0 - p
+        grid = np.full(img.shape, UNKNOWN, np.int8)
+        grid[p > float(meta.get("occupied_thresh", 0.65))] = OCCUPIED
+        grid[p < float(meta.get("free_thresh", 0.25))] = FREE
+        origin = tuple(float(v) for v in meta["origin"])
+        if len(origin) != 3:
+            raise MapError(f"{yaml_path}: origin must be [x, y, yaw], got {meta['origin']}")
+        return cls(np.flipud(grid).copy(), float(meta["resolution"]), origin)  # type: ignore[arg-type]
