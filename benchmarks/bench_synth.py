@@ -28,7 +28,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=96)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--scene", default="corridor")
-    ap.add_argument("--demo-frames", type=int, default=1500)
+    ap.add_argument("--demo-frames", type=int, default=1500,
+                    help="frames of the end-to-end demo's data sets (issue target: < 120 s)")
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:

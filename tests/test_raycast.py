@@ -45,7 +45,7 @@ def test_glass_is_seen_first_and_skipped_by_the_opaque_buffer():
     assert near2.obj[0] == 3
 
 
-def test_cast_small_matches_cast_and_culling_is_exact():
+def test_cast_small_matches_cast():
     rng = np.random.default_rng(0)
     boxes = [(tuple(c - s), tuple(c + s), int(rng.integers(0, len(TABLE.materials))))
              for c, s in zip(rng.uniform(-4, 4, (20, 3)) + [0, 0, 1.5],
@@ -71,3 +71,25 @@ def test_normals_face_the_ray():
     n, uv = surface_normals(p, pts, d, near.obj)
     assert np.allclose(n[0], [-1, 0, 0]) and np.allclose(n[1], [0, -1, 0], atol=1e-5)
     assert uv.shape == (2, 2)
+
+
+def test_screen_space_culling_changes_nothing():
+    """Rendering with per-primitive pixel rectangles equals testing every ray."""
+    from distill.config import compose
+    from distill.data.synthetic import rig
+    from distill.data.synthetic.view import screen_rects
+    from distill.data.synthetic.world import SyntheticWorld, world_config
+
+    w = SyntheticWorld(world_config(compose("synth", ["out=x", "scene=corridor", "rig.width=64",
+                                                       "rig.height=48"])), seed=5)
+    for i in (0, 40, 80):
+        T = rig.T_world_base(*w.pose(i)) @ w.T_base_camera
+        prims = w.scene.primitives(i / 30)
+        dirs = (w._rays @ T[:3, :3].T.astype(np.float32)).astype(np.float32)
+        o = T[:3, 3].astype(np.float32)
+        rects = screen_rects(prims, w.camera, np.linalg.inv(T))
+        assert any(r is not None and r[1] - r[0] < 48 for r in rects)  # culling does cull
+        culled = cast(p := prims, o, dirs, rects)
+        full = cast(p, o, dirs)
+        for a, b in zip(culled, full, strict=True):
+            assert np.array_equal(a.obj, b.obj) and np.array_equal(a.t, b.t)

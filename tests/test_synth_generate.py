@@ -65,9 +65,15 @@ def test_workers_do_not_change_the_result(tmp_path):
     jb = job(b, "frames=4", "scene=lobby")
     jb.workers = 2
     generate(jb, progress=False)
-    for rel in ("lobby_000/tof/000001.png", "lobby_001/rgb/000000.png",
-                "lobby_001/teacher/000000.npy", "lobby_000/frames.csv"):
-        assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
+    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    assert len(files) > 30
+    for rel in files:
+        if rel.name == "stats.json":
+            sa, sb = (json.loads((x / rel).read_text()) for x in (a, b))
+            sa.pop("timing"), sb.pop("timing")
+            assert sa == sb
+        else:
+            assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
 
 
 def test_bad_config_values_are_named(tmp_path):

@@ -440,7 +440,6 @@ def test_teacher_relative_depth_scale_and_spread():
         assert np.abs(np.log(ratio / med)).max() < 0.4
     assert np.ptp(np.log(medians)) > 0.05  # the scale is unknown and changes per frame
     # edges are blurred: intermediate values appear between the two depths
-    raw = predict(v, TeacherSimConfig(error_amplitude=0.0), np.random.default_rng(0))
     raw = predict(v, TeacherSimConfig(error_amplitude=0.0, edge_blur=0.05),
                   np.random.default_rng(0))
     r = raw[24] / np.median(raw[24, :10] / v.primary.depth[24, :10])

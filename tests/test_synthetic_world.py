@@ -69,13 +69,28 @@ def test_glass_is_truth_for_camera_and_transparent_to_lidar():
 def test_lidar_sees_legs_of_people_only():
     w = small_world("lobby", seed=2)
     fr = w.frame(0)
-    person_beams = fr.scan_class == PERSON
-    # every person the LiDAR sees is hit at leg radius: compare to the moving cylinders
-    legs = [c for _, _, c in fr.moving if c[3] == 0.0]
-    assert legs and person_beams.any()
-    assert all(c[2] < 0.1 for c in legs)
+    person = np.flatnonzero(fr.scan_class == PERSON)
+    assert person.size
+    # the person beams end on the surface of a leg cylinder (not a torso): project them
+    T = rig_world_lidar(w, fr.pose)
+    a = w.lidar.angles[person]
+    pts = T[:2, 3] + fr.scan[person, None] * np.stack(
+        [np.cos(a + fr.pose[2]), np.sin(a + fr.pose[2])], -1)
+    legs = np.array([c for _, _, c in fr.moving if c[3] == 0.0])
+    torsos = np.array([c for _, _, c in fr.moving if 0.5 < c[3] < 1.0])
+    d_leg = np.hypot(pts[:, None, 0] - legs[None, :, 0], pts[:, None, 1] - legs[None, :, 1])
+    dist = np.abs(d_leg - legs[None, :, 2]).min(1)
+    assert (dist < 0.05).all()  # on a leg surface, within 5 sigma of range noise
+    d_torso = np.hypot(pts[:, None, 0] - torsos[None, :, 0], pts[:, None, 1] - torsos[None, :, 1])
+    assert (np.abs(d_torso - torsos[None, :, 2]).min(1) > 0.03).any()
     ranges = fr.scan[np.isfinite(fr.scan)]
     assert (ranges >= w.lidar.range_min).all() and (ranges <= w.lidar.range_max).all()
+
+
+def rig_world_lidar(w, pose):
+    from distill.data.synthetic import rig
+
+    return rig.T_world_base(*pose) @ w.lidar.T_base_lidar
 
 
 def test_static_map_and_true_grid_are_conservative():

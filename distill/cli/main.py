@@ -159,7 +159,8 @@ def _run(cmd: Command, overrides: list[str], show_cfg: bool) -> int:
         if os.environ.get("DISTILL_DEBUG"):
             raise
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
-        return _error(str(msg))
+        return _error(f"{msg}\n(if this looks like a bug rather than bad input, rerun with "
+                      f"DISTILL_DEBUG=1 for the traceback)")
     except KeyboardInterrupt:
         return _error("interrupted")
 

@@ -34,6 +34,7 @@ import numpy as np
 import yaml
 
 from distill.data.classes import CLASSES, IGNORE_INDEX
+from distill.data.depth import depth_to_mm, mm_to_depth
 
 FORMAT_VERSION = 1
 MODALITIES = ("rgb", "tof", "conf", "gt", "teacher", "seg", "scan")
@@ -107,13 +108,13 @@ class Lidar:
 
     @property
     def height(self) -> float:
+        """Mounting height above the base frame (the z of ``T_base_lidar``)."""
         return float(self.T_base_lidar[2, 3])
 
     def to_dict(self) -> dict[str, Any]:
         return {"T_base_lidar": _mat_list(self.T_base_lidar), "angle_min": self.angle_min,
                 "angle_max": self.angle_max, "angle_increment": self.angle_increment,
-                "range_min": self.range_min, "range_max": self.range_max,
-                "height": self.height}
+                "range_min": self.range_min, "range_max": self.range_max}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str) -> Lidar:
@@ -121,10 +122,10 @@ class Lidar:
             return cls(_mat(d["T_base_lidar"], f"{where}.T_base_lidar"), float(d["angle_min"]),
                        float(d["angle_max"]), float(d["angle_increment"]),
                        float(d["range_min"]), float(d["range_max"]))
-        except (KeyError, TypeError) as e:
+        except (KeyError, TypeError, ValueError) as e:
             raise FrameStoreError(
-                f"{where}: expected T_base_lidar, angle_min, angle_max, angle_increment, "
-                f"range_min, range_max; {e}") from e
+                f"{where}: expected T_base_lidar (4x4) and numbers angle_min, angle_max, "
+                f"angle_increment, range_min, range_max; {e}") from e
 
 
 @dataclass
@@ -187,6 +188,9 @@ class StoreMeta:
                                   f"{list(MODALITIES)}; got {list(mods)}")
         teacher = d.get("teacher") or None
         kind = name = None
+        if teacher is not None and not isinstance(teacher, dict):
+            raise FrameStoreError(f"{where}: field 'teacher' must be a mapping with kind and "
+                                  f"name (or null), got {teacher!r}")
         if teacher is not None:
             kind, name = teacher.get("kind"), teacher.get("name")
             if kind not in TEACHER_KINDS:
@@ -271,19 +275,6 @@ class FrameInfo:
     seq: str = ""
 
 
-def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
-    """Metres -> uint16 millimetres; NaN, inf, <= 0 and beyond 65.535 m become 0 (invalid)."""
-    d = np.asarray(depth_m, dtype=np.float64)
-    ok = np.isfinite(d) & (d > 0) & (d * 1000.0 < 65535.5)
-    out = np.zeros(d.shape, np.uint16)
-    out[ok] = np.clip(np.rint(d[ok] * 1000.0), 0, 65535).astype(np.uint16)
-    return out
-
-
-def mm_to_depth(mm: np.ndarray) -> np.ndarray:
-    return mm.astype(np.float32) * np.float32(1e-3)
-
-
 # --------------------------------------------------------------------------- reading
 
 
@@ -344,8 +335,10 @@ class FrameStore:
             raise FrameStoreError(f"{meta_path}: invalid YAML ({e})") from e
         self.meta = StoreMeta.from_dict(raw, str(meta_path))
         self._frames: dict[str, list[FrameInfo]] = {}
+        self._info: dict[str, dict[int, FrameInfo]] = {}
         for seq in self.meta.sequences:
             self._frames[seq] = self._read_index(seq)
+            self._info[seq] = {fi.index: fi for fi in self._frames[seq]}
         for split, entries in self.meta.splits.items():
             for entry in entries:
                 self._parse_slice(entry, f"{meta_path}: splits.{split}")
@@ -358,6 +351,7 @@ class FrameStore:
         if not path.is_file():
             raise FrameStoreError(f"{path}: missing (sequence '{seq}' is listed in dataset.yaml)")
         rows: list[FrameInfo] = []
+        seen: set[int] = set()
         with path.open(newline="") as f:
             reader = csv.DictReader(f)
             need = {"index", "stamp_ns", "x", "y", "yaw"}
@@ -369,9 +363,13 @@ class FrameStore:
                     pose = None
                     if row["x"] not in ("", None):
                         pose = (float(row["x"]), float(row["y"]), float(row["yaw"]))
-                    rows.append(FrameInfo(int(row["index"]), int(row["stamp_ns"]), pose, seq))
+                    info = FrameInfo(int(row["index"]), int(row["stamp_ns"]), pose, seq)
                 except (TypeError, ValueError) as e:
                     raise FrameStoreError(f"{path}:{lineno}: bad row {row} ({e})") from e
+                if info.index in seen:
+                    raise FrameStoreError(f"{path}:{lineno}: duplicate frame index {info.index}")
+                seen.add(info.index)
+                rows.append(info)
         return rows
 
     def _parse_slice(self, entry: str, where: str) -> tuple[str, slice]:
@@ -414,8 +412,7 @@ class FrameStore:
         return sum(len(v) for v in self._frames.values())
 
     def path(self, ref: FrameRef, modality: str) -> Path:
-        ext = self.meta.rgb_ext if modality == "rgb" else _EXT[modality]
-        return self.root / ref.seq / modality / f"{ref.index:06d}{ext}"
+        return frame_path(self.root, self.meta, ref, modality)
 
     # ---- frames
     def read(self, ref: FrameRef, modalities: tuple[str, ...] | None = None) -> Frame | None:
@@ -426,15 +423,14 @@ class FrameStore:
             if self.on_error == "raise":
                 raise
             self.report["skipped"] += 1
-            self.report[f"skipped:{_reason(str(e))}"] += 1
+            self.report[f"skipped:{skip_reason(str(e))}"] += 1
             self.skipped.append((str(ref), str(e)))
             return None
 
     def _read(self, ref: FrameRef, modalities: tuple[str, ...] | None) -> Frame:
-        infos = {fi.index: fi for fi in self._frames.get(ref.seq, [])}
-        if ref.index not in infos:
+        info = self._info.get(ref.seq, {}).get(ref.index)
+        if info is None:
             raise FrameStoreError(f"{self.root / ref.seq / 'frames.csv'}: no frame {ref.index}")
-        info = infos[ref.index]
         mods = self.meta.modalities if modalities is None else modalities
         for m in mods:
             if m not in self.meta.modalities:
@@ -486,9 +482,17 @@ class FrameStore:
         return counts
 
 
-def _reason(msg: str) -> str:
+def skip_reason(msg: str) -> str:
+    """A short, stable key for a read error (``"truncated PNG"``, ``"dtype uint8"``) used
+    when counting skipped frames; the full message is kept beside it."""
     tail = msg.split(": ", 1)[-1]
     return tail.split(" (")[0].split(",")[0][:60]
+
+
+def frame_path(root: Path, meta: StoreMeta, ref: FrameRef, modality: str) -> Path:
+    """``<root>/<seq>/<modality>/NNNNNN.<ext>``."""
+    ext = meta.rgb_ext if modality == "rgb" else _EXT[modality]
+    return Path(root) / ref.seq / modality / f"{ref.index:06d}{ext}"
 
 
 # --------------------------------------------------------------------------- writing
@@ -550,12 +554,21 @@ class FrameStoreWriter:
         ref = FrameRef(seq, index)
         for m in self.meta.modalities:
             a = np.asarray(arrays[m])
-            p = self.root / seq / m / f"{index:06d}{self.meta.rgb_ext if m == 'rgb' else _EXT[m]}"
+            p = frame_path(self.root, self.meta, ref, m)
             want = (*hw, 3) if m == "rgb" else hw
             if m != "scan" and a.shape != want:
                 raise FrameStoreError(f"{ref}: {m} has shape {a.shape}, expected {want}")
+            if m == "rgb" and a.dtype != np.uint8:
+                raise FrameStoreError(f"{ref}: rgb has dtype {a.dtype}, expected uint8 (0..255)")
+            if m == "seg":
+                if not np.issubdtype(a.dtype, np.integer):
+                    raise FrameStoreError(f"{ref}: seg has dtype {a.dtype}, expected integers")
+                bad = (a >= len(CLASSES)) & (a != IGNORE_INDEX) | (a < 0)
+                if bad.any():
+                    raise FrameStoreError(f"{ref}: seg holds ids {sorted(set(a[bad].tolist()))[:5]}"
+                                          f" outside 0..{len(CLASSES) - 1} and {IGNORE_INDEX}")
             if m == "rgb":
-                enc = cv2.cvtColor(a.astype(np.uint8), cv2.COLOR_RGB2BGR)
+                enc = cv2.cvtColor(a, cv2.COLOR_RGB2BGR)
                 params = [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality] if p.suffix == ".jpg" \
                     else [cv2.IMWRITE_PNG_COMPRESSION, 1]
                 _imwrite(p, enc, params)

@@ -39,12 +39,6 @@ class OccupancyMap:
         row = np.floor((np.asarray(y) - self.origin[1]) / self.resolution).astype(np.int64)
         return row, col
 
-    def cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
-        """World x, y of every cell centre, each (rows, cols)."""
-        r, c = np.mgrid[0:self.grid.shape[0], 0:self.grid.shape[1]]
-        return (self.origin[0] + (c + 0.5) * self.resolution,
-                self.origin[1] + (r + 0.5) * self.resolution)
-
     def save(self, yaml_path: str | os.PathLike, image_name: str = "map.pgm") -> None:
         yaml_path = Path(yaml_path)
         img = np.full(self.grid.shape, _PGM[UNKNOWN], np.uint8)
@@ -53,7 +47,7 @@ class OccupancyMap:
         cv2.imwrite(str(yaml_path.parent / image_name), np.flipud(img))
         meta = {"image": image_name, "mode": "trinary", "resolution": float(self.resolution),
                 "origin": [float(v) for v in self.origin], "negate": 0,
-                "occupied_thresh": 0.65, "free_thresh": 0.25}
+                "occupied_thresh": 0.65, "free_thresh": 0.196}
         yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
 
     @classmethod
@@ -62,7 +56,12 @@ class OccupancyMap:
         yaml_path = Path(yaml_path)
         if not yaml_path.is_file():
             raise MapError(f"{yaml_path}: missing")
-        meta = yaml.safe_load(yaml_path.read_text()) or {}
+        try:
+            meta = yaml.safe_load(yaml_path.read_text()) or {}
+        except yaml.YAMLError as e:
+            raise MapError(f"{yaml_path}: invalid YAML ({e})") from e
+        if not isinstance(meta, dict):
+            raise MapError(f"{yaml_path}: expected a mapping")
         for key in ("image", "resolution", "origin"):
             if key not in meta:
                 raise MapError(f"{yaml_path}: missing field '{key}'")
@@ -73,10 +72,17 @@ class OccupancyMap:
         p = (255 - img.astype(np.float32)) / 255.0
         if meta.get("negate", 0):
             p = 1.0 - p
-        grid = np.full(img.shape, UNKNOWN, np.int8)
-        grid[p > float(meta.get("occupied_thresh", 0.65))] = OCCUPIED
-        grid[p < float(meta.get("free_thresh", 0.25))] = FREE
-        origin = tuple(float(v) for v in meta["origin"])
+        try:
+            occ_t = float(meta.get("occupied_thresh", 0.65))
+            free_t = float(meta.get("free_thresh", 0.196))
+            origin = tuple(float(v) for v in meta["origin"])
+            resolution = float(meta["resolution"])
+        except (TypeError, ValueError) as e:
+            raise MapError(f"{yaml_path}: resolution, thresholds and origin must be numbers "
+                           f"({e})") from e
         if len(origin) != 3:
             raise MapError(f"{yaml_path}: origin must be [x, y, yaw], got {meta['origin']}")
-        return cls(np.flipud(grid).copy(), float(meta["resolution"]), origin)  # type: ignore[arg-type]
+        grid = np.full(img.shape, UNKNOWN, np.int8)
+        grid[p > occ_t] = OCCUPIED
+        grid[p < free_t] = FREE
+        return cls(np.flipud(grid).copy(), resolution, origin)  # type: ignore[arg-type]

@@ -78,28 +78,44 @@ def read_dynamic(path: str | Path) -> dict[int, np.ndarray]:
         reader = csv.DictReader(f)
         if reader.fieldnames != DYNAMIC_HEADER:
             raise ValueError(f"{path}: header must be {DYNAMIC_HEADER}, got {reader.fieldnames}")
-        for row in reader:
-            rows[int(row["index"])].append([float(row[k]) for k in DYNAMIC_HEADER[1:]])
+        for lineno, row in enumerate(reader, start=2):
+            try:
+                rows[int(row["index"])].append([float(row[k]) for k in DYNAMIC_HEADER[1:]])
+            except (TypeError, ValueError) as e:
+                raise ValueError(f"{path}:{lineno}: bad row {row} ({e})") from e
     return {k: np.array(v, np.float64) for k, v in rows.items()}
+
+
+def _overlap_range(lo: np.ndarray, hi: np.ndarray, origin: float, res: float, n: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Index range [first, last] of map cells overlapping each interval [lo, hi)."""
+    first = np.floor((lo - origin) / res + 1e-9).astype(np.int64)
+    last = np.ceil((hi - origin) / res - 1e-9).astype(np.int64) - 1
+    return np.clip(first, 0, n), np.clip(last, -1, n - 1)
 
 
 def true_grid(static: OccupancyMap, dynamic: np.ndarray | None, grid: Grid,
               band: tuple[float, float] = (0.05, 2.0)) -> np.ndarray:
-    """Occupied cells of ``grid``: static map cells (resampled) and moving objects in band."""
-    r, c = np.mgrid[0:grid.shape[0], 0:grid.shape[1]]
-    xs = grid.origin[0] + (c + 0.5) * grid.resolution
-    ys = grid.origin[1] + (r + 0.5) * grid.resolution
-    out = np.zeros(grid.shape, bool)
-    # resample the static map: a grid cell is occupied if any map cell inside it is
-    sub = max(1, int(np.ceil(grid.resolution / static.resolution)))
-    offs = (np.arange(sub) + 0.5) / sub - 0.5
-    for ox in offs:
-        for oy in offs:
-            mr, mc = static.world_to_cell(xs + ox * grid.resolution, ys + oy * grid.resolution)
-            ok = (mr >= 0) & (mr < static.shape[0]) & (mc >= 0) & (mc < static.shape[1])
-            occ = np.zeros(grid.shape, bool)
-            occ[ok] = static.grid[mr[ok], mc[ok]] == OCCUPIED
-            out |= occ
+    """Occupied cells of ``grid``: any overlapped static map cell, or a moving object in band.
+
+    The static map is resampled exactly: a grid cell is occupied when any occupied map cell
+    overlaps it (a 2-D prefix sum counts them), whatever the two grids' resolutions and
+    offsets. The map's origin yaw must be 0 (world-aligned), as the synthetic world writes.
+    """
+    if abs(static.origin[2]) > 1e-9:
+        raise ValueError("true_grid: the static map must be world-aligned (origin yaw 0)")
+    x0, x1, y0, y1 = grid.cell_bounds()
+    rows, cols = static.shape
+    c_first, c_last = _overlap_range(x0, x1, static.origin[0], static.resolution, cols)
+    r_first, r_last = _overlap_range(y0, y1, static.origin[1], static.resolution, rows)
+    occ = (static.grid == OCCUPIED).astype(np.int32)
+    S = np.zeros((rows + 1, cols + 1), np.int64)
+    S[1:, 1:] = occ.cumsum(0).cumsum(1)
+    rf, rl = r_first[:, None], r_last[:, None] + 1
+    cf, cl = c_first[None, :], c_last[None, :] + 1
+    rl, cl = np.maximum(rl, rf), np.maximum(cl, cf)  # empty ranges count nothing
+    count = S[rl, cl] - S[rf, cl] - S[rl, cf] + S[rf, cf]
+    out = count > 0
     if dynamic is not None and len(dynamic):
         keep = in_band(dynamic[:, 5], dynamic[:, 6], band)
         d = dynamic[keep]

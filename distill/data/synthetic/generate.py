@@ -31,14 +31,21 @@ import yaml
 from tqdm import tqdm
 
 from distill.data.classes import CLASSES
-from distill.data.framestore import FrameStoreError, FrameStoreWriter, StoreMeta
-from distill.data.hybrid import HybridConfig, align_teacher, hybrid_target, tof_valid_mask
+from distill.data.depth import TOF_MAX_RANGE, invalid_mask
+from distill.data.framestore import (
+    MODALITIES,
+    Frame,
+    FrameRef,
+    FrameStoreError,
+    FrameStoreWriter,
+    StoreMeta,
+)
+from distill.data.hybrid import HybridConfig, align_teacher, build_target
 from distill.data.synthetic.occupancy import static_map
-from distill.data.synthetic.tof import REASON_NAMES, invalid_fraction, reason_counts
+from distill.data.synthetic.tof import REASON_NAMES, reason_counts
 from distill.data.synthetic.world import SyntheticWorld, WorldConfig, world_config
 from distill.data.true_occupancy import DYNAMIC_HEADER
 
-MODALITIES = ("rgb", "tof", "conf", "gt", "teacher", "seg", "scan")
 CONF_BINS = np.linspace(0.0, 1.0, 11)
 MAX_TRUTH = 10.0  # metres: truth beyond this is not used to score the teacher
 
@@ -69,10 +76,12 @@ def splits(seqs: list[tuple[str, int]], val_fraction: float) -> dict[str, list[s
     if val_fraction <= 0:
         return {"train": [s for s, _ in seqs]}
     if len(seqs) >= 2:
-        n_val = max(1, round(len(seqs) * val_fraction))
+        n_val = min(len(seqs) - 1, max(1, round(len(seqs) * val_fraction)))
         return {"train": [s for s, _ in seqs[:-n_val]], "val": [s for s, _ in seqs[-n_val:]]}
     name, n = seqs[0]
-    cut = max(1, int(round(n * (1 - val_fraction))))
+    if n < 2:
+        return {"train": [name]}
+    cut = min(n - 1, max(1, int(round(n * (1 - val_fraction)))))
     return {"train": [f"{name}[0:{cut}]"], "val": [f"{name}[{cut}:]"]}
 
 
@@ -91,14 +100,18 @@ def store_meta(job: SynthJob, world: SyntheticWorld, seqs: list[tuple[str, int]]
 
 
 def frame_stats(fr, kind: str, hybrid: HybridConfig) -> dict[str, Any]:
-    """Statistics of one rendered frame (summed/averaged over frames by :func:`summarise`)."""
+    """Statistics of one rendered frame (summed/averaged over frames by :func:`summarise`).
+
+    The teacher alignment and target shares come from :func:`build_target`, the same code
+    the training dataset runs, so ``stats.json`` describes what the student is trained on.
+    """
     d, conf, seg = fr.tof.depth, fr.tof.conf, fr.seg
-    invalid = (d <= 0) | (d > 5.0)
+    invalid = invalid_mask(d, TOF_MAX_RANGE)
     per_class = np.bincount(seg.ravel(), minlength=256)[:len(CLASSES)]
     per_class_inv = np.bincount(seg[invalid].ravel(), minlength=256)[:len(CLASSES)]
     truth_ok = (fr.gt > 0) & (fr.gt <= MAX_TRUTH)
     out: dict[str, Any] = {
-        "invalid": invalid_fraction(d),
+        "invalid": float(invalid.mean()),
         "class_pixels": per_class.tolist(), "class_invalid": per_class_inv.tolist(),
         "reasons": reason_counts(fr.tof.reason),
         "conf_hist": np.histogram(conf, CONF_BINS)[0].tolist(),
@@ -108,12 +121,11 @@ def frame_stats(fr, kind: str, hybrid: HybridConfig) -> dict[str, Any]:
     gt_fit = align_teacher(fr.teacher, kind, fr.gt, truth_ok, cfg=HybridConfig(
         min_valid_fraction=0.0, d_max=MAX_TRUTH, d_max_teacher=MAX_TRUTH))
     out["teacher_abs_rel_gt"] = _abs_rel(gt_fit.metric, fr.gt, truth_ok)
-    tof_ok = tof_valid_mask(d, conf, hybrid.tau, hybrid.d_min, hybrid.d_max)
-    tof_fit = align_teacher(fr.teacher, kind, d, tof_ok, weights=conf, cfg=hybrid)
-    out["teacher_abs_rel_tof"] = _abs_rel(tof_fit.metric, fr.gt, truth_ok) if tof_fit.ok \
-        else None
-    out["teacher_fallback"] = not tof_fit.ok
-    target = hybrid_target(d, conf, tof_fit.metric if tof_fit.ok else None, hybrid)
+    frame = Frame(ref=FrameRef("synth", fr.index), stamp_ns=fr.stamp_ns, pose=fr.pose,
+                  rgb=fr.rgb, tof=d, conf=conf, gt=fr.gt, teacher=fr.teacher, seg=seg)
+    target, align = build_target(frame, kind, hybrid)
+    out["teacher_abs_rel_tof"] = _abs_rel(align.metric, fr.gt, truth_ok) if align.ok else None
+    out["teacher_fallback"] = not align.ok
     out["source"] = np.bincount(target.source.ravel(), minlength=3)[:3].tolist()
     return out
 
@@ -189,10 +201,13 @@ def existing(job: SynthJob) -> dict[str, Any] | None:
     except yaml.YAMLError:
         old = None
     stats_path = job.out / "stats.json"
-    if old == job_hash(job) and stats_path.is_file():
-        return json.loads(stats_path.read_text())
-    raise FrameStoreError(f"{job.out}: a frame store with a different config exists "
-                          f"(pass overwrite=true to replace it)")
+    if old != job_hash(job):
+        raise FrameStoreError(f"{job.out}: a frame store with a different config exists "
+                              f"(pass overwrite=true to replace it)")
+    if not stats_path.is_file():
+        raise FrameStoreError(f"{stats_path}: missing, so the store is incomplete "
+                              f"(pass overwrite=true to render it again)")
+    return json.loads(stats_path.read_text())
 
 
 def _remove_old_store(root: Path) -> None:
@@ -209,9 +224,16 @@ def _remove_old_store(root: Path) -> None:
 
 
 def generate(job: SynthJob, progress: bool = True) -> dict[str, Any]:
-    """Write the frame store at ``job.out``; returns the statistics (also in stats.json)."""
+    """Write the frame store at ``job.out``; returns the statistics (also in stats.json).
+
+    An existing store is replaced only with ``job.overwrite``; otherwise an up-to-date one
+    is reused and any other is refused (:func:`existing`).
+    """
     if job.frames < 1:
         raise ValueError(f"frames must be >= 1, got {job.frames}")
+    reuse = existing(job)
+    if reuse is not None:
+        return reuse
     seqs = sequence_names(job)
     world0 = SyntheticWorld(job.world, job.seed, 0)
     meta = store_meta(job, world0, seqs)
@@ -367,11 +389,9 @@ def job_from_config(cfg: Any) -> SynthJob:
 
 def run(cfg: Any) -> int:
     job = job_from_config(cfg)
-    stats = existing(job)
-    if stats is not None:
+    if existing(job) is not None:
         print(f"{job.out} is up to date (same config and seed): reusing it")
-    else:
-        stats = generate(job, progress=True)
+    stats = generate(job, progress=True)
     print(format_stats(stats))
     print(f"\nwrote {job.out} (stats in {job.out / 'stats.json'})")
     return 0

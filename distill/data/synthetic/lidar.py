@@ -27,7 +27,8 @@ def simulate_scan(prims: Primitives, lidar: Lidar, T_world_lidar: np.ndarray, cf
     with np.errstate(divide="ignore", invalid="ignore"):
         signal = refl / np.maximum(t, 1e-3) ** 2
     ok = hit & (signal >= cfg.lidar_min_signal) & (t >= lidar.range_min) & (t <= lidar.range_max)
-    ranges = np.where(ok, t + rng.normal(0, cfg.lidar_range_noise, t.shape), np.inf)
-    ranges = np.where(ok & (ranges < lidar.range_min), lidar.range_min, ranges)
+    noisy = np.clip(t + rng.normal(0, cfg.lidar_range_noise, t.shape), lidar.range_min,
+                    lidar.range_max)
+    ranges = np.where(ok, noisy, np.inf)
     cls = np.where(ok, prims.object_class()[np.maximum(obj, 0)], 255).astype(np.uint8)
     return ranges.astype(np.float32), cls

@@ -44,10 +44,6 @@ class Primitives:
     def num_boxes(self) -> int:
         return len(self.box_min)
 
-    @property
-    def num_objects(self) -> int:
-        return 2 + len(self.box_min) + len(self.cyl)
-
     def object_material(self) -> np.ndarray:
         return np.concatenate([[self.floor_material, self.ceiling_material],
                                self.box_material, self.cyl_material]).astype(np.int16)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from distill.data.classes import FURNITURE, GLASS, OTHER, WALL
+from distill.data.classes import FURNITURE, GLASS, OTHER
 from distill.data.synthetic.scene import Pedestrian, Scene, SceneBuilder
 
 _CLOTHES = ("clothes_light", "clothes_dark", "clothes_colour")
@@ -147,7 +147,7 @@ def glass_corridor(cfg: GlassCorridorConfig, rng: np.random.Generator) -> Scene:
                      ceiling="wall_paint_grey")
     L, hw, D = cfg.length, cfg.width / 2, cfg.room_depth
     b.wall(0, -hw - D, 0, hw + D, "door_dark")
-    b.wall(L, -hw - D, L, hw + D, "glass_tinted", cls=WALL)
+    b.wall(L, -hw - D, L, hw + D, "glass_tinted", cls=GLASS)
     for side in (1, -1):
         y = side * hw
         x = 0.0

@@ -51,6 +51,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from distill.data.depth import invalid_fraction  # noqa: F401  (re-exported for callers)
 from distill.data.synthetic.materials import TABLE
 from distill.data.synthetic.surface import View
 
@@ -124,12 +125,6 @@ def _check(cfg: TofConfig) -> None:
     if cfg.gain <= 0 or cfg.amplitude_ref <= 0:
         raise ValueError(f"tof: gain and amplitude_ref must be > 0, got {cfg.gain}, "
                          f"{cfg.amplitude_ref}")
-
-
-def invalid_fraction(depth: np.ndarray, max_range: float = 5.0) -> float:
-    """Share of pixels the paper counts as invalid: d == 0 or d > ``max_range`` (5 m)."""
-    depth = np.asarray(depth)
-    return float(np.mean((depth == 0) | (depth > max_range)))
 
 
 def reason_counts(reason: np.ndarray) -> dict[str, int]:

@@ -1,0 +1,43 @@
+"""Depth map conventions shared by every stage: float32 metres, 0 = invalid.
+
+``clean_depth`` applies them to anything a sensor or a file gives (NaN, inf and values
+<= 0 become 0), ``invalid_fraction`` is the paper's ToF invalidity measure, and the
+millimetre encoding of the frame store lives here too.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+TOF_MAX_RANGE = 5.0  # metres: the paper counts d > 5 m as invalid (indoor validity cutoff)
+
+
+def clean_depth(depth: np.ndarray) -> np.ndarray:
+    """float32 metres with NaN, +-inf and values <= 0 set to 0 (invalid)."""
+    d = np.asarray(depth, dtype=np.float32)
+    return np.where(np.isfinite(d) & (d > 0), d, np.float32(0)).astype(np.float32)
+
+
+def invalid_mask(depth: np.ndarray, max_range: float = TOF_MAX_RANGE) -> np.ndarray:
+    """Pixels with no usable depth: 0, negative, non-finite, or beyond ``max_range``."""
+    d = np.asarray(depth)
+    return ~(np.isfinite(d) & (d > 0) & (d <= max_range))
+
+
+def invalid_fraction(depth: np.ndarray, max_range: float = TOF_MAX_RANGE) -> float:
+    """Share of invalid pixels (paper: "d = 0 or d > 5 m, per pixel")."""
+    return float(invalid_mask(depth, max_range).mean()) if np.size(depth) else 0.0
+
+
+def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
+    """Metres -> uint16 millimetres; NaN, inf, <= 0 and beyond 65.535 m become 0 (invalid)."""
+    d = np.asarray(depth_m, dtype=np.float64)
+    ok = np.isfinite(d) & (d > 0) & (d * 1000.0 < 65535.5)
+    out = np.zeros(d.shape, np.uint16)
+    out[ok] = np.clip(np.rint(d[ok] * 1000.0), 0, 65535).astype(np.uint16)
+    return out
+
+
+def mm_to_depth(mm: np.ndarray) -> np.ndarray:
+    """uint16 millimetres -> float32 metres (0 stays 0)."""
+    return mm.astype(np.float32) * np.float32(1e-3)
