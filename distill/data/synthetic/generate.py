@@ -11,6 +11,7 @@ teacher's error and where the hybrid target comes from.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -150,6 +151,31 @@ def _world(job: SynthJob, seq_index: int) -> SyntheticWorld:
     return _WORLDS[key]
 
 
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def _single_threaded_children():
+    """Worker processes use one thread each: N workers on N cores, no oversubscription
+    by BLAS or OpenCV thread pools (set before spawning, restored after)."""
+    old = {k: os.environ.get(k) for k in _THREAD_VARS}
+    os.environ.update({k: "1" for k in _THREAD_VARS})
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _init_worker() -> None:
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
 def render_chunk(job: SynthJob, meta: StoreMeta, seq: str, seq_index: int,
                  indices: list[int]) -> dict[str, Any]:
     """Render and write frames; returns their index rows, stats, moving objects, timings."""
@@ -251,7 +277,8 @@ def generate(job: SynthJob, progress: bool = True) -> dict[str, Any]:
             results.append(render_chunk(job, meta, seq, k, idx))
             bar.update(len(idx))
     else:
-        with ProcessPoolExecutor(job.workers, mp_context=get_context("spawn")) as pool:
+        with _single_threaded_children(), ProcessPoolExecutor(
+                job.workers, mp_context=get_context("spawn"), initializer=_init_worker) as pool:
             futs = [pool.submit(render_chunk, job, meta, seq, k, idx) for seq, k, idx in tasks]
             for f in as_completed(futs):
                 results.append(f.result())
