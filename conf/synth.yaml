@@ -16,6 +16,7 @@ val_fraction: 0.1      # whole sequences held out when there are several, else t
 workers: 2             # processes rendering in parallel (0/1: in this process, -1: all cores)
 overwrite: false
 rgb_format: png        # png | jpg
+extra_modalities: []   # also write true surface normals and material ids: [normal, material]
 ambient: 0.25          # ambient light level of the RGB renderer
 band: [0.05, 2.0]      # height band (m) of the true occupancy map
 

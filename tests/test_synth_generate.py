@@ -89,3 +89,32 @@ def test_bad_config_values_are_named(tmp_path):
 def test_every_scene_renders(tmp_path, scene):
     stats = generate(job(tmp_path / scene, "frames=2", f"scene={scene}"), progress=False)
     assert stats["frames"] == 2 and np.isfinite(stats["tof_invalid_fraction"]["mean"])
+
+
+def test_extra_truth_modalities(tmp_path):
+    out = tmp_path / "n"
+    generate(job(out, "frames=2", "scene=nav_corridor", "extra_modalities=[normal,material]",
+                 "trajectory.sway=0", "trajectory.yaw_jitter=0", "trajectory.start_fraction=0"),
+             progress=False)
+    store = FrameStore(out)
+    fr = store.read(store.frames()[0])
+    assert fr.normal.shape == (24, 32, 3) and fr.material.dtype == np.uint8
+    # the floor's normal points up: in the optical frame (y down) that is about -y
+    floor = fr.seg == 0
+    assert np.allclose(fr.normal[floor].mean(0), [0, -1, 0], atol=0.1)
+    names = store.meta.extra["materials"]
+    assert {names[m] for m in np.unique(fr.material[floor])} == {"floor_tile_matte"}
+    with pytest.raises(ValueError, match="extra_modalities"):
+        job(out, "extra_modalities=[albedo]")
+
+
+def test_in_process_runs_with_different_configs_do_not_share_scenes(tmp_path):
+    from distill.data.framestore import FrameRef
+    from distill.data.synthetic.world import SyntheticWorld
+
+    generate(job(tmp_path / "a", "frames=1", "scene=corridor"), progress=False)
+    jb = job(tmp_path / "b", "frames=1", "scene=nav_corridor")
+    generate(jb, progress=False)
+    stored = FrameStore(tmp_path / "b").read(FrameRef("nav_corridor_000", 0))
+    fresh = SyntheticWorld(jb.world, jb.seed, 0).frame(0)
+    assert np.abs(stored.gt - fresh.gt).max() < 1e-3

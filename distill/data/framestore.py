@@ -11,6 +11,9 @@ Layout (see DESIGN.md)::
     <seq>/teacher/NNNNNN.npy  float16 raw teacher output (kind in dataset.yaml)
     <seq>/seg/NNNNNN.png      uint8 class id, 255 = ignore
     <seq>/scan/NNNNNN.npy     float32 LiDAR ranges (REP-117: +inf no return, nan error)
+    <seq>/normal/NNNNNN.png   optional: uint8 RGB = (n + 1) * 127.5, true surface normal in
+                              the camera optical frame (0, 0, 0 where nothing is hit)
+    <seq>/material/NNNNNN.png optional: uint8 material id (names in extra.materials), 255 none
     <seq>/map.yaml, map.pgm   true occupancy in the height band (map_server format)
     <seq>/dynamic.csv         moving objects per frame (synthetic world only)
 
@@ -37,9 +40,10 @@ from distill.data.classes import CLASSES, IGNORE_INDEX
 from distill.data.depth import depth_to_mm, mm_to_depth
 
 FORMAT_VERSION = 1
-MODALITIES = ("rgb", "tof", "conf", "gt", "teacher", "seg", "scan")
+MODALITIES = ("rgb", "tof", "conf", "gt", "teacher", "seg", "scan", "normal", "material")
 TEACHER_KINDS = ("metric_depth", "relative_depth", "relative_disparity")
 _EXT = {"tof": ".png", "conf": ".png", "gt": ".png", "seg": ".png", "teacher": ".npy",
+        "normal": ".png", "material": ".png",
         "scan": ".npy"}
 _SLICE = re.compile(r"^(?P<seq>[^\[\]]+)(\[(?P<start>-?\d*):(?P<stop>-?\d*)\])?$")
 
@@ -253,6 +257,8 @@ class Frame:
     rgb: (H, W, 3) uint8 RGB. tof, gt: (H, W) float32 metres, 0 = invalid. conf: (H, W)
     float32 in [0, 1]. teacher: (H, W) float32 raw teacher output. seg: (H, W) uint8.
     scan: (N,) float32 ranges. pose: (x, y, yaw) in the map frame or None.
+    normal: (H, W, 3) float32 unit normals in the camera optical frame (0 where none).
+    material: (H, W) uint8 material ids (255 = none).
     """
 
     ref: FrameRef
@@ -265,6 +271,8 @@ class Frame:
     teacher: np.ndarray | None = None
     seg: np.ndarray | None = None
     scan: np.ndarray | None = None
+    normal: np.ndarray | None = None
+    material: np.ndarray | None = None
 
 
 @dataclass
@@ -466,6 +474,13 @@ class FrameStore:
                 s = _read_npy(p)
                 n = self.meta.lidar.num_beams if self.meta.lidar else s.shape[0]
                 fr.scan = _check(s, p, (n,), np.float32)
+            elif m == "normal":
+                img = _check(read_image(p), p, (*hw, 3), np.uint8)
+                n = cv2.cvtColor(img, cv2.COLOR_BGR2RGB).astype(np.float32) / 127.5 - 1.0
+                norm = np.linalg.norm(n, axis=-1, keepdims=True)
+                fr.normal = np.where(norm > 0.5, n / np.maximum(norm, 1e-6), 0).astype(np.float32)
+            elif m == "material":
+                fr.material = _check(read_image(p), p, hw, np.uint8)
         return fr
 
     def read_map(self, seq: str):
@@ -555,7 +570,7 @@ class FrameStoreWriter:
         for m in self.meta.modalities:
             a = np.asarray(arrays[m])
             p = frame_path(self.root, self.meta, ref, m)
-            want = (*hw, 3) if m == "rgb" else hw
+            want = (*hw, 3) if m in ("rgb", "normal") else hw
             if m != "scan" and a.shape != want:
                 raise FrameStoreError(f"{ref}: {m} has shape {a.shape}, expected {want}")
             if m == "rgb" and a.dtype != np.uint8:
@@ -583,6 +598,12 @@ class FrameStoreWriter:
                 np.save(p, a.astype(np.float16))
             elif m == "scan":
                 np.save(p, a.astype(np.float32).reshape(-1))
+            elif m == "normal":
+                enc = np.rint((np.clip(np.nan_to_num(a), -1, 1) + 1) * 127.5).astype(np.uint8)
+                enc[~np.isfinite(a).all(-1) | ~(np.abs(a).sum(-1) > 0)] = 128  # "no surface"
+                _imwrite(p, cv2.cvtColor(enc, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+            elif m == "material":
+                _imwrite(p, a.astype(np.uint8), [cv2.IMWRITE_PNG_COMPRESSION, 1])
         return FrameInfo(index, int(stamp_ns), pose, seq)
 
     def write_map(self, seq: str, occ_map) -> None:

@@ -34,7 +34,6 @@ from tqdm import tqdm
 from distill.data.classes import CLASSES
 from distill.data.depth import TOF_MAX_RANGE, invalid_mask
 from distill.data.framestore import (
-    MODALITIES,
     Frame,
     FrameRef,
     FrameStoreError,
@@ -42,11 +41,14 @@ from distill.data.framestore import (
     StoreMeta,
 )
 from distill.data.hybrid import HybridConfig, align_teacher, build_target
+from distill.data.synthetic.materials import TABLE
 from distill.data.synthetic.occupancy import static_map
 from distill.data.synthetic.tof import REASON_NAMES, reason_counts
 from distill.data.synthetic.world import SyntheticWorld, WorldConfig, world_config
 from distill.data.true_occupancy import DYNAMIC_HEADER
 
+SYNTH_MODALITIES = ("rgb", "tof", "conf", "gt", "teacher", "seg", "scan")
+EXTRA_MODALITIES = ("normal", "material")
 CONF_BINS = np.linspace(0.0, 1.0, 11)
 MAX_TRUTH = 10.0  # metres: truth beyond this is not used to score the teacher
 
@@ -61,6 +63,7 @@ class SynthJob:
     workers: int = 2
     overwrite: bool = False
     rgb_ext: str = ".png"
+    extra_modalities: tuple[str, ...] = ()  # "normal", "material": also write these truths
     world: WorldConfig = field(default_factory=WorldConfig)
     hybrid: HybridConfig = field(default_factory=HybridConfig)
 
@@ -89,12 +92,14 @@ def splits(seqs: list[tuple[str, int]], val_fraction: float) -> dict[str, list[s
 def store_meta(job: SynthJob, world: SyntheticWorld, seqs: list[tuple[str, int]]) -> StoreMeta:
     return StoreMeta(
         name=job.world.scene, camera=world.camera, T_base_camera=world.T_base_camera,
-        lidar=world.lidar, modalities=MODALITIES, rgb_ext=job.rgb_ext,
+        lidar=world.lidar, modalities=SYNTH_MODALITIES + tuple(job.extra_modalities),
+        rgb_ext=job.rgb_ext,
         teacher_kind=job.world.teacher.kind, teacher_name="simulated_teacher",
         splits=splits(seqs, job.val_fraction), sequences=[s for s, _ in seqs],
         fps=job.world.fps, source=f"synthetic world, scene {job.world.scene}, seed {job.seed}",
         extra={"generator": "distill data synth", "band": list(job.world.band),
-               "config_hash": job_hash(job)})
+               "config_hash": job_hash(job),
+               "materials": [m.name for m in TABLE.materials]})
 
 
 # --------------------------------------------------------------------------- per frame
@@ -140,11 +145,12 @@ def _abs_rel(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray) -> float | None
 
 # --------------------------------------------------------------------------- workers
 
-_WORLDS: dict[tuple[int, int], SyntheticWorld] = {}
+_WORLDS: dict[tuple[str, int], SyntheticWorld] = {}
 
 
 def _world(job: SynthJob, seq_index: int) -> SyntheticWorld:
-    key = (job.seed, seq_index)
+    """The scene instance of a sequence, kept while a worker renders its chunks."""
+    key = (job_hash(job), seq_index)
     if key not in _WORLDS:
         _WORLDS.clear()
         _WORLDS[key] = SyntheticWorld(job.world, job.seed, seq_index)
@@ -187,9 +193,10 @@ def render_chunk(job: SynthJob, meta: StoreMeta, seq: str, seq_index: int,
         t0 = time.perf_counter()
         fr = world.frame(i)
         t1 = time.perf_counter()
+        extra = {m: getattr(fr, m) for m in job.extra_modalities}
         info = writer.write_files(seq, i, fr.stamp_ns, fr.pose, rgb=fr.rgb, tof=fr.tof.depth,
                                   conf=fr.tof.conf, gt=fr.gt, teacher=fr.teacher, seg=fr.seg,
-                                  scan=fr.scan)
+                                  scan=fr.scan, **extra)
         t2 = time.perf_counter()
         t_render += t1 - t0
         t_write += t2 - t1
@@ -406,11 +413,16 @@ def job_from_config(cfg: Any) -> SynthJob:
         raise ValueError(f"rgb_format: expected png or jpg, got {ext!r}")
     from distill.config import to_dataclass
 
+    extra = tuple(cfg.get("extra_modalities") or ())
+    unknown = sorted(set(extra) - set(EXTRA_MODALITIES))
+    if unknown:
+        raise ValueError(f"extra_modalities: {unknown} unknown; choose from "
+                         f"{list(EXTRA_MODALITIES)}")
     return SynthJob(out=Path(str(cfg.out)), frames=int(cfg.frames),
                     sequence_length=int(cfg.get("sequence_length", 300)),
                     seed=int(cfg.get("seed", 0)), val_fraction=float(cfg.get("val_fraction", 0.1)),
                     workers=workers, overwrite=bool(cfg.get("overwrite", False)),
-                    rgb_ext=f".{ext}", world=world_config(cfg),
+                    rgb_ext=f".{ext}", extra_modalities=extra, world=world_config(cfg),
                     hybrid=to_dataclass(HybridConfig, cfg.get("hybrid"), "hybrid"))
 
 

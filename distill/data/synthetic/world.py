@@ -90,6 +90,8 @@ class SynthFrame:
     seg: np.ndarray
     scan: np.ndarray
     scan_class: np.ndarray
+    normal: np.ndarray  # (H, W, 3) true normals in the camera optical frame, 0 = no surface
+    material: np.ndarray  # (H, W) uint8 material ids, 255 = no surface
     moving: list[tuple[int, int, tuple[float, ...]]]
     view: View
 
@@ -132,6 +134,10 @@ class SyntheticWorld:
         self.last_cast_s = time.perf_counter() - t0
         gt = np.where(np.isfinite(view.primary.depth), view.primary.depth, 0).astype(np.float32)
         seg = view.primary.cls.copy()
+        hit = view.primary.hit
+        R_wc = (T_wb @ self.T_base_camera)[:3, :3].astype(np.float32)
+        normal = np.where(hit[..., None], view.primary.normal @ R_wc, 0).astype(np.float32)
+        material = np.where(hit, view.primary.material, 255).astype(np.uint8)
         tof = simulate_tof(view, self.cfg.tof, self._rng(index, _STREAM_TOF))
         rgb = render_rgb(view, self.cfg.rgb, self._rng(index, _STREAM_RGB))
         teacher = self._teacher(view, self._rng(index, _STREAM_TEACHER))
@@ -139,4 +145,5 @@ class SyntheticWorld:
                                        self.cfg.rig, self._rng(index, _STREAM_LIDAR))
         return SynthFrame(index=index, stamp_ns=int(round(t * 1e9)), pose=(x, y, yaw), rgb=rgb,
                           gt=gt, tof=tof, teacher=teacher, seg=seg, scan=scan,
-                          scan_class=scan_cls, moving=self.scene.moving_objects(t), view=view)
+                          scan_class=scan_cls, normal=normal, material=material,
+                          moving=self.scene.moving_objects(t), view=view)
