@@ -7,11 +7,13 @@ out: ???              # the frame store folder to write
 overwrite: false      # replace an existing store at out
 name: nyu_depth_v2    # dataset name in dataset.yaml
 sequences: null       # null: every split of the file (trainNdxs -> train, testNdxs -> test);
-                      # or {out_name: split_key}, e.g. {train: trainNdxs, val: testNdxs}
+                      # or {out_name: split}, e.g. 'sequences={train: trainNdxs, val: testNdxs}'
+                      #   (a split by its splits.mat name or as renamed: train, test)
 val_limit: null       # e.g. 290 (the paper's validation size): adds split 'val' = the first
 val_from: test        #   val_limit frames of sequence val_from
 limit: null           # write at most this many frames per sequence (quick runs; rest counted)
-tof_source: depths    # depths (filled; the hybrid target is direct supervision) | rawDepths
+tof_source: depths    # depths: no tof/conf, the target is gt (hybrid.gt_d_max = 10 m; direct
+                      #   supervision) | rawDepths: also tof = raw Kinect depth (holes) + conf
 camera:               # the standard NYU Kinect colour intrinsics at 640x480 (scaled if the
   width: 640          #   images have another size)
   height: 480

@@ -27,8 +27,9 @@ stamp: header           # header (message header stamp) | bag (bag receive time)
 every_n: 1              # keep every n-th synchronised frame
 max_frames: null        # stop after this many frames
 resize_to: null         # null: rgb and depth sizes must agree; rgb | depth | [H, W]: resample
-                        #   (rgb area, depth/conf nearest; intrinsics scaled, no reprojection)
-depth_scale: 0.001      # metres per unit of 16UC1 depth
+                        #   (rgb area/bilinear, depth/conf exact nearest, one pixel-centre
+                        #   convention: distill/data/resize.py; intrinsics scaled, no reprojection)
+depth_scale: 0.001      # metres per unit of 16UC1 depth (> 0)
 confidence_range: null  # [low, high] raw values mapped to 0..1 (clipped); null: full dtype
                         #   range (8-bit 0..255, 16-bit 0..65535, float 0..1)
 intrinsics: null        # {fx: .., fy: .., cx: .., cy: ..} of the rgb image; wins over camera_info

@@ -16,6 +16,7 @@ from distill.data.classes import CLASS_ID, IGNORE_INDEX
 from distill.data.convert import nyu
 from distill.data.convert.nyu_classes import NYU_CLASS_TABLE, class_of, normalise_name
 from distill.data.framestore import FrameRef, FrameStore, FrameStoreError
+from distill.data.hybrid import build_target
 
 N, H, W = 3, 12, 16
 NAMES = ["wall", "floor", "chair", "window", "person", "ceiling", "door", "zebra lamp xyz"]
@@ -85,7 +86,8 @@ def test_convert_values_shapes_classes_and_splits(nyu_files, tmp_path, capsys):
     assert store.sequences == ["train", "test"]
     assert store.meta.splits == {"train": ["train"], "test": ["test"]}
     assert store.camera.size == (H, W) and store.camera.fx == 13.0
-    assert set(store.meta.modalities) == {"rgb", "tof", "conf", "gt", "seg"}
+    # the labelled depth is ground truth, not ToF: no tof/conf (see the far-depth test)
+    assert set(store.meta.modalities) == {"rgb", "gt", "seg"}
 
     # train = NYU frames 3 and 1 (1-based, in split order), test = frame 2
     for ref, k in ((FrameRef("train", 0), 3), (FrameRef("train", 1), 1), (FrameRef("test", 0), 2)):
@@ -95,10 +97,9 @@ def test_convert_values_shapes_classes_and_splits(nyu_files, tmp_path, capsys):
         np.testing.assert_array_equal(fr.rgb, rgb[i])
         want = np.nan_to_num(depth[i], nan=0.0)
         np.testing.assert_allclose(fr.gt, want, atol=6e-4)
-        np.testing.assert_allclose(fr.tof, want, atol=6e-4)
-        np.testing.assert_array_equal(fr.conf, (want > 0).astype(np.float32))
+        assert fr.tof is None and fr.conf is None
     fr0 = store.read(FrameRef("train", 1))                          # NYU frame 1
-    assert fr0.gt[2, 5] == 0 and fr0.conf[2, 5] == 0                # missing pixel kept invalid
+    assert fr0.gt[2, 5] == 0                                        # missing pixel kept invalid
     assert fr0.gt[3, 7] == pytest.approx(0.5 + 0.3 + 0.07, abs=6e-4)  # row 3, column 7
     seg = fr0.seg
     assert seg[0, 5] == CLASS_ID["wall"] and seg[H - 2, 8] == CLASS_ID["floor"]
@@ -129,6 +130,7 @@ def test_yaml_splits_val_limit_raw_depth_and_limit(nyu_files, tmp_path):
     cfg = _cfg(mat, split_yaml, out, "val_limit=1", "tof_source=rawDepths", "limit=1")
     assert nyu.run(cfg) == 0
     store = FrameStore(out)
+    assert set(store.meta.modalities) == {"rgb", "tof", "conf", "gt", "seg"}
     assert store.meta.splits["val"] == ["test[0:1]"]
     assert [str(r) for r in store.frames("val")] == ["test/000000"]
     fr = store.read(FrameRef("test", 0))                            # NYU frame 2
@@ -138,6 +140,43 @@ def test_yaml_splits_val_limit_raw_depth_and_limit(nyu_files, tmp_path):
     np.testing.assert_array_equal(fr.conf, (fr.tof > 0).astype(np.float32))
     rep = json.loads((out / "convert_report.json").read_text())
     assert rep["frames_dropped"] == {"limit": 1}                    # test frame 3 cut by limit
+
+
+def test_far_depth_gets_a_target_through_gt(tmp_path):
+    """NYU depth reaches 10 m: 6 m and 9 m pixels must get a target (gt_d_max, not ToF's 5 m)."""
+    rgb, depth, labels = _frames()
+    depth[0, 4, 4], depth[0, 5, 9] = 6.0, 9.0
+    mat = tmp_path / "far.mat"
+    _write_mat(mat, rgb, depth, labels)
+    out = tmp_path / "store"
+    nyu.run(_cfg(mat, "null", out))
+    store = FrameStore(out)
+    fr = store.read(FrameRef("all", 0))
+    target, align = build_target(fr, None)
+    assert align is None
+    assert target.mask[4, 4] and target.depth[4, 4] == pytest.approx(6.0, abs=6e-4)
+    assert target.mask[5, 9] and target.depth[5, 9] == pytest.approx(9.0, abs=6e-4)
+    assert not target.mask[2, 5]                                    # the missing pixel
+    assert target.mask.sum() == H * W - 1                           # every other pixel
+    rep = json.loads((out / "convert_report.json").read_text())
+    assert any("no tof/conf written" in n for n in rep["notes"])
+
+
+def test_documented_sequences_example_renames_splits(nyu_files, tmp_path):
+    """docs/converters.md: sequences={train: trainNdxs, val: testNdxs} on splits.mat."""
+    mat, splits, (rgb, _, _) = nyu_files
+    out = tmp_path / "store"
+    nyu.run(_cfg(mat, splits, out, "sequences={train: trainNdxs, val: testNdxs}"))
+    store = FrameStore(out)
+    assert store.sequences == ["train", "val"]
+    assert store.meta.splits == {"train": ["train"], "val": ["val"]}
+    np.testing.assert_array_equal(store.read(FrameRef("val", 0)).rgb, rgb[1])   # NYU frame 2
+    np.testing.assert_array_equal(store.read(FrameRef("train", 0)).rgb, rgb[2])  # NYU frame 3
+    out2 = tmp_path / "store2"                                       # renamed names work too
+    nyu.run(_cfg(mat, splits, out2, "sequences={eval: test}"))
+    assert FrameStore(out2).sequences == ["eval"]
+    with pytest.raises(ConfigError, match=r"refer to splits \['valNdxs'\].*\['test', 'train'\]"):
+        nyu.run(_cfg(mat, splits, tmp_path / "o", "sequences={val: valNdxs}"))
 
 
 def test_text_splits_and_scaled_intrinsics(nyu_files, tmp_path):

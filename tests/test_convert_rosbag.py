@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from distill.config import compose
+from distill.config import ConfigError, compose
 from distill.data.convert import rosbag
 from distill.data.framestore import FrameRef, FrameStore, FrameStoreError
 
@@ -88,12 +88,16 @@ class Msgs:
 
 
 def write_bag(path, msgs: Msgs, entries, storage: str = "sqlite3"):
-    """entries: (topic, message); written in stamp order with bag time = header stamp."""
+    """entries: (topic, message) or (topic, message, bag time s); written in bag-time order,
+    bag time = header stamp unless given (a message that arrives late)."""
     def stamp(m):
         h = m.transforms[0].header if hasattr(m, "transforms") else m.header
         return h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
 
-    entries = sorted(entries, key=lambda e: stamp(e[1]))
+    def bag_ns(e):
+        return int(round(e[2] * 1e9)) if len(e) > 2 else stamp(e[1])
+
+    entries = sorted(entries, key=bag_ns)
     if msgs.ros1:
         from rosbags.rosbag1 import Writer as Writer1
 
@@ -105,10 +109,11 @@ def write_bag(path, msgs: Msgs, entries, storage: str = "sqlite3"):
         writer, ser = Writer(path, version=9, storage_plugin=plugin), msgs.ts.serialize_cdr
     with writer:
         conns = {}
-        for topic, m in entries:
+        for e in entries:
+            topic, m = e[0], e[1]
             if topic not in conns:
                 conns[topic] = writer.add_connection(topic, m.__msgtype__, typestore=msgs.ts)
-            writer.write(conns[topic], stamp(m), ser(m, m.__msgtype__))
+            writer.write(conns[topic], bag_ns(e), ser(m, m.__msgtype__))
 
 
 def rgb_at(k: int) -> np.ndarray:
@@ -256,6 +261,92 @@ def test_resize_and_size_errors(tmp_path):
                                               "topics.rgb=/cam/rgb"]))
 
 
+def test_resize_to_rgb_keeps_depth_registered(tmp_path):
+    """Depth 7x5 (registered, lower resolution) resized to the 8x6 rgb: every rgb pixel gets
+    the depth pixel whose footprint holds its centre (pixel-centre convention). Odd sizes:
+    no rgb centre falls on a depth pixel border, so the expected pixel is unique."""
+    m = Msgs()
+    dh, dw = 5, 7
+    y, x = np.mgrid[0:dh, 0:dw]
+    depth = (2000 + 100 * y + 10 * x).astype(np.uint16)          # encodes its own (row, col)
+    e = [("/cam/rgb", m.image(1.0, rgb_at(0), "rgb8")),
+         ("/cam/depth", m.image(1.0, depth, "16UC1")), ("/cam/info", m.camera_info(1.0))]
+    bag = tmp_path / "b"
+    write_bag(bag, m, e)
+    out = tmp_path / "o"
+    rosbag.run(compose("convert_rosbag", [
+        f"bag={bag}", f"out={out}", "topics.rgb=/cam/rgb", "topics.depth=/cam/depth",
+        "topics.camera_info=/cam/info", "resize_to=rgb"]))
+    store = FrameStore(out)
+    assert store.camera.size == (H, W) and store.camera.fx == 5.0   # rgb intrinsics as given
+    fr = store.read(FrameRef("b", 0))
+    np.testing.assert_array_equal(fr.rgb, rgb_at(0))
+    mm = np.rint(fr.tof * 1000).astype(int)
+    rows, cols = (mm - 2000) // 100, (mm % 100) // 10
+    # by hand: source index floor((i + 0.5) * 5 / 6) for rows, floor((j + 0.5) * 7 / 8) for
+    # columns (cv2.INTER_NEAREST's floor(i * s) gives rows 0 0 1 2 3 4, cols 0 0 1 2 3 4 5 6)
+    np.testing.assert_array_equal(rows, np.repeat([[0], [1], [2], [2], [3], [4]], W, 1))
+    np.testing.assert_array_equal(cols, np.repeat([[0, 1, 2, 3, 3, 4, 5, 6]], H, 0))
+    # registration: the rgb pixel centre lies inside the chosen depth pixel
+    v, u = np.mgrid[0:H, 0:W]
+    assert (np.abs((v + 0.5) * dh / H - (rows + 0.5)) < 0.5).all()
+    assert (np.abs((u + 0.5) * dw / W - (cols + 0.5)) < 0.5).all()
+
+
+def test_rgb_size_change_is_an_error_naming_topic_and_sizes(tmp_path):
+    m = Msgs()
+    e = [("/cam/rgb", m.image(1.0, rgb_at(0), "rgb8")),
+         ("/cam/rgb", m.image(1.1, rgb_at(1)[:4, :6], "rgb8")),       # 6x4 instead of 8x6
+         ("/cam/depth", m.image(1.0, depth_mm_at(0), "16UC1")),
+         ("/cam/depth", m.image(1.1, depth_mm_at(1), "16UC1"))]
+    bag = tmp_path / "b"
+    write_bag(bag, m, e)
+    base = [f"bag={bag}", "topics.rgb=/cam/rgb", "topics.depth=/cam/depth",
+            "intrinsics={fx: 5, fy: 5, cx: 3.5, cy: 2.5}"]
+    with pytest.raises(FrameStoreError, match=r"/cam/rgb message 1: rgb is 6x4, expected 8x6"):
+        rosbag.run(compose("convert_rosbag", base + [f"out={tmp_path / 'o1'}"]))
+    out = tmp_path / "o2"                                            # skip: dropped, counted
+    rosbag.run(compose("convert_rosbag", base + [f"out={out}", "on_error=skip"]))
+    rep = json.loads((out / "convert_report.json").read_text())
+    assert rep["frames_written"] == 1 and rep["frames_dropped"] == {"decode_error:rgb": 1}
+
+
+def test_frame_index_follows_stamps_when_messages_arrive_out_of_order(tmp_path):
+    """Depth of frame 0 arrives (bag time) after frame 1 is complete: indices and
+    frames.csv must still follow the stamps."""
+    m = Msgs()
+    e = [("/cam/rgb", m.image(t, rgb_at(k), "rgb8")) for k, t in enumerate(RGB_T[:3])]
+    e += [("/cam/depth", m.image(1.0, depth_mm_at(0), "16UC1"), 1.25),   # late
+          ("/cam/depth", m.image(1.1, depth_mm_at(1), "16UC1"), 1.15),
+          ("/cam/depth", m.image(1.2, depth_mm_at(2), "16UC1"), 1.21)]
+    bag = tmp_path / "b"
+    write_bag(bag, m, e)
+    out = tmp_path / "o"
+    rosbag.run(compose("convert_rosbag", [
+        f"bag={bag}", f"out={out}", "topics.rgb=/cam/rgb", "topics.depth=/cam/depth",
+        "intrinsics={fx: 5, fy: 5, cx: 3.5, cy: 2.5}"]))
+    store = FrameStore(out)
+    infos = store.frame_infos("b")
+    assert [fi.index for fi in infos] == [0, 1, 2]
+    assert [fi.stamp_ns for fi in infos] == [int(round(t * 1e9)) for t in RGB_T[:3]]
+    rows = (out / "b" / "frames.csv").read_text().splitlines()[1:]
+    assert [int(r.split(",")[1]) for r in rows] == [int(round(t * 1e9)) for t in RGB_T[:3]]
+    for k in range(3):
+        fr = store.read(FrameRef("b", k))
+        np.testing.assert_array_equal(fr.rgb, rgb_at(k))
+        np.testing.assert_allclose(fr.tof, depth_mm_at(k) / 1000, atol=1e-6)
+
+
+def test_option_checks(tmp_path):
+    base = [f"bag={tmp_path / 'none'}", f"out={tmp_path / 'o'}", "topics.rgb=/a",
+            "topics.depth=/b"]
+    for bad, match in (("depth_scale=0", "depth_scale"), ("depth_scale=-0.001", "depth_scale"),
+                       ("every_n=0", "every_n"), ("on_error=ignore", "on_error"),
+                       ("max_frames=0", "max_frames")):
+        with pytest.raises(ConfigError, match=f"convert_rosbag: {match}"):
+            rosbag.run(compose("convert_rosbag", base + [bad]))
+
+
 def test_bad_encoding_raises_or_is_skipped_and_counted(tmp_path):
     m = Msgs()
     e = [("/cam/rgb", m.image(t, rgb_at(k), "yuv422" if k == 1 else "rgb8"))
@@ -273,7 +364,9 @@ def test_bad_encoding_raises_or_is_skipped_and_counted(tmp_path):
     assert rep["frames_written"] == 3 and rep["frames_dropped"] == {"decode_error:rgb": 1}
     assert rep["counts"]["decode_error:/cam/rgb"] == 1
     store = FrameStore(out)
-    np.testing.assert_array_equal(store.read(FrameRef("b", 1)).rgb, rgb_at(2))
+    # indices are positions in stamp order: the skipped frame 1 leaves a gap
+    assert [fi.index for fi in store.frame_infos("b")] == [0, 2, 3]
+    np.testing.assert_array_equal(store.read(FrameRef("b", 2)).rgb, rgb_at(2))
 
 
 def test_compressed_rgb_and_compressed_depth(tmp_path):

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import torch
 
-from distill.config import compose
+from distill.config import ConfigError, compose
 from distill.data.augment import AugConfig
 from distill.data.dataset import (
     IMAGENET_MEAN,
@@ -19,7 +20,15 @@ from distill.data.dataset import (
     build_dataset,
     make_loader,
 )
-from distill.data.framestore import Camera, FrameStore, FrameStoreError, FrameStoreWriter, StoreMeta
+from distill.data.framestore import (
+    Camera,
+    FrameRef,
+    FrameStore,
+    FrameStoreError,
+    FrameStoreWriter,
+    StoreMeta,
+    skip_reason,
+)
 from distill.data.hybrid import SOURCE_TEACHER, SOURCE_TOF, HybridConfig
 
 H, W = 12, 16
@@ -27,14 +36,16 @@ ALL = ("rgb", "tof", "conf", "gt", "teacher", "seg")
 
 
 def write_store(root: Path, modalities=ALL, n: int = 3, low_conf_frames=(), name="tiny",
-                teacher_scale: float = 0.5) -> Path:
+                teacher_scale: float = 0.5, splits=None) -> Path:
     """n frames: truth 1..4 m; ToF = truth but 0 in the 4 left columns and confidence 0.2 in
     the 4 right columns; teacher = truth * teacher_scale (relative depth, true scale
-    1 / teacher_scale); rgb constant (255, 0, 0); seg = column // 3 (classes 0..5)."""
+    1 / teacher_scale); rgb constant (255, 0, 0); seg = column // 3 (classes 0..5).
+    Splits: train = frames 0-1, val = the rest (unless ``splits`` is given)."""
     cam = Camera(W, H, 20.0, 20.0, W / 2, H / 2)
     meta = StoreMeta(name=name, camera=cam, modalities=tuple(modalities),
                      teacher_kind="relative_depth" if "teacher" in modalities else None,
-                     sequences=["seq"], splits={"train": ["seq[0:2]"], "val": ["seq[2:]"]})
+                     sequences=["seq"],
+                     splits=splits or {"train": ["seq[0:2]"], "val": ["seq[2:]"]})
     gt = np.linspace(1.0, 4.0, H * W, dtype=np.float32).reshape(H, W)
     tof = gt.copy()
     tof[:, :4] = 0.0
@@ -133,6 +144,22 @@ def test_skip_mode_counts_a_corrupt_png(store):
         FrameDataset(store, size=None, on_error="skip")[0]
 
 
+def test_skip_reason_is_the_frame_stores(store):
+    """A ToF PNG of the wrong dtype: the dataset's reason key is framestore.skip_reason's,
+    the same key the store's own report uses ("dtype uint8", not the full sentence)."""
+    p = store / "seq" / "tof" / "000001.png"
+    assert cv2.imwrite(str(p), np.full((H, W), 7, np.uint8))
+    ds = FrameDataset(store, size=None, on_error="skip")
+    assert ds[1]["id"] == "seq/000002"
+    rep = ds.report()
+    msg = ds.bad["seq/000001"]
+    assert "dtype uint8, expected uint16" in msg and str(p) in msg
+    assert rep["skip_reasons"] == {"dtype uint8": 1} == {skip_reason(msg): 1}
+    fs = FrameStore(store, on_error="skip")
+    assert fs.read(FrameRef("seq", 1)) is None
+    assert fs.report["skipped:dtype uint8"] == 1
+
+
 def test_alignment_fallback_is_counted(tmp_path):
     root = write_store(tmp_path / "s", low_conf_frames=(2,))
     ds = FrameDataset(root, size=None)
@@ -158,7 +185,9 @@ def test_augmentation_is_seeded_per_epoch(store):
     b = FrameDataset(store, size=(6, 8), aug=aug, seed=3)
     epoch0 = [a[i]["target"] for i in range(3)]
     assert all(torch.equal(b[i]["target"], epoch0[i]) for i in range(3))
-    assert torch.equal(b[2]["target"], b[2]["target"])  # fetch order does not matter
+    fresh = FrameDataset(store, size=(6, 8), aug=aug, seed=3)
+    assert torch.equal(fresh[2]["target"], epoch0[2])   # fetch order does not matter
+    assert torch.equal(fresh[0]["target"], epoch0[0])
     a.set_epoch(1)
     assert any(not torch.equal(a[i]["target"], epoch0[i]) for i in range(3))
     a.set_epoch(0)
@@ -236,3 +265,74 @@ def test_store_instance_and_unknown_split(store):
     assert ds[0]["id"] == "seq/000002"
     with pytest.raises(KeyError, match="no split"):
         FrameDataset(store, split="test")
+
+
+def test_config_builds_train_and_val_splits_and_checks_loader_keys(store):
+    """The composed default config: ``split`` trains, ``val_split`` validates; the two hold
+    disjoint frames. A typo in ``dataset.loader`` fails in build_dataset, before any read."""
+    cfg = compose("dataset/default", [f"dataset.path={store}", "dataset.size=null"]).dataset
+    assert (cfg.split, cfg.val_split) == ("train", "val")
+    train = build_dataset(cfg)
+    val = build_dataset(cfg, split=cfg.val_split)
+    assert [str(r) for r in train.refs] == ["seq/000000", "seq/000001"]
+    assert [str(r) for r in val.refs] == ["seq/000002"]
+    assert val[0]["id"] == "seq/000002" and train.split == "train" and val.split == "val"
+    bad = compose("dataset/default", [f"dataset.path={store}",
+                                      "+dataset.loader.batchsize=2"]).dataset
+    with pytest.raises(ConfigError, match=r"dataset\.loader: unknown keys \['batchsize'\]"):
+        build_dataset(bad)
+
+
+def test_last_scale_lookback_stays_inside_the_split(tmp_path):
+    """Train = frames 2-3, val = frames 0-1. Frame 2 cannot align on its own (low confidence):
+    last_scale must not borrow val frame 1's fit, so it skips the teacher; over all frames
+    (split None) frame 1 is in the dataset and is used."""
+    root = write_store(tmp_path / "s", n=4, low_conf_frames=(2,),
+                       splits={"train": ["seq[2:]"], "val": ["seq[0:2]"]})
+    hyb = HybridConfig(fallback="last_scale")
+    train = FrameDataset(root, split="train", size=None, hybrid=hyb)
+    reads = []
+    orig = train.store.read
+    train.store.read = lambda ref, mods=None: reads.append(str(ref)) or orig(ref, mods)
+    it = train[0]
+    assert it["id"] == "seq/000002" and it["align_rule"] == "skip_teacher"
+    assert not it["has_teacher"]
+    assert train.report()["align_reasons"] == {"too_few_pixels; no_previous_scale": 1}
+    assert reads == ["seq/000002"]                      # no val frame was read
+    everything = FrameDataset(root, split=None, size=None, hybrid=hyb)
+    it = everything[2]
+    assert it["align_rule"] == "last_scale" and it["has_teacher"]
+    assert it["scale"] == pytest.approx(everything[1]["scale"])
+
+
+def test_lookback_read_failure_is_counted_once(tmp_path):
+    """Frame 1's ToF is corrupt, frame 2 cannot align alone. In skip mode the lookback from
+    frame 2 passes over frame 1 (recorded once, reason kept) to frame 0's fit; the store
+    (passed in skip mode) does not count it again, and frame 1 is never read a second time.
+    In raise mode the corrupt frame is an error naming the file."""
+    root = write_store(tmp_path / "s", low_conf_frames=(2,))
+    p = root / "seq" / "tof" / "000001.png"
+    p.write_bytes(p.read_bytes()[:40])
+    hyb = HybridConfig(fallback="last_scale")
+    fs = FrameStore(root, on_error="skip")
+    ds = FrameDataset(fs, split=None, size=None, hybrid=hyb, on_error="skip")
+    reads = []
+    orig = ds.store.read
+    ds.store.read = lambda ref, mods=None: reads.append(str(ref)) or orig(ref, mods)
+    it = ds[2]
+    assert it["align_rule"] == "last_scale" and it["id"] == "seq/000002"
+    assert it["scale"] == pytest.approx(ds[0]["scale"])
+    rep = ds.report()
+    assert rep["lookback_read_errors"] == 1 and rep["read_errors"] == 1
+    assert rep["bad_frames"] == ["seq/000001"] and rep["skipped"] == 0
+    assert fs.report.get("skipped", 0) == 0
+    it = ds[1]                                          # replaced by frame 2, not re-read
+    assert it["id"] == "seq/000002" and it["n_skipped"] == 1
+    rep = ds.report()
+    assert rep["lookback_read_errors"] == 1 and rep["read_errors"] == 1
+    assert rep["skipped"] == 1 and rep["skip_reasons"] == {"truncated PNG": 1}
+    assert reads.count("seq/000001") == 1
+
+    strict = FrameDataset(root, split=None, size=None, hybrid=hyb)
+    with pytest.raises(FrameStoreError, match="000001.png"):
+        strict[2]

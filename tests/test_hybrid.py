@@ -231,3 +231,24 @@ def test_build_target_from_frames():
     target, al = build_target(no_tof, None, HybridConfig())
     assert al is None
     assert np.all((target.source == SOURCE_TOF) == (gt * 2.5 < 10.0))  # gt_d_max = 10 m
+
+
+def test_build_target_without_measured_depth():
+    """No ToF and no truth: only a metric teacher gives targets, sized by the teacher (or the
+    RGB); a frame with nothing to size a target from is a clear error."""
+    teacher = np.full((3, 4), 2.0, np.float32)
+    teacher[0, 0] = np.nan
+    only_teacher = Frame(FrameRef("s", 0), 0, teacher=teacher)
+    target, al = build_target(only_teacher, "metric_depth", HybridConfig())
+    assert al is not None and al.rule == "identity"
+    assert target.depth.shape == (3, 4)
+    assert target.source[0, 0] == SOURCE_NONE and target.depth[0, 0] == 0
+    assert np.all(target.source.reshape(-1)[1:] == SOURCE_TEACHER)
+    np.testing.assert_array_equal(target.depth.reshape(-1)[1:], 2.0)
+
+    rgb_only = Frame(FrameRef("s", 1), 0, rgb=np.zeros((5, 6, 3), np.uint8))
+    target, al = build_target(rgb_only, None, HybridConfig())
+    assert al is None and target.depth.shape == (5, 6) and not target.mask.any()
+
+    with pytest.raises(ValueError, match="s/000002: frame has no rgb, depth or teacher"):
+        build_target(Frame(FrameRef("s", 2), 0), None, HybridConfig())

@@ -76,9 +76,33 @@ def test_depth_invalid_pixels_get_exact_marker_and_valid_never_do():
     assert (cz.colorize_depth(np.full((1, 1), 3.0), 6.0)[0, 0] == cz.TURBO_LUT[128]).all()
     assert (rgb[1, 2] == cz.TURBO_LUT[255]).all() and (rgb[1, 3] == cz.TURBO_LUT[255]).all()
     assert not (cz.TURBO_LUT == MAGENTA).all(axis=1).any()
-    assert cz.invalid_fraction(d) == pytest.approx(0.5)
     with pytest.raises(ValueError, match="max_depth"):
         cz.colorize_depth(d, max_depth=0.0)
+    # a sensor's valid range: beyond max_valid is invalid too (ToF: the paper's 5 m)
+    tof = cz.colorize_depth(np.array([[0.01, 5.0, 5.001, 60.0]], np.float32), 6.0,
+                            max_valid=5.0)
+    assert (tof[0] == MAGENTA).all(axis=-1).tolist() == [False, False, True, True]
+    assert not hasattr(cz, "invalid_fraction")   # one definition: distill.data.depth
+
+
+def test_tof_panel_reports_the_papers_invalid_fraction(tmp_path):
+    """ToF 0 in 8 of 32 columns and 5.5 m in 4 more: 12 / 32 = 37.5 % invalid (0 or > 5 m),
+    all drawn magenta; with hybrid d_max = 6 m only the 8 zero columns are (25 %)."""
+    from distill.data.hybrid import HybridConfig
+
+    store = FrameStore(_make_store(tmp_path / "s", ("rgb", "tof", "gt"), lidar=False, n=1))
+    fr = store.read(FrameRef("corridor", 0))
+    fr.tof[:, 8:12] = 5.5
+    cols = show.sheet_columns(store.meta)
+    tof = show._frame_panels(fr, store.meta, cols, 6.0, HybridConfig())["tof"]
+    assert tof.title == "ToF depth\n37.5% invalid (0 or > 5 m)"
+    magenta = (tof.image == MAGENTA).all(axis=-1)
+    assert magenta[:, :12].all() and not magenta[:, 12:].any()
+    wide = show._frame_panels(fr, store.meta, cols, 6.0, HybridConfig(d_max=6.0))["tof"]
+    assert wide.title == "ToF depth\n25.0% invalid (0 or > 6 m)"
+    assert (wide.image == MAGENTA).all(axis=-1).sum() == 8 * H
+    gt = show._frame_panels(fr, store.meta, cols, 6.0, HybridConfig())["gt"]
+    assert gt.title == "ground truth\n0.0% no truth"
 
 
 def test_class_palette_and_source_palette():
@@ -141,6 +165,15 @@ def test_scan_points_in_base_frame():
     np.testing.assert_allclose(hits, [[2.1, 0.0]], atol=1e-6)
     np.testing.assert_allclose(ends, [[0.1, 8.0]], atol=1e-6)
     assert bad == 34
+
+
+def test_fov_rays_pass_through_the_image_edges():
+    """Pixel centres are integers, so the edges are u = -0.5 and u = W - 0.5: a principal
+    point at the image centre ((W - 1) / 2) gives a symmetric field of view."""
+    centred = show.fov_rays(Camera(W, H, 30.0, 30.0, (W - 1) / 2, H / 2))
+    np.testing.assert_allclose(centred, [[-16 / 30, 0, 1], [16 / 30, 0, 1]])
+    off = show.fov_rays(Camera(W, H, 30.0, 30.0, W / 2, H / 2))
+    np.testing.assert_allclose(off[:, 0], [-16.5 / 30, 15.5 / 30])
 
 
 def test_columns_follow_the_modalities(tmp_path):

@@ -1,11 +1,12 @@
 # Training data: frame store(s), hybrid targets and loader (distill.data.dataset.build_dataset).
 path: null            # frame store folder (or use mix)
 split: train          # split of dataset.yaml used for training; null = all frames
-val_split: val        # split used for validation
+val_split: val        # split the trainer validates on: build_dataset(cfg, split=cfg.val_split)
 size: [240, 320]      # training size (H, W): image area/bilinear, every other map nearest
 on_error: raise       # raise | skip: a bad frame is replaced by the next good one and counted
 seed: 0               # augmentation draws depend only on (seed, epoch, index)
-lookback: 8           # earlier frames searched for a good alignment (fallback last_scale)
+lookback: 8           # earlier frames searched for a good alignment (fallback last_scale;
+                      # only frames of the same split are used)
 teacher_kind: null    # override dataset.yaml's teacher kind
 mix: []               # [{path: ..., weight: 1.0, split: train}, ...] -> MixedDataset
 mix_length: null      # items per epoch of the mixture; null = sum of the lengths
@@ -23,7 +24,7 @@ hybrid:               # distill.data.hybrid.HybridConfig (paper eq. 1-3)
   eps: 1.0e-3                # eq. 1 excludes teacher values <= eps
   disparity_weighting: confidence   # confidence | uniform (relative_disparity fit)
 
-loader:               # distill.data.dataset.LoaderConfig
+loader:               # distill.data.dataset.LoaderConfig (build_dataset rejects unknown keys)
   batch_size: 16
   num_workers: 2
   pin_memory: false

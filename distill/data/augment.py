@@ -41,6 +41,7 @@ from torchvision.transforms.v2 import functional as F
 
 from distill.config import ConfigError, conf_dir, to_dataclass
 from distill.data.classes import IGNORE_INDEX
+from distill.data.resize import resize_image, resize_nearest
 
 IMAGE_KEY = "image"
 FILL: dict[str, int] = {"seg": IGNORE_INDEX}
@@ -204,20 +205,7 @@ def jpeg(img: torch.Tensor, quality: int) -> torch.Tensor:
 
 def resize_sample(arrays: dict[str, np.ndarray], size: tuple[int, int]) -> dict[str, np.ndarray]:
     """Resize every (H, W[, C]) array to ``size`` = (H, W): the image by area (shrinking) or
-    bilinear (enlarging), everything else by exact nearest (bool maps stay bool)."""
-    th, tw = int(size[0]), int(size[1])
-    out: dict[str, np.ndarray] = {}
-    for k, a in arrays.items():
-        if a.shape[:2] == (th, tw):
-            out[k] = a
-            continue
-        if k == IMAGE_KEY:
-            shrink = a.shape[0] >= th and a.shape[1] >= tw
-            out[k] = cv2.resize(a, (tw, th), interpolation=cv2.INTER_AREA if shrink
-                                else cv2.INTER_LINEAR)
-        elif a.dtype == np.bool_:
-            out[k] = cv2.resize(a.astype(np.uint8), (tw, th),
-                                interpolation=cv2.INTER_NEAREST_EXACT).astype(bool)
-        else:
-            out[k] = cv2.resize(a, (tw, th), interpolation=cv2.INTER_NEAREST_EXACT)
-    return out
+    bilinear (enlarging), everything else by exact nearest (bool maps stay bool); see
+    :mod:`distill.data.resize` for the pixel-centre convention they share."""
+    return {k: resize_image(a, size) if k == IMAGE_KEY else resize_nearest(a, size)
+            for k, a in arrays.items()}

@@ -2,9 +2,11 @@
 
 Shared by ``distill data show`` and the eval/runtime plots so that one colour always means
 one thing: depth uses a turbo map over a *fixed* metric range (so panels and frames compare),
-invalid depth (0, NaN, inf) is drawn in :data:`INVALID_COLOR` (magenta, which turbo never
-produces), classes and target sources have fixed palettes. Only numpy and OpenCV are used, so
-the runtime can import this module without matplotlib. All outputs are (H, W, 3) uint8 RGB.
+invalid depth (0, NaN, inf, and for a sensor beyond its valid range: ToF d > 5 m in the paper)
+is drawn in :data:`INVALID_COLOR` (magenta, which turbo never produces), classes and target
+sources have fixed palettes. The invalid *fraction* is one definition for the whole project,
+:func:`distill.data.depth.invalid_fraction`. Only numpy and OpenCV are used, so the runtime
+can import this module without matplotlib. All outputs are (H, W, 3) uint8 RGB.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import cv2
 import numpy as np
 
 from distill.data.classes import CLASSES, IGNORE_INDEX
+from distill.data.depth import invalid_mask
 
 INVALID_COLOR: tuple[int, int, int] = (255, 0, 255)
 """Marker for invalid depth / confidence pixels (magenta)."""
@@ -68,25 +71,19 @@ def _apply(t: np.ndarray, valid: np.ndarray, lut: np.ndarray,
 
 def colorize_depth(depth: np.ndarray, max_depth: float = DEFAULT_MAX_DEPTH,
                    min_depth: float = 0.0,
-                   invalid_color: tuple[int, int, int] = INVALID_COLOR) -> np.ndarray:
+                   invalid_color: tuple[int, int, int] = INVALID_COLOR,
+                   max_valid: float = float("inf")) -> np.ndarray:
     """Depth (H, W) metres -> RGB on a fixed turbo scale [min_depth, max_depth].
 
-    Pixels that are 0, negative or not finite are invalid and get ``invalid_color``; values
-    beyond the range saturate at the end colours.
+    Pixels that are 0, negative, not finite or beyond ``max_valid`` (the sensor's valid
+    range, e.g. the ToF's 5 m; inf: no limit) are invalid and get ``invalid_color``; valid
+    values outside the scale saturate at the end colours.
     """
     if not max_depth > min_depth:
         raise ValueError(f"max_depth ({max_depth}) must be greater than min_depth ({min_depth})")
     d = np.asarray(depth, dtype=np.float32)
-    valid = np.isfinite(d) & (d > 0)
+    valid = ~invalid_mask(d, max_valid)
     return _apply((d - min_depth) / (max_depth - min_depth), valid, TURBO_LUT, invalid_color)
-
-
-def invalid_fraction(depth: np.ndarray) -> float:
-    """Fraction of pixels that are invalid depth (0, negative or not finite)."""
-    d = np.asarray(depth, dtype=np.float32)
-    if d.size == 0:
-        return 0.0
-    return float(1.0 - np.count_nonzero(np.isfinite(d) & (d > 0)) / d.size)
 
 
 def colorize_confidence(conf: np.ndarray,

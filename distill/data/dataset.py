@@ -28,10 +28,13 @@ id             str            frame id ``seq/NNNNNN`` of the frame actually retu
 Missing modalities: without a teacher the target is the valid measured depth alone;
 without ToF the true depth is the measured depth (NYU-style: direct supervision).
 
-Counting: :meth:`FrameDataset.report` counts what *this process* did. With DataLoader
-workers each worker holds its own copy, so the main process's report stays at zero; the
-per-item fields ``n_skipped``, ``align_ok`` and ``align_rule`` carry the same information
-through the batches, and :class:`BatchTally` sums them exactly whatever ``num_workers`` is.
+Counting: every failed read is counted once, by the dataset (the store is read in raise
+mode): the frame goes to ``bad_frames`` with its reason and is never read again; ``skipped``
+counts the items that were replaced because of a bad frame. :meth:`FrameDataset.report`
+counts what *this process* did. With DataLoader workers each worker holds its own copy,
+so the main process's report stays at zero; the per-item fields ``n_skipped``, ``align_ok``
+and ``align_rule`` carry the same information through the batches, and :class:`BatchTally`
+sums them exactly whatever ``num_workers`` is.
 
 Augmentation randomness is a pure function of (seed, epoch, index): call ``set_epoch`` once
 per epoch (:class:`MixedDataset` does the same for its plan); results do not depend on the
@@ -55,7 +58,7 @@ from torch.utils.data import DataLoader, Dataset
 from distill.config import ConfigError, to_dataclass
 from distill.data.augment import AugConfig, JointAugment, resize_sample
 from distill.data.classes import IGNORE_INDEX
-from distill.data.framestore import Frame, FrameRef, FrameStore, FrameStoreError
+from distill.data.framestore import Frame, FrameRef, FrameStore, FrameStoreError, skip_reason
 from distill.data.hybrid import (
     SOURCE_TEACHER,
     SOURCE_TOF,
@@ -80,11 +83,6 @@ def _seed(key: Sequence[int]) -> int:
     return int(np.random.SeedSequence([int(k) for k in key]).generate_state(1, np.uint64)[0])
 
 
-def _reason(msg: str) -> str:
-    tail = msg.split(": ", 1)[-1]
-    return tail.split(" (")[0][:60]
-
-
 class FrameDataset(Dataset):
     """One frame store (optionally one split) as a torch Dataset of training dicts.
 
@@ -93,7 +91,12 @@ class FrameDataset(Dataset):
     or ``skip`` (a bad frame is replaced by the next good one in split order, wrapping
     around, and counted). teacher_kind overrides ``dataset.yaml``'s. lookback: how many
     earlier frames of the sequence are searched for a good alignment when
-    ``hybrid.fallback == "last_scale"`` (deterministic, unlike "the last frame served").
+    ``hybrid.fallback == "last_scale"`` (deterministic, unlike "the last frame served");
+    only frames of the same split are used, so validation frames never feed training.
+
+    The dataset does its own error counting: a :class:`FrameStore` opened with
+    ``on_error="skip"`` is reopened in raise mode, so that a failure is not counted twice
+    (in the store's report and the dataset's).
     """
 
     def __init__(self, store: FrameStore | str | os.PathLike, split: str | None = None,
@@ -102,7 +105,10 @@ class FrameDataset(Dataset):
                  teacher_kind: str | None = None, lookback: int = 8, name: str | None = None):
         if on_error not in ("raise", "skip"):
             raise ValueError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
-        self.store = store if isinstance(store, FrameStore) else FrameStore(store)
+        if isinstance(store, FrameStore):
+            self.store = store if store.on_error == "raise" else FrameStore(store.root)
+        else:
+            self.store = FrameStore(store)
         self.split = split
         self.refs: list[FrameRef] = self.store.frames(split)
         if not self.refs:
@@ -121,6 +127,7 @@ class FrameDataset(Dataset):
         self.teacher_kind = kind if self.store.has("teacher") else None
         self._pos = {s: {fi.index: p for p, fi in enumerate(self.store.frame_infos(s))}
                      for s in self.store.sequences}
+        self._in_split = set(self.refs)
         self.counts: Counter[str] = Counter()
         self.bad: dict[str, str] = {}
         self._align_cache: dict[str, AlignResult | None] = {}
@@ -136,44 +143,56 @@ class FrameDataset(Dataset):
         return self.load(index, (self.seed, self.epoch, index))
 
     # ---- reading
-    def _read(self, j: int) -> Frame | None:
-        """Frame j, or None (counted) when it is bad and ``on_error == "skip"``."""
-        ref = self.refs[j]
+    def _try_read(self, ref: FrameRef, modalities: tuple[str, ...]) -> Frame | None:
+        """The frame, or None when it is bad and ``on_error == "skip"``.
+
+        A failure is recorded once in :attr:`bad` (message) and the frame is not read again;
+        with ``on_error == "raise"`` the error propagates.
+        """
         key = str(ref)
-        if key not in self.bad:
-            try:
-                fr = self.store.read(ref, self.modalities)
-                if fr is not None:
-                    return fr
-                msg = self.store.skipped[-1][1] if self.store.skipped else f"{key}: unreadable"
-                if self.on_error == "raise":
-                    raise FrameStoreError(msg)
-            except FrameStoreError as e:
-                if self.on_error == "raise":
-                    raise
-                msg = str(e)
-            self.bad[key] = msg
-        self.counts["skipped"] += 1
-        self.counts[f"skipped:{_reason(self.bad[key])}"] += 1
-        return None
+        if key in self.bad:
+            return None
+        try:
+            return self.store.read(ref, modalities)
+        except FrameStoreError as e:
+            if self.on_error == "raise":
+                raise
+            self.bad[key] = str(e)
+            return None
+
+    def _read(self, j: int) -> Frame | None:
+        """Frame j, or None (the item is counted as skipped) when it is bad."""
+        fr = self._try_read(self.refs[j], self.modalities)
+        if fr is None:
+            self.counts["skipped"] += 1
+            self.counts[f"skipped:{skip_reason(self.bad[str(self.refs[j])])}"] += 1
+        return fr
 
     def _previous_alignment(self, ref: FrameRef) -> AlignResult | None:
-        """The nearest earlier frame of the sequence (up to ``lookback``) that aligns well."""
+        """The nearest earlier frame that aligns well on its own.
+
+        Searched: the ``lookback`` frames before ``ref`` in its sequence, using only those of
+        this dataset's split (a frame outside it, e.g. a validation frame, is never read). A
+        bad frame raises with ``on_error == "raise"``; in skip mode it is passed over and
+        recorded in :attr:`bad` like any other (counted once, in ``lookback_read_errors``,
+        when the lookback is the first to find it).
+        """
         infos = self.store.frame_infos(ref.seq)
         pos = self._pos[ref.seq][ref.index]
         own = replace(self.hybrid, fallback="skip_teacher")
         mods = tuple(m for m in ("tof", "conf", "gt", "teacher") if m in self.modalities)
         for p in range(pos - 1, max(pos - 1 - self.lookback, -1), -1):
             r = FrameRef(ref.seq, infos[p].index)
+            if r not in self._in_split:
+                continue
             k = str(r)
             if k not in self._align_cache:
+                known_bad = k in self.bad
+                fr = self._try_read(r, mods)
                 self._align_cache[k] = None
-                try:
-                    fr = self.store.read(r, mods)
-                except FrameStoreError:
-                    fr = None
                 if fr is None:
-                    self.counts["lookback_read_errors"] += 1
+                    if not known_bad:
+                        self.counts["lookback_read_errors"] += 1
                 else:
                     _, al = build_target(fr, self.teacher_kind, own)
                     if al is not None and al.ok:
@@ -260,6 +279,7 @@ class FrameDataset(Dataset):
             "frames": len(self.refs),
             "items": c["items"],
             "skipped": c["skipped"],
+            "read_errors": len(self.bad),
             "bad_frames": sorted(self.bad),
             "skip_reasons": {k[8:]: v for k, v in sorted(c.items()) if k.startswith("skipped:")},
             "align_fallbacks": c["align_fallbacks"],
@@ -400,7 +420,12 @@ class LoaderConfig:
 
 @dataclass
 class DatasetConfig:
-    """The ``dataset`` config section (``conf/dataset/default.yaml``)."""
+    """The ``dataset`` config section (``conf/dataset/default.yaml``).
+
+    ``split`` is the split trained on, ``val_split`` the split the trainer validates on
+    (``build_dataset(cfg, split=cfg.val_split)``); ``loader`` holds :class:`LoaderConfig`
+    fields, checked by :func:`build_dataset` so that a typo fails before any data is read.
+    """
 
     path: str | None = None
     split: str | None = "train"
@@ -420,11 +445,13 @@ def build_dataset(cfg: Any, aug: Any = None, split: str | None = None,
                   ) -> FrameDataset | MixedDataset:
     """A dataset from the ``dataset`` config section (and an ``aug`` section or config).
 
-    ``split`` overrides ``cfg.split`` (e.g. ``cfg.val_split``). With ``mix`` (a list of
+    ``split`` overrides ``cfg.split`` (e.g. ``cfg.val_split``). ``cfg.loader`` is validated
+    here (unknown keys raise ConfigError) and used by :func:`make_loader`. With ``mix`` (a list of
     ``{path, weight[, split]}``) the result is a :class:`MixedDataset`, else one store.
     """
     dc = to_dataclass(DatasetConfig, cfg, "dataset")
     hyb = to_dataclass(HybridConfig, dc.hybrid, "dataset.hybrid")
+    to_dataclass(LoaderConfig, dc.loader, "dataset.loader")   # fail early on a typo
     aug_cfg = aug if isinstance(aug, AugConfig) else (
         to_dataclass(AugConfig, aug, "aug") if aug is not None else None)
     split = split if split is not None else dc.split

@@ -306,10 +306,9 @@ def build_target(frame: Frame, teacher_kind: str | None, cfg: HybridConfig | Non
     depth, conf, dcfg = measured_depth(frame, cfg)
     hw = frame.rgb.shape[:2] if frame.rgb is not None else None
     if depth is None:
-        ref = frame.teacher if frame.teacher is not None else None
-        if ref is None and hw is None:
+        if frame.teacher is None and hw is None:
             raise ValueError(f"{frame.ref}: frame has no rgb, depth or teacher to size a target")
-        depth = np.zeros(ref.shape if ref is not None else hw, np.float32)
+        depth = np.zeros(frame.teacher.shape if frame.teacher is not None else hw, np.float32)
     mask = tof_valid_mask(depth, conf, dcfg.tau, dcfg.d_min, dcfg.d_max)
     align = None
     if frame.teacher is not None and teacher_kind is not None:

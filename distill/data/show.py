@@ -1,12 +1,13 @@
 """``distill data show``: a contact sheet PNG of frames of a frame store.
 
-One row per frame, one panel per modality: RGB, ToF depth (invalid pixels magenta, invalid
-share in the title), confidence, ground truth, raw teacher output (normalised per frame),
-the teacher aligned to metric (scale in the title), the hybrid-target source map, the
-segmentation, and the LiDAR scan seen from above. Depth panels share one fixed colour scale
-(0..max_depth metres) shown in the colour bar at the bottom, next to the class and source
-legends. Modalities a store lacks are left out. Rendering uses matplotlib's Agg canvas
-directly (no pyplot, no global backend state).
+One row per frame, one panel per modality: RGB, ToF depth (invalid pixels magenta: 0, or
+beyond the hybrid config's ``d_max`` = the paper's 5 m; the title gives that invalid share,
+:func:`distill.data.depth.invalid_fraction`), confidence, ground truth, raw teacher output
+(normalised per frame), the teacher aligned to metric (scale in the title), the hybrid-target
+source map, the segmentation, and the LiDAR scan seen from above. Depth panels share one
+fixed colour scale (0..max_depth metres) shown in the colour bar at the bottom, next to the
+class and source legends. Modalities a store lacks are left out. Rendering uses matplotlib's
+Agg canvas directly (no pyplot, no global backend state).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from distill.config import ConfigError, to_dataclass
 from distill.data import colorize as cz
 from distill.data.classes import CLASSES, IGNORE_INDEX
+from distill.data.depth import invalid_fraction
 from distill.data.framestore import (
     Frame,
     FrameRef,
@@ -138,13 +140,17 @@ def _frame_panels(fr: Frame, meta: StoreMeta, cols: list[str], max_depth: float,
                                        f"yaw {np.degrees(fr.pose[2]):.0f}°")
     panels["rgb"] = _Panel(f"{fr.ref}  RGB{pose}", fr.rgb)
     if fr.tof is not None:
-        panels["tof"] = _Panel(f"ToF depth\n{100 * cz.invalid_fraction(fr.tof):.1f}% invalid",
-                               cz.colorize_depth(fr.tof, max_depth))
+        # the paper's rule: ToF d = 0 or d > d_max (5 m) is invalid, in the share and in colour
+        d_max = hybrid_cfg.d_max
+        panels["tof"] = _Panel(f"ToF depth\n{100 * invalid_fraction(fr.tof, d_max):.1f}% "
+                               f"invalid (0 or > {d_max:g} m)",
+                               cz.colorize_depth(fr.tof, max_depth, max_valid=d_max))
     if fr.conf is not None:
         panels["conf"] = _Panel(f"confidence\nmean {float(np.mean(fr.conf)):.2f}",
                                 cz.colorize_confidence(fr.conf))
     if fr.gt is not None:
-        panels["gt"] = _Panel(f"ground truth\n{100 * cz.invalid_fraction(fr.gt):.1f}% no truth",
+        no_truth = 100 * invalid_fraction(fr.gt, max_range=np.inf)
+        panels["gt"] = _Panel(f"ground truth\n{no_truth:.1f}% no truth",
                               cz.colorize_depth(fr.gt, max_depth))
     if fr.teacher is not None:
         norm, lo, hi = cz.normalize_per_frame(fr.teacher)
@@ -254,12 +260,21 @@ def _draw_scan(ax, panel: _Panel, meta: StoreMeta, extent: float | None) -> None
                    + (f"  {n_bad} invalid" if n_bad else ""))
 
 
+def fov_rays(cam) -> np.ndarray:
+    """(2, 3) optical-frame rays through the left and right image *edges* (z = 1).
+
+    Pixel centres are at integer u, so the edges are u = -0.5 and u = width - 0.5.
+    """
+    return np.array([[(-0.5 - cam.cx) / cam.fx, 0.0, 1.0],
+                     [(cam.width - 0.5 - cam.cx) / cam.fx, 0.0, 1.0]])
+
+
 def _draw_camera_fov(ax, meta: StoreMeta, extent: float) -> None:
     """Dashed lines for the camera's horizontal field of view, to relate image and scan."""
     cam, T = meta.camera, meta.T_base_camera
     if np.linalg.norm(T[:2, 2]) < 0.5:
         return   # optical axis more than 60 degrees off the floor plane: nothing useful to draw
-    rays = np.array([[-cam.cx / cam.fx, 0.0, 1.0], [(cam.width - cam.cx) / cam.fx, 0.0, 1.0]])
+    rays = fov_rays(cam)
     d = (rays @ T[:3, :3].T)[:, :2]
     norm = np.linalg.norm(d, axis=1, keepdims=True)
     ends = T[:2, 3] + d / norm * 2.0 * extent
@@ -268,7 +283,7 @@ def _draw_camera_fov(ax, meta: StoreMeta, extent: float) -> None:
                 alpha=0.7, zorder=2)
 
 
-def _footer(fig, cols: list[str], width_in: float, max_depth: float) -> None:
+def _footer(fig, cols: list[str], width_in: float, max_depth: float, d_max: float) -> None:
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import ListedColormap, Normalize
     from matplotlib.patches import Patch
@@ -280,7 +295,11 @@ def _footer(fig, cols: list[str], width_in: float, max_depth: float) -> None:
         cax = fig.add_axes((x / width_in, bar_y, 2.4 / width_in, bar_h))
         sm = ScalarMappable(Normalize(0.0, max_depth), ListedColormap(cz.TURBO_LUT / 255.0))
         cb = fig.colorbar(sm, cax=cax, orientation="horizontal")
-        cb.set_label("depth [m]   (magenta = invalid)", fontsize=_TITLE_FONT, labelpad=1)
+        # magenta: no depth (0 / NaN) in every depth panel, and ToF beyond d_max (the paper
+        # counts ToF d > 5 m as invalid, so the ToF panel marks it too)
+        label = "depth [m]   magenta = invalid: no depth"
+        label += f", or ToF > {d_max:g} m" if "tof" in cols else ""
+        cb.set_label(label, fontsize=_TITLE_FONT, labelpad=1)
         cb.ax.tick_params(labelsize=5.5, length=2, pad=1)
         x += 2.7
     if "conf" in cols:
@@ -322,11 +341,16 @@ def contact_sheet(store: FrameStore | str | os.PathLike, refs: Sequence[FrameRef
                   lidar_extent: float | None = None) -> Path:
     """Render frames ``refs`` of ``store`` into a contact sheet PNG; returns its path.
 
-    ``hybrid_cfg`` is a :class:`distill.data.hybrid.HybridConfig` (None: its defaults);
-    ``lidar_extent`` is the half-width of the top view in metres (None: fit the returns).
+    ``hybrid_cfg`` is a :class:`distill.data.hybrid.HybridConfig` (None: its defaults; its
+    ``d_max`` is also the ToF validity limit of the ToF panel); ``lidar_extent`` is the
+    half-width of the top view in metres (None: fit the returns).
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+
+    from distill.data.hybrid import HybridConfig
+
+    hybrid_cfg = hybrid_cfg if hybrid_cfg is not None else HybridConfig()
 
     if not isinstance(store, FrameStore):
         store = FrameStore(store)
@@ -371,7 +395,7 @@ def contact_sheet(store: FrameStore | str | os.PathLike, refs: Sequence[FrameRef
             else:
                 _draw_image(ax, panel)
             ax.set_title(panel.title, fontsize=_TITLE_FONT, pad=2, linespacing=1.1)
-    _footer(fig, cols, width, max_depth)
+    _footer(fig, cols, width, max_depth, hybrid_cfg.d_max)
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")

@@ -3,7 +3,8 @@
 Each converter module has a library function (``convert_nyu``, ``convert_rosbag``,
 ``convert_lilocbench``) returning a :class:`ConvertReport`, and ``run(cfg) -> int`` for the
 CLI. This module holds what they share: the report (every dropped or unmatched frame and
-message counted by reason), config checks, quaternion yaw, and the depth-to-rgb size check.
+message counted by reason), config checks, frame thinning, intrinsics parsing, quaternion
+yaw, and the depth-to-rgb size check; resampling lives in :mod:`distill.data.resize`.
 The heavy readers (h5py, rosbags) are imported only by the converter that needs them.
 """
 
@@ -13,16 +14,18 @@ import json
 import math
 import os
 from collections import Counter
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
-import cv2
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from distill.config import ConfigError
-from distill.data.framestore import Camera
+from distill.data.framestore import Camera, FrameStoreError
+
+T = TypeVar("T")
 
 REPORT_FILE = "convert_report.json"
 
@@ -145,6 +148,94 @@ def as_matrix(value: Any, where: str) -> np.ndarray:
     return m
 
 
+def check_common_options(where: str, on_error: str, every_n: Any, max_frames: Any = None,
+                         depth_scale: Any = None) -> None:
+    """The options every converter shares: on_error, every_n, max_frames, depth_scale."""
+    if on_error not in ("raise", "skip"):
+        raise ConfigError(f"{where}: on_error must be raise or skip, got {on_error!r}")
+    if not (isinstance(every_n, int) and not isinstance(every_n, bool) and every_n >= 1):
+        raise ConfigError(f"{where}: every_n must be an integer >= 1, got {every_n!r}")
+    if max_frames is not None and not (isinstance(max_frames, int)
+                                       and not isinstance(max_frames, bool) and max_frames >= 1):
+        raise ConfigError(f"{where}: max_frames must be null or an integer >= 1, "
+                          f"got {max_frames!r}")
+    if depth_scale is not None:
+        try:
+            ok = float(depth_scale) > 0 and math.isfinite(float(depth_scale))
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ConfigError(f"{where}: depth_scale (metres per depth unit) must be a "
+                              f"positive number, got {depth_scale!r}")
+
+
+def thin_frames(frames: list[T], every_n: int, max_frames: int | None,
+                report: ConvertReport) -> list[T]:
+    """Every ``every_n``-th frame, then at most ``max_frames``; the rest counted as dropped
+    ``every_n`` / ``max_frames`` in ``report``."""
+    chosen = frames[:: int(every_n)]
+    if len(chosen) < len(frames):
+        report.dropped["every_n"] += len(frames) - len(chosen)
+    if max_frames is not None and len(chosen) > int(max_frames):
+        report.dropped["max_frames"] += len(chosen) - int(max_frames)
+        chosen = chosen[: int(max_frames)]
+    return chosen
+
+
+# --------------------------------------------------------------------------- intrinsics
+
+_K_KEYS = ("K", "k", "camera_matrix")
+
+
+def camera_from_intrinsics(values: Any, where: str, size_hw: tuple[int, int] | None = None,
+                           error: type[Exception] = FrameStoreError, hint: str = "",
+                           notes: list[str] | None = None) -> Camera:
+    """A :class:`Camera` from a mapping of intrinsics (config, YAML file or CameraInfo).
+
+    Accepted: ``fx, fy, cx, cy``, or ``K`` / ``k`` / ``camera_matrix`` as 9 numbers, 3x3
+    rows or ``{rows, cols, data}`` (ROS camera_calibration / OpenCV), with the image size
+    from ``width``/``height`` (or ``image_width``/``image_height``). ``size_hw`` is the size
+    of the images they must describe: it fills a missing size (noted in ``notes``), and a
+    different size is an error. Errors are ``error`` naming ``where``, ending with ``hint``.
+    """
+    tail = f"; {hint}" if hint else ""
+    if not isinstance(values, Mapping):
+        raise error(f"{where}: expected a mapping with fx, fy, cx, cy or K, got {values!r}{tail}")
+    try:
+        if all(n in values for n in ("fx", "fy", "cx", "cy")):
+            fx, fy, cx, cy = (float(values[n]) for n in ("fx", "fy", "cx", "cy"))
+        else:
+            raw = next((values[n] for n in _K_KEYS if n in values), None)
+            if raw is None:
+                raise KeyError("fx/fy/cx/cy or K")
+            if isinstance(raw, Mapping):
+                raw = raw["data"]
+            K = np.asarray(raw, np.float64).reshape(3, 3)
+            fx, fy, cx, cy = (float(v) for v in (K[0, 0], K[1, 1], K[0, 2], K[1, 2]))
+        w = values.get("width", values.get("image_width"))
+        h = values.get("height", values.get("image_height"))
+        size = None if w is None or h is None else (int(h), int(w))
+    except (KeyError, TypeError, ValueError) as e:
+        raise error(f"{where}: expected fx, fy, cx, cy or K (9 numbers) with optional width, "
+                    f"height; got keys {sorted(map(str, values))} ({e}){tail}") from e
+    if not (fx > 0 and fy > 0 and all(map(math.isfinite, (fx, fy, cx, cy)))):
+        raise error(f"{where}: focal lengths must be positive and all intrinsics finite, got "
+                    f"fx={fx}, fy={fy}, cx={cx}, cy={cy} (uncalibrated camera?){tail}")
+    if size is None:
+        if size_hw is None:
+            raise error(f"{where}: width and height are missing{tail}")
+        size = (int(size_hw[0]), int(size_hw[1]))
+        if notes is not None:
+            notes.append(f"{where}: no width/height; the image size {size[1]}x{size[0]} "
+                         f"is used")
+    elif size_hw is not None and size != tuple(size_hw):
+        raise error(f"{where}: intrinsics are for {size[1]}x{size[0]} but the images are "
+                    f"{size_hw[1]}x{size_hw[0]}{tail}")
+    if size[0] <= 0 or size[1] <= 0:
+        raise error(f"{where}: width and height must be positive, got {size[1]}x{size[0]}{tail}")
+    return Camera(size[1], size[0], fx, fy, cx, cy)
+
+
 # --------------------------------------------------------------------------- geometry
 
 
@@ -164,13 +255,6 @@ def quaternion_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
     ])
-
-
-def scale_camera(cam: Camera, width: int, height: int) -> Camera:
-    """Intrinsics of the same camera resampled to width x height (pixel-centre convention)."""
-    sx, sy = width / cam.width, height / cam.height
-    return Camera(width, height, cam.fx * sx, cam.fy * sy,
-                  (cam.cx + 0.5) * sx - 0.5, (cam.cy + 0.5) * sy - 0.5)
 
 
 def target_size(resize_to: Any, rgb_hw: tuple[int, int], depth_hw: tuple[int, int],
@@ -199,17 +283,3 @@ def target_size(resize_to: Any, rgb_hw: tuple[int, int], depth_hw: tuple[int, in
     if h <= 0 or w <= 0:
         raise ConfigError(f"{where}: resize_to sizes must be positive, got {resize_to!r}")
     return h, w
-
-
-def resize_rgb(rgb: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
-    """Colour resampled with area averaging (the right filter when shrinking)."""
-    if rgb.shape[:2] == tuple(hw):
-        return rgb
-    return cv2.resize(rgb, (hw[1], hw[0]), interpolation=cv2.INTER_AREA)
-
-
-def resize_nearest(img: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
-    """Depth / confidence resampled by nearest neighbour (never mixes valid and invalid)."""
-    if img.shape[:2] == tuple(hw):
-        return img
-    return cv2.resize(img, (hw[1], hw[0]), interpolation=cv2.INTER_NEAREST)

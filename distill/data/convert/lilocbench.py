@@ -33,17 +33,19 @@ from distill.data.convert import (
     REPORT_FILE,
     ConvertReport,
     as_matrix,
+    camera_from_intrinsics,
+    check_common_options,
     check_required,
     options_dict,
-    resize_nearest,
-    resize_rgb,
-    scale_camera,
     skew_ns,
     target_size,
+    thin_frames,
     yaw_from_quaternion,
 )
 from distill.data.convert.sync import match_nearest
+from distill.data.depth import clean_depth
 from distill.data.framestore import Camera, FrameStoreError, FrameStoreWriter, StoreMeta, read_image
+from distill.data.resize import resize_image, resize_nearest, scale_camera
 
 _STAMP = re.compile(r"^\d+(\.\d+)?$")
 _COLOR_EXT = (".png", ".jpg", ".jpeg")
@@ -103,14 +105,15 @@ def list_images(folder: Path, exts: tuple[str, ...], report: ConvertReport,
     return np.asarray([s for s, _ in items], np.int64), [p for _, p in items]
 
 
-def read_intrinsics(path: Path) -> tuple[Camera | None, dict[str, float]]:
-    """Intrinsics from a small YAML file.
+def read_intrinsics(path: Path, size_hw: tuple[int, int],
+                    notes: list[str] | None = None) -> Camera:
+    """Intrinsics of images of size ``size_hw`` (H, W) from a small YAML file.
 
     Accepted schemas (optionally nested under ``color:`` or ``intrinsics:``):
     ``fx, fy, cx, cy`` or ``K`` / ``k`` / ``camera_matrix`` (9 numbers, 3x3 rows, or
     ``{rows, cols, data}`` as written by ROS camera_calibration / OpenCV), plus optional
-    ``width``/``height`` (or ``image_width``/``image_height``). Returns the camera when the
-    size is given, and the intrinsics dict.
+    ``width``/``height`` (or ``image_width``/``image_height``): a different size is an error,
+    a missing one is taken from ``size_hw`` (noted in ``notes``).
     """
     text = path.read_text()
     text = re.sub(r"^%YAML:?[\d.]*\s*$", "", text, flags=re.M).replace("!!opencv-matrix", "")
@@ -121,29 +124,7 @@ def read_intrinsics(path: Path) -> tuple[Camera | None, dict[str, float]]:
     for key in ("color", "intrinsics"):
         if isinstance(d, dict) and isinstance(d.get(key), dict):
             d = d[key]
-    if not isinstance(d, dict):
-        raise FrameStoreError(f"{path}: expected a mapping with fx, fy, cx, cy or K")
-    try:
-        if all(k in d for k in ("fx", "fy", "cx", "cy")):
-            k = {n: float(d[n]) for n in ("fx", "fy", "cx", "cy")}
-        else:
-            raw = next((d[n] for n in ("K", "k", "camera_matrix") if n in d), None)
-            if raw is None:
-                raise KeyError("fx/fy/cx/cy or K")
-            if isinstance(raw, dict):
-                raw = raw["data"]
-            K = np.asarray(raw, np.float64).reshape(3, 3)
-            k = {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2]}
-        w = d.get("width", d.get("image_width"))
-        h = d.get("height", d.get("image_height"))
-    except (KeyError, TypeError, ValueError) as e:
-        raise FrameStoreError(
-            f"{path}: expected fx, fy, cx, cy or K (9 numbers) with optional width, height; "
-            f"got keys {sorted(d)} ({e})") from e
-    if k["fx"] <= 0 or k["fy"] <= 0:
-        raise FrameStoreError(f"{path}: focal lengths must be positive, got {k}")
-    cam = Camera(int(w), int(h), **k) if w is not None and h is not None else None
-    return cam, k
+    return camera_from_intrinsics(d, str(path), size_hw, error=FrameStoreError, notes=notes)
 
 
 def read_tum(path: Path) -> tuple[np.ndarray, list[tuple[float, float, float]]]:
@@ -186,7 +167,7 @@ def _read_depth(path: Path, scale: float) -> np.ndarray:
     if img.dtype != np.uint16 or img.ndim != 2:
         raise FrameStoreError(f"{path}: expected a single-channel uint16 depth PNG, got "
                               f"{img.dtype} shape {img.shape}")
-    return img.astype(np.float32) * np.float32(scale)
+    return clean_depth(img.astype(np.float32) * np.float32(scale))
 
 
 def _find_intrinsics(seq_dir: Path, cam: str, pattern: str | None) -> Path:
@@ -254,7 +235,7 @@ def convert_lilocbench(seq_dir: str | Path, out: str | Path,
     if tuple(hw) != tuple(rgb_hw):
         report.notes.append(f"frames resized from {rgb_hw[1]}x{rgb_hw[0]} to {hw[1]}x{hw[0]} "
                             f"(resize_to={opt.resize_to}); intrinsics scaled")
-        camera = scale_camera(camera, hw[1], hw[0])
+        camera = scale_camera(camera, hw)
 
     poses = None
     if opt.poses is not None:
@@ -285,13 +266,8 @@ def convert_lilocbench(seq_dir: str | Path, out: str | Path,
 def _check_options(opt: LilocOptions) -> None:
     for key in ("depth", "pose"):
         skew_ns(opt.max_skew_ms, key, "convert_lilocbench")
-    if opt.on_error not in ("raise", "skip"):
-        raise ConfigError(f"convert_lilocbench: on_error must be raise or skip, "
-                          f"got {opt.on_error!r}")
-    if int(opt.every_n) < 1:
-        raise ConfigError(f"convert_lilocbench: every_n must be >= 1, got {opt.every_n}")
-    if not opt.depth_scale > 0:
-        raise ConfigError(f"convert_lilocbench: depth_scale must be > 0, got {opt.depth_scale}")
+    check_common_options("convert_lilocbench", opt.on_error, opt.every_n, opt.max_frames,
+                         opt.depth_scale)
 
 
 def _camera(seq_dir: Path, cams: list[str], pattern: str | None, rgb_hw: tuple[int, int],
@@ -301,14 +277,7 @@ def _camera(seq_dir: Path, cams: list[str], pattern: str | None, rgb_hw: tuple[i
     first_path = None
     for cam in cams:
         path = _find_intrinsics(seq_dir, cam, pattern)
-        sized, k = read_intrinsics(path)
-        if sized is None:
-            sized = Camera(rgb_hw[1], rgb_hw[0], **k)
-            report.notes.append(f"{path}: no width/height; the colour image size "
-                                f"{rgb_hw[1]}x{rgb_hw[0]} is used")
-        elif sized.size != tuple(rgb_hw):
-            raise FrameStoreError(f"{path}: intrinsics are for {sized.width}x{sized.height} but "
-                                  f"the colour images are {rgb_hw[1]}x{rgb_hw[0]}")
+        sized = read_intrinsics(path, rgb_hw, report.notes)
         if result is None:
             result, first_path = sized, path
         elif not np.allclose(sized.K, result.K, atol=1e-6):
@@ -347,13 +316,7 @@ def _select(cam: str, color: tuple[np.ndarray, list[Path]], depth: tuple[np.ndar
                 report.counts["written_without_pose"] += 1
         kept.append({"stamp": int(ref[i]), "color": color_paths[i],
                      "depth": depth[1][dm.index[i]], "pose": pose})
-    chosen = kept[:: int(opt.every_n)]
-    if len(chosen) < len(kept):
-        report.dropped["every_n"] += len(kept) - len(chosen)
-    if opt.max_frames is not None and len(chosen) > int(opt.max_frames):
-        report.dropped["max_frames"] += len(chosen) - int(opt.max_frames)
-        chosen = chosen[: int(opt.max_frames)]
-    return chosen
+    return thin_frames(kept, opt.every_n, opt.max_frames, report)
 
 
 def _write(cam: str, frames: list[dict[str, Any]], hw: tuple[int, int], opt: LilocOptions,
@@ -376,7 +339,7 @@ def _write(cam: str, frames: list[dict[str, Any]], hw: tuple[int, int], opt: Lil
             if len(report.notes) < 50:
                 report.notes.append(f"skipped: {e}")
             continue
-        rgb, depth = resize_rgb(rgb, hw), resize_nearest(depth, hw)
+        rgb, depth = resize_image(rgb, hw), resize_nearest(depth, hw)
         writer.write(cam, written, fr["stamp"], fr["pose"], rgb=rgb, tof=depth,
                      conf=(depth > 0).astype(np.float32))
         written += 1

@@ -7,9 +7,13 @@ The .mat file is MATLAB v7.3, i.e. HDF5; h5py shows MATLAB's column-major arrays
 (H, W). The split file gives 1-based indices (``splits.mat``: ``trainNdxs`` 795,
 ``testNdxs`` 654); each split becomes a sequence.
 
-Written modalities: rgb; tof = the depth (so the hybrid target reduces to direct
-supervision, as in the paper); conf = 1 where that depth is valid, else 0; gt = the depth;
-seg = the six classes via :mod:`distill.data.convert.nyu_classes` (unlabelled -> 255).
+Written modalities: rgb; gt = ``depths`` (the labelled set's inpainted depth is ground truth);
+seg = the six classes via :mod:`distill.data.convert.nyu_classes` (unlabelled -> 255). With
+the default ``tof_source=depths`` there is no tof/conf: the hybrid target then comes from gt
+with its own range limit (``hybrid.gt_d_max``, 10 m), i.e. direct supervision as in the
+paper. (Writing the same depth as tof would put it under the ToF range limit of 5 m and
+leave NYU's 5-10 m pixels without a target.) ``tof_source=rawDepths`` adds tof = the raw
+Kinect depth (with its holes) and conf = 1 where it is valid, else 0, for ToF-like runs.
 """
 
 from __future__ import annotations
@@ -31,12 +35,14 @@ from distill.data.classes import CLASSES, IGNORE_INDEX
 from distill.data.convert import (
     REPORT_FILE,
     ConvertReport,
+    camera_from_intrinsics,
     check_required,
     options_dict,
-    scale_camera,
 )
 from distill.data.convert.nyu_classes import label_lut
+from distill.data.depth import clean_depth
 from distill.data.framestore import Camera, FrameStoreError, FrameStoreWriter, StoreMeta
+from distill.data.resize import scale_camera
 
 #: The standard NYU Kinect colour intrinsics at 640 x 480.
 NYU_CAMERA = {"width": 640, "height": 480, "fx": 518.857901, "fy": 519.469611,
@@ -181,14 +187,20 @@ def _splits_text(path: Path) -> dict[str, list[float]]:
 
 def _select(splits: dict[str, list[int]], sequences: dict[str, str] | None, n: int,
             where: str) -> dict[str, list[int]]:
+    """The sequences to write: out name -> 1-based indices, checked against the file.
+
+    ``sequences`` values may use the splits.mat names (trainNdxs, testNdxs) or the names
+    :func:`read_splits` gives them (train, test).
+    """
     if sequences is None:
         chosen = dict(splits)
     else:
-        missing = sorted(set(sequences.values()) - set(splits))
+        keys = {out: _SPLIT_NAMES.get(str(key), str(key)) for out, key in sequences.items()}
+        missing = sorted(str(sequences[out]) for out, key in keys.items() if key not in splits)
         if missing:
             raise ConfigError(f"{where}: sequences refer to splits {missing}, but the split "
                               f"file has {sorted(splits)}")
-        chosen = {out: splits[key] for out, key in sequences.items()}
+        chosen = {out: splits[key] for out, key in keys.items()}
     seen: dict[int, str] = {}
     for seq, idx in chosen.items():
         bad = [i for i in idx if not 1 <= i <= n]
@@ -229,8 +241,11 @@ def convert_nyu(mat_path: str | Path, split_path: str | Path | None, out: str | 
                                   f"expected (N, 3, W, H)")
         depths = _dataset(f, "depths", mat_path, 3)
         labels = _dataset(f, "labels", mat_path, 3)
-        tof_ds = depths if opt.tof_source == "depths" else _dataset(f, "rawDepths", mat_path, 3)
-        for key, ds in (("depths", depths), ("labels", labels), (opt.tof_source, tof_ds)):
+        raw_tof = opt.tof_source == "rawDepths"
+        tof_ds = _dataset(f, "rawDepths", mat_path, 3) if raw_tof else None
+        checked = [("depths", depths), ("labels", labels)] + ([("rawDepths", tof_ds)]
+                                                              if raw_tof else [])
+        for key, ds in checked:
             if tuple(ds.shape) != (n, w, h):
                 raise FrameStoreError(f"{mat_path}: dataset '{key}' has shape {ds.shape}, "
                                       f"expected {(n, w, h)} to match 'images'")
@@ -258,8 +273,12 @@ def convert_nyu(mat_path: str | Path, split_path: str | Path | None, out: str | 
                                 f"'{opt.val_from}' (val_limit={opt.val_limit})")
 
         camera = _camera(opt.camera, w, h, report)
+        mods = ("rgb", "tof", "conf", "gt", "seg") if raw_tof else ("rgb", "gt", "seg")
+        if not raw_tof:
+            report.notes.append("tof_source=depths: no tof/conf written; the target is gt "
+                                "(hybrid.gt_d_max applies, not the ToF d_max)")
         meta = StoreMeta(
-            name=opt.name, camera=camera, modalities=("rgb", "tof", "conf", "gt", "seg"),
+            name=opt.name, camera=camera, modalities=mods,
             rgb_ext=opt.rgb_ext, splits=store_splits, sequences=list(seqs),
             source=f"NYU Depth V2 labelled: {mat_path}",
             extra={"nyu": {"mat": str(mat_path), "split_file": str(split_path),
@@ -280,8 +299,10 @@ def convert_nyu(mat_path: str | Path, split_path: str | Path | None, out: str | 
                                               f"{int(lab.max())}, but 'names' has only "
                                               f"{len(names)} entries")
                     hist += np.bincount(lab.ravel(), minlength=len(names) + 1)
-                    writer.write(seq, j, 0, None, rgb=rgb, tof=tof,
-                                 conf=(tof > 0).astype(np.float32), gt=gt, seg=lut[lab])
+                    arrays = {"rgb": rgb, "gt": gt, "seg": lut[lab]}
+                    if tof is not None:
+                        arrays.update(tof=tof, conf=(tof > 0).astype(np.float32))
+                    writer.write(seq, j, 0, None, **arrays)
                 report.sequences[seq] = len(keep)
                 _write_source_index(out / seq, keep)
     _count_classes(report, hist, lut, names, unknown)
@@ -293,30 +314,22 @@ def _read_frame(images, depths, tof_ds, labels, i: int, path: Path):
     rgb = np.ascontiguousarray(np.asarray(images[i]).transpose(2, 1, 0))
     if rgb.dtype != np.uint8:
         raise FrameStoreError(f"{path}: 'images' has dtype {rgb.dtype}, expected uint8")
-    gt = _clean_depth(np.asarray(depths[i]).T)
-    tof = gt if tof_ds is depths else _clean_depth(np.asarray(tof_ds[i]).T)
+    gt = clean_depth(np.asarray(depths[i]).T)
+    tof = None if tof_ds is None else clean_depth(np.asarray(tof_ds[i]).T)
     lab = np.ascontiguousarray(np.asarray(labels[i]).T)
     if lab.dtype.kind not in "ui":
         raise FrameStoreError(f"{path}: 'labels' has dtype {lab.dtype}, expected uint16")
     return rgb, gt, tof, lab.astype(np.int64)
 
 
-def _clean_depth(d: np.ndarray) -> np.ndarray:
-    d = np.ascontiguousarray(d, dtype=np.float32)
-    return np.where(np.isfinite(d) & (d > 0), d, np.float32(0)).astype(np.float32)
-
-
 def _camera(cfg: dict[str, float], w: int, h: int, report: ConvertReport) -> Camera:
-    try:
-        cam = Camera(int(cfg["width"]), int(cfg["height"]), float(cfg["fx"]), float(cfg["fy"]),
-                     float(cfg["cx"]), float(cfg["cy"]))
-    except (KeyError, TypeError, ValueError) as e:
-        raise ConfigError(f"convert_nyu.camera: expected width, height, fx, fy, cx, cy; "
-                          f"got {cfg!r}") from e
+    """The configured intrinsics (with their own width, height), scaled to the images."""
+    cam = camera_from_intrinsics(cfg, "convert_nyu.camera", error=ConfigError,
+                                 hint="set camera.{width,height,fx,fy,cx,cy}")
     if (cam.width, cam.height) != (w, h):
         report.notes.append(f"intrinsics scaled from {cam.width}x{cam.height} to the "
                             f"images' {w}x{h}")
-        cam = scale_camera(cam, w, h)
+        cam = scale_camera(cam, (h, w))
     return cam
 
 

@@ -33,18 +33,20 @@ from distill.data.convert import (
     REPORT_FILE,
     ConvertReport,
     as_matrix,
+    camera_from_intrinsics,
+    check_common_options,
     check_required,
     options_dict,
     quaternion_matrix,
-    resize_nearest,
-    resize_rgb,
-    scale_camera,
     skew_ns,
     target_size,
+    thin_frames,
     yaw_from_quaternion,
 )
 from distill.data.convert.sync import StreamMatch, match_nearest
+from distill.data.depth import clean_depth
 from distill.data.framestore import Camera, FrameStoreError, FrameStoreWriter, Lidar, StoreMeta
+from distill.data.resize import resize_image, resize_nearest, scale_camera
 
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
@@ -193,10 +195,9 @@ def to_rgb(arr: np.ndarray, enc: str, where: str) -> np.ndarray:
 def to_depth(arr: np.ndarray, enc: str, depth_scale: float, where: str) -> np.ndarray:
     """(H, W) float32 metres, 0 = invalid (16-bit: 0 invalid; float: NaN, inf, <= 0)."""
     if enc in ("16UC1", "mono16"):
-        return arr.astype(np.float32) * np.float32(depth_scale)
+        return clean_depth(arr.astype(np.float32) * np.float32(depth_scale))
     if enc == "32FC1":
-        d = arr.astype(np.float32)
-        return np.where(np.isfinite(d) & (d > 0), d, np.float32(0)).astype(np.float32)
+        return clean_depth(arr)
     raise FrameStoreError(f"{where}: depth encoding {enc!r}, expected one of "
                           f"{list(_DEPTH_ENCODINGS)} (16-bit millimetres or float metres)")
 
@@ -297,10 +298,8 @@ def _check_options(opt: RosbagOptions) -> None:
                           f"got {opt.tf_chain}")
     if opt.stamp not in ("header", "bag"):
         raise ConfigError(f"convert_rosbag: stamp must be header or bag, got {opt.stamp!r}")
-    if opt.on_error not in ("raise", "skip"):
-        raise ConfigError(f"convert_rosbag: on_error must be raise or skip, got {opt.on_error!r}")
-    if int(opt.every_n) < 1:
-        raise ConfigError(f"convert_rosbag: every_n must be >= 1, got {opt.every_n}")
+    check_common_options("convert_rosbag", opt.on_error, opt.every_n, opt.max_frames,
+                         opt.depth_scale)
     if opt.confidence_range is not None and (len(opt.confidence_range) != 2
                                              or opt.confidence_range[1]
                                              <= opt.confidence_range[0]):
@@ -485,14 +484,7 @@ def _select_frames(order: np.ndarray, ref: np.ndarray, matches: dict[str, Stream
         if "scan" in matches:
             frame["scan"] = index["scan"].data[matches["scan"].index[i]]
         kept.append(frame)
-    step = int(opt.every_n)
-    chosen = kept[::step]
-    if len(chosen) < len(kept):
-        report.dropped["every_n"] += len(kept) - len(chosen)
-    if opt.max_frames is not None and len(chosen) > int(opt.max_frames):
-        report.dropped["max_frames"] += len(chosen) - int(opt.max_frames)
-        chosen = chosen[: int(opt.max_frames)]
-    return chosen
+    return thin_frames(kept, opt.every_n, opt.max_frames, report)
 
 
 def _frame_pose(i: int, matches: dict[str, StreamMatch], index: dict[str, Any]
@@ -516,34 +508,29 @@ def _frame_pose(i: int, matches: dict[str, StreamMatch], index: dict[str, Any]
 def _camera(index: dict[str, Any], opt: RosbagOptions, hw: tuple[int, int], where: Path,
             report: ConvertReport) -> Camera:
     """Intrinsics of the rgb image (config wins over camera_info), scaled to the output."""
-    h, w = index["rgb_hw"]
+    rgb_hw = tuple(index["rgb_hw"])
+    h, w = rgb_hw
     if opt.intrinsics is not None:
-        try:
-            k = opt.intrinsics
-            cam = Camera(w, h, float(k["fx"]), float(k["fy"]), float(k["cx"]), float(k["cy"]))
-        except (KeyError, TypeError, ValueError) as e:
-            raise ConfigError(f"convert_rosbag.intrinsics: expected fx, fy, cx, cy; got "
-                              f"{opt.intrinsics!r}") from e
+        cam = camera_from_intrinsics(opt.intrinsics, "convert_rosbag.intrinsics", rgb_hw,
+                                     error=ConfigError,
+                                     hint="pass intrinsics={fx: .., fy: .., cx: .., cy: ..} "
+                                          "of the rgb image")
         report.notes.append("intrinsics from config (camera_info not used)")
     elif index["camera_info_msg"] is not None:
         msg, topic = index["camera_info_msg"]
-        K = np.asarray(msg.k if hasattr(msg, "k") else msg.K, np.float64).reshape(3, 3)
-        if (int(msg.width), int(msg.height)) != (w, h):
-            raise FrameStoreError(f"{where}: {topic} is {msg.width}x{msg.height} but the rgb "
-                                  f"images are {w}x{h}; topics.camera_info must describe the "
-                                  f"rgb camera")
-        if K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise FrameStoreError(f"{where}: {topic} field 'k' has no focal length "
-                                  f"(uncalibrated camera?); set intrinsics={{fx:..,fy:..,"
-                                  f"cx:..,cy:..}}")
-        cam = Camera(w, h, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+        info = {"K": msg.k if hasattr(msg, "k") else msg.K, "width": msg.width,
+                "height": msg.height}
+        cam = camera_from_intrinsics(
+            info, f"{where}: {topic} (CameraInfo)", rgb_hw, error=FrameStoreError,
+            hint="topics.camera_info must describe the rgb camera, or set "
+                 "intrinsics={fx: .., fy: .., cx: .., cy: ..}")
     else:
         raise ConfigError("convert_rosbag: no intrinsics: set topics.camera_info or "
                           "intrinsics={fx: .., fy: .., cx: .., cy: ..}")
     if (h, w) != tuple(hw):
         report.notes.append(f"frames resized from rgb {w}x{h} to {hw[1]}x{hw[0]} "
                             f"(resize_to={opt.resize_to}); intrinsics scaled")
-        cam = scale_camera(cam, hw[1], hw[0])
+        cam = scale_camera(cam, hw)
     return cam
 
 
@@ -589,6 +576,8 @@ def _second_pass(reader, conns: dict[str, list], frames: list[dict[str, Any]],
     ordinal: Counter[int] = Counter()
     image_conns = [c for r in roles for c in conns[r]]
     bar = tqdm(total=len(frames), desc=f"write {seq}", disable=None)
+    # frames are in stamp order; a frame's index is its position there, whatever order its
+    # messages arrive in (frames dropped for decode errors leave gaps)
     for conn, _bag_ns, raw in reader.messages(connections=image_conns):
         if todo == 0:
             break
@@ -618,7 +607,7 @@ def _second_pass(reader, conns: dict[str, list], frames: list[dict[str, Any]],
             parts[fi][r] = arr
             missing[fi] -= 1
             if missing[fi] == 0:
-                _write_frame(writer, seq, written, frames[fi], parts[fi], opt)
+                _write_frame(writer, seq, fi, frames[fi], parts[fi], opt)
                 parts[fi] = {}
                 written += 1
                 todo -= 1
@@ -634,7 +623,12 @@ def _decode_role(msg: Any, msgtype: str, role: str, hw: tuple[int, int], opt: Ro
                  where: str) -> np.ndarray:
     arr, enc = _raw_image(msg, msgtype, where)
     if role == "rgb":
-        return resize_rgb(to_rgb(arr, enc, where), hw)
+        rgb = to_rgb(arr, enc, where)
+        if opt.resize_to is None and rgb.shape[:2] != tuple(hw):
+            raise FrameStoreError(f"{where}: rgb is {rgb.shape[1]}x{rgb.shape[0]}, expected "
+                                  f"{hw[1]}x{hw[0]} like the first rgb image (image size "
+                                  f"changed within the bag?); set resize_to to resample")
+        return resize_image(rgb, hw)
     if role == "depth":
         d = to_depth(arr, enc, opt.depth_scale, where)
         if opt.resize_to is None and d.shape != tuple(hw):
