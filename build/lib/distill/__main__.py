@@ -1,7 +1,0 @@
-"""``python -m distill`` is the ``distill`` command."""
-
-import sys
-
-from distill.cli.main import main
-
-sys.exit(main())

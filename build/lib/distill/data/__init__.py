@@ -1,1 +1,0 @@
-"""Data: the frame store, the synthetic world, converters, datasets and hybrid targets."""
