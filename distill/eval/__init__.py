@@ -1,0 +1,1 @@
+"""Evaluation: depth and segmentation metrics, reports (``distill eval``)."""
