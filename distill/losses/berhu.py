@@ -1,0 +1,42 @@
+"""berHu (reverse Huber) depth loss on the hybrid target's valid pixels (paper eq. 4, L_d).
+
+L1 on small residuals, quadratic on large ones, with the switch point set per batch from the
+largest residual (Laina et al. 2016): ``c = threshold * max |r|`` over the valid pixels of
+the whole batch, detached so that it acts as a constant.
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def berhu_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
+               threshold: float = 0.2) -> torch.Tensor:
+    """Mean berHu loss over the valid pixels of the batch.
+
+    pred, target: (B, 1, H, W) depth in metres; mask: same shape, True where the target
+    exists (``target_mask``). With ``r = pred - target`` and ``c = threshold * max|r|``
+    (detached): ``|r|`` where ``|r| <= c``, ``(r^2 + c^2) / (2c)`` elsewhere (the two agree
+    in value and slope at ``|r| = c``). Target values outside the mask are never read, so
+    they may hold anything (0, NaN).
+
+    Degenerate batches give a finite zero that keeps the graph (its gradient is all zeros):
+    no valid pixel, or ``c == 0`` (a perfect prediction). Computed in float32 and without a
+    host sync (no boolean indexing), so it is cheap on a GPU.
+    """
+    if not threshold > 0.0:
+        raise ValueError(f"berHu threshold must be > 0, got {threshold}")
+    if pred.shape != target.shape or pred.shape != mask.shape:
+        raise ValueError(f"berHu: pred {tuple(pred.shape)}, target {tuple(target.shape)} and "
+                         f"mask {tuple(mask.shape)} must have the same shape (B, 1, H, W)")
+    if pred.numel() == 0:
+        return pred.float().sum() * 0.0
+    mask = mask.to(torch.bool)
+    zero = pred.new_zeros((), dtype=torch.float32)
+    r = torch.where(mask, pred.float() - target.float(), zero)
+    abs_r = r.abs()
+    c = threshold * abs_r.detach().amax()
+    denom = torch.where(c > 0, 2.0 * c, torch.ones_like(c))   # c == 0: no pixel is quadratic
+    per_pixel = torch.where(abs_r <= c, abs_r, (r * r + c * c) / denom)
+    count = mask.sum().to(torch.float32)
+    return per_pixel.sum() / count.clamp_min(1.0)
