@@ -19,6 +19,7 @@ rgb_format: png        # png | jpg
 extra_modalities: []   # also write true surface normals and material ids: [normal, material]
 ambient: 0.25          # ambient light level of the RGB renderer
 band: [0.05, 2.0]      # height band (m) of the true occupancy map
+person_clearance: 0.6  # pedestrians step aside to keep this far (m) from the robot
 
 rig:                   # distill/data/synthetic/rig.py: RigConfig
   width: 320

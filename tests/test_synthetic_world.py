@@ -110,3 +110,13 @@ def test_static_map_and_true_grid_are_conservative():
     px, py = dyn[2, 2], dyn[2, 3]  # a torso
     g2 = Grid((px - 1.0, py - 1.0), (40, 40), 0.05)
     assert true_grid(m, dyn, g2)[20, 20] and not true_grid(m, None, g2)[20, 20]
+
+
+def test_pedestrians_never_walk_through_the_robot():
+    w = small_world("lobby", seed=3)
+    for i in range(0, 600, 7):
+        fr = w.frame(i)
+        x, y, _ = fr.pose
+        centres = np.array([c[:2] for _, _, c in fr.moving])
+        assert (np.hypot(centres[:, 0] - x, centres[:, 1] - y) >= 0.6 - 0.25).all()
+        assert fr.gt[fr.gt > 0].min() > 0.2  # never a camera inside a person

@@ -56,9 +56,20 @@ class Pedestrian:
         gait = (t + self.phase) * self.speed / 0.7 * np.pi if moving else 0.0
         return float(p[0]), float(p[1]), heading, float(gait)
 
-    def cylinders(self, t: float) -> list[tuple[tuple[float, ...], str]]:
-        """Legs, torso and head as (cx, cy, r, z0, z1) cylinders with their materials."""
+    def cylinders(self, t: float, avoid: tuple[float, float] | None = None,
+                  clearance: float = 0.0) -> list[tuple[tuple[float, ...], str]]:
+        """Legs, torso and head as (cx, cy, r, z0, z1) cylinders with their materials.
+
+        A person closer than ``clearance`` to ``avoid`` (the robot) steps aside to that
+        distance, so nobody walks through the robot and its camera.
+        """
         x, y, h, gait = self.position(t)
+        if avoid is not None:
+            dx, dy = x - avoid[0], y - avoid[1]
+            d = float(np.hypot(dx, dy))
+            if d < clearance:
+                ux, uy = (dx / d, dy / d) if d > 1e-6 else (-np.sin(h), np.cos(h))
+                x, y = avoid[0] + ux * clearance, avoid[1] + uy * clearance
         fwd = np.array([np.cos(h), np.sin(h)])
         left = np.array([-fwd[1], fwd[0]])
         s = self.height / PERSON_HEIGHT
@@ -93,11 +104,13 @@ class Scene:
     loop: bool  # closed path (drive around) or open (drive there and back)
     bounds: tuple[float, float, float, float]  # xmin, ymin, xmax, ymax of the map
 
-    def primitives(self, t: float) -> Primitives:
+    def primitives(self, t: float, robot: tuple[float, float] | None = None,
+                   clearance: float = 0.0) -> Primitives:
+        """Everything at time ``t``; pedestrians keep ``clearance`` from ``robot`` (x, y)."""
         cyl, mat = [self.cyl], [self.cyl_material]
         cls = [self.cyl_class]
         for p in self.pedestrians:
-            for c, m in p.cylinders(t):
+            for c, m in p.cylinders(t, robot, clearance):
                 cyl.append(np.array([c], np.float32))
                 mat.append(np.array([TABLE.id(m)], np.int16))
                 cls.append(np.array([PERSON], np.uint8))
@@ -107,10 +120,11 @@ class Scene:
             np.concatenate(mat).astype(np.int16), np.concatenate(cls).astype(np.uint8),
             self.floor_material, FLOOR, self.ceiling_height, self.ceiling_material, OTHER)
 
-    def moving_objects(self, t: float) -> list[tuple[int, int, tuple[float, ...]]]:
+    def moving_objects(self, t: float, robot: tuple[float, float] | None = None,
+                       clearance: float = 0.0) -> list[tuple[int, int, tuple[float, ...]]]:
         """(pedestrian id, class, (cx, cy, r, z0, z1)) of every moving cylinder at time t."""
         return [(i, PERSON, c) for i, p in enumerate(self.pedestrians)
-                for c, _ in p.cylinders(t)]
+                for c, _ in p.cylinders(t, robot, clearance)]
 
 
 @dataclass

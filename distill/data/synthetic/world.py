@@ -43,6 +43,7 @@ class WorldConfig:
     fps: float = 30.0
     ambient: float = 0.25
     band: tuple[float, float] = (0.05, 2.0)
+    person_clearance: float = 0.6  # pedestrians step aside to keep this far from the robot
 
 
 def world_config(cfg: Any) -> WorldConfig:
@@ -63,6 +64,7 @@ def world_config(cfg: Any) -> WorldConfig:
         teacher=to_dataclass(TeacherSimConfig, get("teacher_sim"), "teacher_sim"),
         fps=float(get("fps", 30.0)), ambient=float(get("ambient", 0.25)),
         band=tuple(get("band", (0.05, 2.0))),
+        person_clearance=float(get("person_clearance", 0.6)),
     )
 
 
@@ -127,7 +129,7 @@ class SyntheticWorld:
         t = index / self.cfg.fps
         x, y, yaw = self.pose(index)
         T_wb = rig_mod.T_world_base(x, y, yaw)
-        prims = self.scene.primitives(t)
+        prims = self.scene.primitives(t, (x, y), self.cfg.person_clearance)
         t0 = time.perf_counter()
         view = render_view(prims, self.camera, T_wb @ self.T_base_camera, self._rays,
                            self.scene.lights, self.cfg.ambient, index, t)
@@ -146,4 +148,5 @@ class SyntheticWorld:
         return SynthFrame(index=index, stamp_ns=int(round(t * 1e9)), pose=(x, y, yaw), rgb=rgb,
                           gt=gt, tof=tof, teacher=teacher, seg=seg, scan=scan,
                           scan_class=scan_cls, normal=normal, material=material,
-                          moving=self.scene.moving_objects(t), view=view)
+                          moving=self.scene.moving_objects(t, (x, y), self.cfg.person_clearance),
+                          view=view)
