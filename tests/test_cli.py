@@ -59,3 +59,12 @@ def test_synth_then_show_through_the_console_script(tmp_path):
     r = subprocess.run([sys.executable, "-m", "distill", "data", "show", str(tmp_path / "none")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "not a frame store" in r.stderr
+
+
+def test_train_is_a_single_command_group(capsys):
+    assert main(["train", "--help"]) == 0
+    out = capsys.readouterr().out
+    assert "usage: distill train" in out and "model: " in out and "mobilenetv3_small" in out
+    assert main(["train", "--cfg", "data=somewhere"]) == 0
+    assert "data: somewhere" in capsys.readouterr().out
+    assert main(["train", "trainer.nope=1"]) == 2

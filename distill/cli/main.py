@@ -49,9 +49,16 @@ COMMANDS: dict[str, dict[str, Command]] = {
             "convert a LILocBench sequence folder to a frame store", (),
             "distill data convert-lilocbench root=dynamics_0 out=data/dynamics_0"),
     },
+    "train": {
+        "": Command(
+            "train", "distill.train.trainer:run",
+            "train a student (resume, DDP under torchrun, TensorBoard, checkpoints)", (),
+            "distill train data=data/demo/corridor trainer.max_steps=200 experiment=demo"),
+    },
 }
 
-GROUP_SUMMARY = {"data": "make, convert and inspect frame stores"}
+GROUP_SUMMARY = {"data": "make, convert and inspect frame stores",
+                 "train": "train a student"}
 
 
 def _usage() -> str:
@@ -61,7 +68,8 @@ def _usage() -> str:
     for g in COMMANDS:
         lines.append(f"  {g:<10} {GROUP_SUMMARY[g]}")
         for name, cmd in COMMANDS[g].items():
-            lines.append(f"    {name:<20} {cmd.summary}")
+            if name:
+                lines.append(f"    {name:<20} {cmd.summary}")
     lines += ["", "Overrides use Hydra's syntax (key=value, group=option, +new=value).",
               "Run 'distill <group> <command> --help' for a command's options."]
     return "\n".join(lines)
@@ -78,7 +86,8 @@ def _command_help(group: str, name: str, cmd: Command) -> str:
 
     root = conf_dir()
     pos = " ".join(f"[{p}]" for p in cmd.positional)
-    lines = [f"usage: distill {group} {name} {pos} [key=value ...] [--cfg]".replace("  ", " "),
+    lines = [f"usage: distill {group} {name} {pos} [key=value ...] [--cfg]".replace("  ", " ")
+             .replace("  ", " "),
              "", cmd.summary, ""]
     if cmd.example:
         lines += ["example:", f"  {cmd.example}", ""]
@@ -111,10 +120,13 @@ def main(argv: list[str] | None = None) -> int:
     group = args.pop(0)
     if group not in COMMANDS:
         return _error(f"unknown group {group!r}; groups: {', '.join(COMMANDS)}")
-    if not args or args[0] in ("-h", "--help"):
+    if "" in COMMANDS[group]:  # a group that is one command: distill train key=value ...
+        name = ""
+    elif not args or args[0] in ("-h", "--help"):
         print(_group_usage(group))
         return 0
-    name = args.pop(0)
+    else:
+        name = args.pop(0)
     if name not in COMMANDS[group]:
         return _error(f"unknown command 'distill {group} {name}'; commands: "
                       f"{', '.join(COMMANDS[group])}")

@@ -1,0 +1,46 @@
+# distill train: train a student.
+#   distill train data=data/demo/corridor trainer.max_steps=200
+#   torchrun --nproc_per_node 2 -m distill train data=... (DDP; batch size is per process)
+defaults:
+  - model: efficientvit_b1
+  - loss: default
+  - dataset: default
+  - aug: none
+  - _self_
+
+data: null                 # shortcut for dataset.path: a frame store folder
+experiment: default
+phase: main
+runs_root: runs
+run_dir: ${runs_root}/${experiment}/${phase}   # checkpoints/, tb/, config.yaml, metrics.json
+seed: 0
+resume: auto               # auto: continue from run_dir/checkpoints/last.pt if it exists;
+                           # never: start fresh; or a checkpoint path
+init_from: null            # weights only (fine-tuning): a checkpoint file or a phase name
+
+trainer:                   # distill/train/trainer.py: TrainerConfig
+  max_epochs: 200
+  max_steps: null          # overrides max_epochs when set
+  lr: 1.0e-3               # decoder lr; the encoder gets lr * encoder_lr_mult
+  encoder_lr_mult: 0.1
+  weight_decay: 1.0e-4     # none on norms and biases
+  warmup_steps: 0
+  min_lr_ratio: 0.0        # cosine annealing per step down to lr * min_lr_ratio
+  freeze_encoder_epochs: 5
+  grad_clip: 1.0
+  precision: auto          # auto (bf16 autocast on CPU, fp16 + grad scaler on CUDA) | bf16 | fp16 | fp32
+  channels_last: true
+  compile: false           # torch.compile the model
+  ema: false               # keep an EMA of the weights and validate with it
+  ema_decay: 0.999
+  device: auto             # auto | cpu | cuda | cuda:N
+  val_every_epochs: 1
+  val_every_steps: null
+  log_every_steps: 10
+  image_every_steps: 200   # TensorBoard image grid (RGB, target with source, prediction, seg)
+  ckpt_every_steps: null   # last.pt also every N steps (always at the end of every epoch)
+  best_metric: val/rmse
+  best_mode: min
+  keep_top_k: 3
+  max_nonfinite_in_row: 10
+  progress: true

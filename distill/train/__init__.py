@@ -1,0 +1,1 @@
+"""Training: the student trainer (``distill train``), checkpoints, schedules, distribution."""

@@ -1,0 +1,117 @@
+"""Checkpoints: one file, written atomically, loaded with ``weights_only=True``.
+
+A checkpoint holds everything needed to continue a run exactly (model, optimizer, scheduler,
+scaler, EMA, the loss's Kendall parameters, epoch, step, RNG states, the sampler position),
+plus the resolved config and the code version. Saving writes a temporary file in the same
+folder, flushes it to disk and renames it over the old one, so a crash mid-write leaves the
+previous checkpoint intact. Every load error names the file and what is wrong with it.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+FORMAT = "bootstrap-distill-checkpoint"
+VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is missing, truncated, not a checkpoint, or of another architecture."""
+
+
+def save(path: str | os.PathLike, state: dict[str, Any]) -> Path:
+    """Write ``state`` (plus the format marker) atomically to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            torch.save({"format": FORMAT, "version": VERSION, **state}, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def load(path: str | os.PathLike) -> dict[str, Any]:
+    """Load a checkpoint written by :func:`save` (``weights_only=True``, on the CPU)."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: checkpoint file is missing")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - truncation shows up as many exception types
+        raise CheckpointError(f"{path}: not a readable checkpoint (truncated or not a torch "
+                              f"file: {str(e).splitlines()[0][:160]})") from e
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a bootstrap-distill checkpoint (no '{FORMAT}' "
+                              f"marker); a bare state dict goes to model.pretrained instead")
+    if state.get("version") != VERSION:
+        raise CheckpointError(f"{path}: checkpoint version {state.get('version')} is not "
+                              f"supported (expected {VERSION})")
+    return state
+
+
+def load_weights(model: torch.nn.Module, state: dict[str, Any], path: str | os.PathLike,
+                 key: str = "model") -> tuple[list[str], list[str]]:
+    """Load weights only (``init_from``); returns (missing, unexpected) keys.
+
+    Keys that exist in both but differ in shape mean another architecture: that is an error
+    naming the first few, never a silent partial load.
+    """
+    weights = state.get(key)
+    if not isinstance(weights, dict):
+        raise CheckpointError(f"{path}: holds no '{key}' weights")
+    own = model.state_dict()
+    wrong = [f"{k} {tuple(v.shape)} vs {tuple(own[k].shape)}" for k, v in weights.items()
+             if k in own and tuple(v.shape) != tuple(own[k].shape)]
+    if wrong:
+        raise CheckpointError(f"{path}: weights of another architecture ({len(wrong)} tensors "
+                              f"differ in shape, e.g. {wrong[:3]}); check model= / backbone")
+    result = model.load_state_dict(weights, strict=False)
+    if len(result.missing_keys) == len(own):
+        raise CheckpointError(f"{path}: none of its {len(weights)} tensors match this model "
+                              f"(another architecture?)")
+    return list(result.missing_keys), list(result.unexpected_keys)
+
+
+def rng_state() -> dict[str, Any]:
+    """Python, NumPy and torch (CPU, and CUDA when present) RNG states, checkpoint-safe."""
+    # the legacy global NumPy RNG is saved on purpose: third-party code may draw from it
+    np_state = np.random.get_state()  # noqa: NPY002
+    py_version, py_state, py_gauss = random.getstate()
+    state = {"python": list(py_state), "python_version": py_version, "python_gauss": py_gauss,
+             "numpy": {"key": torch.from_numpy(np_state[1].astype(np.int64)), "pos": np_state[2],
+                       "has_gauss": np_state[3], "gauss": np_state[4]},
+             "torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict[str, Any]) -> None:
+    random.setstate((state["python_version"], tuple(int(v) for v in state["python"]),
+                     state["python_gauss"]))
+    n = state["numpy"]
+    np.random.set_state(("MT19937", n["key"].numpy().astype(np.uint32), int(n["pos"]),  # noqa: NPY002
+                         int(n["has_gauss"]), float(n["gauss"])))
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def keep_top_k(folder: Path, scores: list[tuple[float, str]], k: int, mode: str
+               ) -> list[tuple[float, str]]:
+    """Delete all but the ``k`` best scored checkpoints in ``folder``; returns the kept list."""
+    ranked = sorted(scores, key=lambda s: s[0], reverse=(mode == "max"))
+    for _, name in ranked[k:]:
+        (folder / name).unlink(missing_ok=True)
+    return ranked[:k]

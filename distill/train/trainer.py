@@ -1,0 +1,540 @@
+"""The student trainer (``distill train``): one loop, top to bottom.
+
+    data (hybrid targets, augmentation) -> student -> berHu + CE + smoothness, clamped
+    Kendall weights -> AdamW (encoder lr x0.1, no decay on norms/biases), warm-up + cosine
+    per step, encoder frozen for the first epochs, gradient clipping -> validation, logs,
+    checkpoints.
+
+Runs in one process or under ``torchrun`` (DDP; rank 0 logs and writes checkpoints; metrics
+are summed over ranks). Mixed precision is bf16 autocast on the CPU and fp16 with a gradient
+scaler on CUDA. ``resume=auto`` continues from ``last.pt`` exactly: the sampler order is a
+pure function of (seed, epoch), the augmentation of (seed, epoch, index), and the checkpoint
+holds every state and RNG, so an interrupted and resumed run ends with the weights of an
+uninterrupted one. A NaN/inf loss skips its step (counted, logged); too many in a row stop
+the run with a checkpoint of the last good state.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import subprocess
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torch.utils.data import DataLoader, DistributedSampler, Sampler
+from tqdm import tqdm
+
+from distill import __version__
+from distill.config import ConfigError, to_dataclass
+from distill.data.dataset import FrameDataset, LoaderConfig, MixedDataset, build_dataset
+from distill.eval.metrics import DepthMetrics, SegMetrics
+from distill.losses.objective import DistillObjective, LossConfig
+from distill.models.student import StudentConfig, build_student, freeze_encoder, param_groups
+from distill.train import checkpoint as ckpt
+from distill.train.distributed import DistInfo, all_reduce_sum, barrier, cleanup, setup
+from distill.train.schedule import warmup_cosine
+
+
+class TrainingError(RuntimeError):
+    """The run cannot go on (for example too many non-finite losses in a row)."""
+
+
+@dataclass
+class TrainerConfig:
+    max_epochs: int = 200
+    max_steps: int | None = None  # overrides max_epochs when set
+    lr: float = 1e-3
+    encoder_lr_mult: float = 0.1
+    weight_decay: float = 1e-4
+    warmup_steps: int = 0
+    min_lr_ratio: float = 0.0
+    freeze_encoder_epochs: int = 5
+    grad_clip: float = 1.0
+    precision: str = "auto"  # auto (bf16 on CPU, fp16 on CUDA) | bf16 | fp16 | fp32
+    channels_last: bool = True
+    compile: bool = False
+    ema: bool = False
+    ema_decay: float = 0.999
+    device: str = "auto"  # auto | cpu | cuda | cuda:N
+    val_every_epochs: int | None = 1
+    val_every_steps: int | None = None
+    log_every_steps: int = 10
+    image_every_steps: int | None = 200
+    ckpt_every_steps: int | None = None
+    best_metric: str = "val/rmse"
+    best_mode: str = "min"  # min | max
+    keep_top_k: int = 3
+    max_nonfinite_in_row: int = 10
+    progress: bool = True
+
+
+@dataclass
+class TrainState:
+    """Counters saved in every checkpoint."""
+
+    step: int = 0  # batches consumed (optimizer steps + skipped non-finite steps)
+    skipped_nonfinite: int = 0
+    nonfinite_in_row: int = 0
+    best: float | None = None
+    top_k: list[tuple[float, str]] = field(default_factory=list)
+
+
+@dataclass
+class Hooks:
+    """Extension points for tests and callers: inspect or alter a batch, watch each step."""
+
+    on_batch: Callable[[dict[str, Any], int], dict[str, Any]] | None = None
+    on_step_end: Callable[[int, dict[str, float]], None] | None = None
+
+
+class ResumableSampler(DistributedSampler):
+    """A DistributedSampler that can start part-way into an epoch (``set_start``), so a
+    resumed run sees exactly the batches an uninterrupted one would have."""
+
+    def __init__(self, dataset, num_replicas: int, rank: int, shuffle: bool, seed: int,
+                 batch_size: int):
+        super().__init__(dataset, num_replicas=num_replicas, rank=rank, shuffle=shuffle,
+                         seed=seed, drop_last=True)
+        self.batch_size = batch_size
+        self.start_batch = 0
+
+    def set_start(self, batch_index: int) -> None:
+        self.start_batch = int(batch_index)
+
+    def __iter__(self) -> Iterator[int]:
+        idx = list(super().__iter__())
+        return iter(idx[self.start_batch * self.batch_size:])
+
+    def __len__(self) -> int:
+        return max(0, self.num_samples - self.start_batch * self.batch_size)
+
+
+class ShardSampler(Sampler):
+    """Validation order: every rank takes every ``world``-th item, nothing repeated."""
+
+    def __init__(self, n: int, rank: int, world: int):
+        self.idx = list(range(rank, n, world))
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self.idx)
+
+    def __len__(self) -> int:
+        return len(self.idx)
+
+
+class TrainModule(torch.nn.Module):
+    """Student and objective in one module, so DDP also averages the Kendall gradients."""
+
+    def __init__(self, student: torch.nn.Module, objective: DistillObjective):
+        super().__init__()
+        self.student, self.objective = student, objective
+
+    def forward(self, batch: dict[str, Any]):
+        out = self.student(batch["image"])
+        return out, self.objective(out, batch)
+
+
+# --------------------------------------------------------------------------- set-up
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    dev = torch.device(name)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"trainer.device={name}: CUDA is not available on this machine")
+    return dev
+
+
+def _precision(name: str, device: torch.device) -> torch.dtype | None:
+    if name == "auto":
+        return torch.bfloat16 if device.type == "cpu" else torch.float16
+    table = {"bf16": torch.bfloat16, "fp16": torch.float16, "fp32": None}
+    if name not in table:
+        raise ConfigError(f"trainer.precision: expected auto, bf16, fp16 or fp32, got {name!r}")
+    if name == "fp16" and device.type == "cpu":
+        raise ConfigError("trainer.precision=fp16 needs CUDA; use bf16 on the CPU")
+    return table[name]
+
+
+def _seed_all(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)  # noqa: NPY002 - seeds third-party users of the global RNG
+    torch.manual_seed(seed)
+
+
+def _to(batch: dict[str, Any], device: torch.device, channels_last: bool) -> dict[str, Any]:
+    out = {}
+    for k, v in batch.items():
+        if torch.is_tensor(v):
+            v = v.to(device, non_blocking=True)
+            if k == "image" and channels_last:
+                v = v.contiguous(memory_format=torch.channels_last)
+        out[k] = v
+    return out
+
+
+def _code_version() -> str:
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, timeout=5, cwd=Path(__file__).resolve().parent)
+        if rev.returncode == 0:
+            return f"{__version__}+{rev.stdout.strip()}"
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return __version__
+
+
+def resolve_init(init_from: str, cfg: DictConfig) -> Path:
+    """``init_from`` is a checkpoint file, or a phase name of this experiment."""
+    p = Path(init_from)
+    if p.suffix == ".pt" or p.exists():
+        return p
+    phase_dir = Path(cfg.runs_root) / str(cfg.experiment) / init_from / "checkpoints"
+    for name in ("best.pt", "last.pt"):
+        if (phase_dir / name).is_file():
+            return phase_dir / name
+    raise ckpt.CheckpointError(f"init_from={init_from}: neither a checkpoint file nor a "
+                               f"finished phase ({phase_dir} has no best.pt or last.pt)")
+
+
+# --------------------------------------------------------------------------- validation
+
+
+@torch.no_grad()
+def validate(model: torch.nn.Module, loader: DataLoader, device: torch.device,
+             dtype: torch.dtype | None, info: DistInfo, channels_last: bool) -> dict[str, Any]:
+    """Depth metrics against truth (or the hybrid target where a store has no truth) and
+    mIoU, summed over ranks."""
+    was_training = model.training
+    model.eval()
+    depth, seg = DepthMetrics(), SegMetrics()
+    for batch in loader:
+        b = _to(batch, device, channels_last)
+        with torch.autocast(device.type, dtype=dtype or torch.float32, enabled=dtype is not None):
+            out = model(b["image"])
+        pred = out.depth.float()
+        has_gt = b["has_gt"].view(-1, 1, 1, 1).bool()
+        ref = torch.where(has_gt, b["gt"], b["target"] * b["target_mask"])
+        depth.update(pred, ref)
+        seg.update(out.seg_logits.float(), b["seg"])
+    depth.load_state(all_reduce_sum(depth.state(), info))
+    seg.load_state(all_reduce_sum(seg.state(), info))
+    model.train(was_training)
+    d, s = depth.compute(), seg.compute()
+    out = {f"val/{k}": v for k, v in d.items()}
+    out["val/miou"] = s["miou"]
+    out.update({f"val/iou/{k}": v for k, v in s["iou"].items()})
+    return out
+
+
+def image_grid(batch: dict[str, Any], out, n: int = 4) -> np.ndarray:
+    """(3, H, 4W * rows) uint8: RGB | target (ToF blue-ish, teacher by colour map) | prediction
+    | segmentation, for the first ``n`` images."""
+    from distill.data.colorize import colorize_depth, colorize_labels, colorize_source
+
+    mean = torch.tensor([0.485, 0.456, 0.406]).view(3, 1, 1)
+    std = torch.tensor([0.229, 0.224, 0.225]).view(3, 1, 1)
+    rows = []
+    for i in range(min(n, batch["image"].shape[0])):
+        rgb = ((batch["image"][i].detach().float().cpu() * std + mean).clamp(0, 1) * 255)
+        rgb = rgb.byte().permute(1, 2, 0).numpy()
+        tgt = colorize_depth(batch["target"][i, 0].cpu().numpy())
+        src = colorize_source(batch["source"][i, 0].cpu().numpy())
+        target = (0.7 * tgt + 0.3 * src).astype(np.uint8)
+        pred = colorize_depth(out.depth[i, 0].detach().float().cpu().numpy())
+        seg = colorize_labels(out.seg_logits[i].argmax(0).cpu().numpy().astype(np.uint8))
+        rows.append(np.concatenate([rgb, target, pred, seg], 1))
+    return np.concatenate(rows, 0).transpose(2, 0, 1)
+
+
+# --------------------------------------------------------------------------- the loop
+
+
+def train(cfg: DictConfig, hooks: Hooks | None = None) -> dict[str, Any]:
+    """Train a student from the composed ``train`` config; returns the final metrics."""
+    hooks = hooks or Hooks()
+    tc = to_dataclass(TrainerConfig, cfg.trainer, "trainer")
+    if tc.best_mode not in ("min", "max"):
+        raise ConfigError(f"trainer.best_mode: expected min or max, got {tc.best_mode!r}")
+    device = _device(tc.device)
+    dtype = _precision(tc.precision, device)
+    info = setup(device.type)
+    if device.type == "cuda" and info.enabled:
+        device = torch.device("cuda", info.local_rank)
+    run_dir = Path(str(cfg.run_dir))
+    ck_dir = run_dir / "checkpoints"
+    try:
+        return _train(cfg, tc, device, dtype, info, run_dir, ck_dir, hooks)
+    finally:
+        cleanup(info)
+
+
+def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
+           ck_dir: Path, hooks: Hooks) -> dict[str, Any]:
+    _seed_all(int(cfg.seed))
+    # ---- data
+    data_cfg = OmegaConf.to_container(cfg.dataset, resolve=True)
+    if cfg.get("data"):
+        data_cfg["path"] = str(cfg.data)
+    aug = OmegaConf.to_container(cfg.aug, resolve=True) if cfg.get("aug") else None
+    lc = to_dataclass(LoaderConfig, data_cfg.get("loader"), "dataset.loader")
+    train_ds = build_dataset(data_cfg, aug=aug)
+    val_split = data_cfg.get("val_split")
+    val_ds = _maybe_val(data_cfg, val_split)
+    sampler = ResumableSampler(train_ds, info.world_size, info.rank, True, int(cfg.seed),
+                               lc.batch_size)
+    steps_per_epoch = len(sampler) // lc.batch_size
+    if steps_per_epoch == 0:
+        raise ConfigError(f"dataset: {len(train_ds)} training frames cannot fill one batch of "
+                          f"{lc.batch_size} per process; lower dataset.loader.batch_size")
+    total = tc.max_steps if tc.max_steps is not None else tc.max_epochs * steps_per_epoch
+    # a new worker pool per epoch (persistent_workers off): workers copy the dataset with its
+    # epoch set, so augmentation stays a function of (seed, epoch, index)
+    loader = DataLoader(train_ds, batch_size=lc.batch_size, sampler=sampler,
+                        num_workers=lc.num_workers, drop_last=True,
+                        pin_memory=lc.pin_memory and device.type == "cuda",
+                        persistent_workers=False)
+    val_loader = None
+    if val_ds is not None:
+        val_loader = DataLoader(val_ds, batch_size=lc.batch_size,
+                                sampler=ShardSampler(len(val_ds), info.rank, info.world_size),
+                                num_workers=lc.num_workers)
+    # ---- model, objective, optimisation
+    student = build_student(to_dataclass(StudentConfig, cfg.model, "model"))
+    objective = DistillObjective(to_dataclass(LossConfig, cfg.loss, "loss"))
+    module = TrainModule(student, objective).to(device)
+    if tc.channels_last:
+        module = module.to(memory_format=torch.channels_last)
+    groups = param_groups(student, tc.lr, tc.encoder_lr_mult, tc.weight_decay)
+    groups.append({"params": list(objective.parameters()), "lr": tc.lr, "weight_decay": 0.0,
+                   "name": "kendall"})
+    optimizer = torch.optim.AdamW(groups, lr=tc.lr, weight_decay=tc.weight_decay)
+    scheduler = warmup_cosine(optimizer, total, tc.warmup_steps, tc.min_lr_ratio)
+    scaler = torch.amp.GradScaler(device.type, enabled=dtype == torch.float16)
+    ema = None
+    if tc.ema:
+        from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+        ema = AveragedModel(student, multi_avg_fn=get_ema_multi_avg_fn(tc.ema_decay))
+    state = TrainState()
+    # ---- resume or initialise
+    last = ck_dir / "last.pt"
+    resume = str(cfg.get("resume", "auto"))
+    resume_path = last if resume == "auto" and last.is_file() else (
+        Path(resume) if resume not in ("auto", "never", "none", "") else None)
+    report: dict[str, Any] = {"resumed_from": None, "init_from": None}
+    if resume_path is not None:
+        s = ckpt.load(resume_path)
+        ckpt.load_weights(student, s, resume_path)
+        objective.load_state_dict(s["objective"])
+        optimizer.load_state_dict(s["optimizer"])
+        scheduler.load_state_dict(s["scheduler"])
+        scaler.load_state_dict(s["scaler"])
+        if ema is not None and s.get("ema") is not None:
+            ema.load_state_dict(s["ema"])
+        st = s["state"]
+        state = TrainState(int(st["step"]), int(st["skipped_nonfinite"]),
+                           int(st["nonfinite_in_row"]), st["best"],
+                           [(float(a), str(b)) for a, b in st["top_k"]])
+        ckpt.set_rng_state(s["rng"])
+        report["resumed_from"] = str(resume_path)
+    elif cfg.get("init_from"):
+        path = resolve_init(str(cfg.init_from), cfg)
+        missing, unexpected = ckpt.load_weights(student, ckpt.load(path), path)
+        report["init_from"] = {"path": str(path), "missing": missing, "unexpected": unexpected}
+        if info.main:
+            print(f"init_from {path}: {len(missing)} missing, {len(unexpected)} unexpected keys"
+                  + (f" (missing: {missing[:5]})" if missing else ""))
+    model = module
+    if info.enabled:
+        model = torch.nn.parallel.DistributedDataParallel(
+            module, device_ids=[device.index] if device.type == "cuda" else None,
+            find_unused_parameters=tc.freeze_encoder_epochs > 0)
+    forward = torch.compile(model) if tc.compile else model
+    # ---- logging
+    tb = None
+    if info.main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        from torch.utils.tensorboard import SummaryWriter
+
+        tb = SummaryWriter(str(run_dir / "tb"))
+
+    def save_state(path: Path) -> None:
+        if not info.main:
+            return
+        ckpt.save(path, {
+            "model": student.state_dict(), "objective": objective.state_dict(),
+            "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
+            "scaler": scaler.state_dict(), "ema": ema.state_dict() if ema is not None else None,
+            "state": {**asdict(state), "top_k": [list(t) for t in state.top_k]},
+            "epoch": state.step // steps_per_epoch, "rng": ckpt.rng_state(),
+            "config": OmegaConf.to_yaml(cfg, resolve=True), "code_version": _code_version(),
+            "arch": str(cfg.model.backbone)})
+
+    def run_validation() -> dict[str, Any] | None:
+        if val_loader is None:
+            return None
+        metrics = validate(ema.module if ema is not None else student, val_loader, device,
+                           dtype, info, tc.channels_last)
+        if info.main:
+            for k, v in metrics.items():
+                if isinstance(v, (int, float)) and v is not None:
+                    tb.add_scalar(k, v, state.step)
+            score = metrics.get(tc.best_metric)
+            if score is not None:
+                better = state.best is None or (score < state.best if tc.best_mode == "min"
+                                                else score > state.best)
+                if better:
+                    state.best = float(score)
+                    save_state(ck_dir / "best.pt")
+                if tc.keep_top_k > 0:
+                    name = f"step{state.step:08d}.pt"
+                    save_state(ck_dir / name)
+                    state.top_k = ckpt.keep_top_k(ck_dir, state.top_k + [(float(score), name)],
+                                                  tc.keep_top_k, tc.best_mode)
+        return metrics
+
+    # ---- loop
+    module.train()
+    bar = tqdm(total=total, initial=state.step, desc="train", unit="step",
+               disable=not (tc.progress and info.main))
+    val_metrics: dict[str, Any] | None = None
+    running: dict[str, float] = {}
+    t_last, n_last = time.perf_counter(), 0
+    while state.step < total:
+        epoch, start = divmod(state.step, steps_per_epoch)
+        sampler.set_epoch(epoch)
+        sampler.set_start(start)
+        train_ds.set_epoch(epoch)
+        freeze_encoder(student, epoch < tc.freeze_encoder_epochs)
+        for batch in loader:
+            if hooks.on_batch is not None:
+                batch = hooks.on_batch(batch, state.step)
+            b = _to(batch, device, tc.channels_last)
+            with torch.autocast(device.type, dtype=dtype or torch.float32,
+                                enabled=dtype is not None):
+                out, loss = forward(b)
+            finite = torch.isfinite(loss.total.detach()).to(torch.float32)
+            if info.enabled:  # every rank must agree to skip, or DDP deadlocks
+                torch.distributed.all_reduce(finite, op=torch.distributed.ReduceOp.MIN)
+            optimizer.zero_grad(set_to_none=True)
+            grad_norm = float("nan")
+            if finite.item() > 0:
+                scaler.scale(loss.total).backward()
+                scaler.unscale_(optimizer)
+                grad_norm = float(torch.nn.utils.clip_grad_norm_(module.parameters(),
+                                                                 tc.grad_clip))
+                scaler.step(optimizer)
+                scaler.update()
+                objective.project_()
+                if ema is not None:
+                    ema.update_parameters(student)
+                state.nonfinite_in_row = 0
+            else:
+                state.skipped_nonfinite += 1
+                state.nonfinite_in_row += 1
+                if tb is not None:
+                    tb.add_scalar("train/nonfinite_skipped", state.skipped_nonfinite, state.step)
+                if state.nonfinite_in_row >= tc.max_nonfinite_in_row:
+                    state.step += 1
+                    save_state(ck_dir / "last.pt")
+                    raise TrainingError(
+                        f"{state.nonfinite_in_row} non-finite losses in a row at step "
+                        f"{state.step} ({state.skipped_nonfinite} skipped in all); the last good "
+                        f"state is in {ck_dir / 'last.pt'} - check the data and lower "
+                        f"trainer.lr")
+            scheduler.step()
+            state.step += 1
+            n_last += b["image"].shape[0] * info.world_size
+            terms = {k: float(v.detach()) for k, v in loss.terms.items()}
+            terms["total"] = float(loss.total.detach())
+            for k, v in terms.items():
+                if math.isfinite(v):
+                    running[k] = v if k not in running else 0.9 * running[k] + 0.1 * v
+            bar.update(1)
+            bar.set_postfix({k: f"{running[k]:.3f}" for k in ("total", "berhu", "ce")
+                             if k in running})
+            if tb is not None and (state.step % tc.log_every_steps == 0 or state.step == 1):
+                now = time.perf_counter()
+                for k, v in terms.items():
+                    tb.add_scalar(f"train/{k}", v, state.step)
+                for g in optimizer.param_groups:
+                    tb.add_scalar(f"train/lr/{g.get('name', 'group')}", g["lr"], state.step)
+                tb.add_scalar("train/grad_norm", grad_norm, state.step)
+                tb.add_scalar("train/samples_per_s", n_last / max(now - t_last, 1e-9),
+                              state.step)
+                t_last, n_last = now, 0
+            if tb is not None and tc.image_every_steps and state.step % tc.image_every_steps == 0:
+                tb.add_image("train/images", image_grid(batch, out), state.step)
+            if hooks.on_step_end is not None:
+                hooks.on_step_end(state.step, terms)
+            if tc.val_every_steps and state.step % tc.val_every_steps == 0:
+                val_metrics = run_validation()
+            if tc.ckpt_every_steps and state.step % tc.ckpt_every_steps == 0:
+                save_state(ck_dir / "last.pt")
+            if state.step >= total:
+                break
+        if state.step % steps_per_epoch == 0:  # a whole epoch is done
+            done_epoch = state.step // steps_per_epoch
+            if tc.val_every_epochs and done_epoch % tc.val_every_epochs == 0:
+                val_metrics = run_validation()
+            save_state(ck_dir / "last.pt")
+    bar.close()
+    if val_metrics is None or not (state.step % steps_per_epoch == 0):
+        val_metrics = run_validation() if val_loader is not None else None
+    save_state(ck_dir / "last.pt")
+    barrier(info)
+    ddp_diff = _ddp_weight_difference(student, info)
+    result = {"steps": state.step, "skipped_nonfinite": state.skipped_nonfinite,
+              "world_size": info.world_size, "ddp_max_weight_difference": ddp_diff,
+              "best": state.best, "best_metric": tc.best_metric,
+              "train": running, "val": val_metrics, **report}
+    if info.main:
+        (run_dir / "metrics.json").write_text(json.dumps(result, indent=2, default=str))
+        tb.close()
+    return result
+
+
+def _ddp_weight_difference(model: torch.nn.Module, info: DistInfo) -> float | None:
+    """Largest difference of any weight from rank 0's, over all ranks (0.0 when DDP kept
+    them in step; None without DDP). Cheap, once per run."""
+    if not info.enabled:
+        return None
+    flat = torch.cat([p.detach().float().reshape(-1) for p in model.parameters()])
+    ref = flat.clone()
+    torch.distributed.broadcast(ref, src=0)
+    diff = (flat - ref).abs().max()
+    torch.distributed.all_reduce(diff, op=torch.distributed.ReduceOp.MAX)
+    return float(diff)
+
+
+def _maybe_val(data_cfg: dict[str, Any], val_split: str | None
+               ) -> FrameDataset | MixedDataset | None:
+    if not val_split:
+        return None
+    try:
+        return build_dataset({**data_cfg, "split": val_split}, aug=None)
+    except KeyError:
+        return None  # the store has no such split: no validation (said in the config docs)
+
+
+def run(cfg: DictConfig) -> int:
+    os.environ.setdefault("OMP_NUM_THREADS", str(os.cpu_count() or 1))
+    result = train(cfg)
+    if int(os.environ.get("RANK", "0")) == 0:
+        val = result.get("val") or {}
+        print(f"trained {result['steps']} steps ({result['skipped_nonfinite']} skipped); "
+              f"val rmse {val.get('val/rmse')}, abs_rel {val.get('val/abs_rel')}, "
+              f"miou {val.get('val/miou')}; run folder {cfg.run_dir}")
+    return 0

@@ -1,0 +1,173 @@
+"""The trainer: learning, exact resume after SIGKILL, DDP, non-finite losses, checkpoints."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from distill.config import compose
+from distill.data.synthetic.generate import generate, job_from_config
+from distill.train import checkpoint as ckpt
+from distill.train.trainer import Hooks, TrainingError, train
+
+TINY = ["dataset.size=[48,64]", "dataset.loader.batch_size=4", "model=mobilenetv3_small",
+        "trainer.freeze_encoder_epochs=0", "trainer.progress=false",
+        "trainer.image_every_steps=null", "trainer.log_every_steps=2"]
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    out = tmp_path_factory.mktemp("train") / "rooms"
+    generate(job_from_config(compose("synth", [
+        f"out={out}", "scene=rooms", "frames=24", "sequence_length=12", "workers=0",
+        "rig.width=64", "rig.height=48", "rig.lidar_increment_deg=10", "val_fraction=0.5"])),
+        progress=False)
+    return out
+
+
+def overrides(store, root, *extra):
+    return [f"data={store}", f"runs_root={root}", "dataset.loader.num_workers=0", *TINY,
+            *extra]
+
+
+def test_loss_falls_and_everything_is_logged(store, tmp_path):
+    seen = []
+    cfg = compose("train", overrides(store, tmp_path, "trainer.max_steps=45", "trainer.lr=3e-3",
+                                     "trainer.image_every_steps=15"))
+    result = train(cfg, Hooks(on_step_end=lambda step, terms: seen.append(terms["berhu"])))
+    assert len(seen) == 45 and result["steps"] == 45
+    assert sum(seen[-5:]) / 5 < 0.7 * sum(seen[:5]) / 5
+    run = tmp_path / "default" / "main"
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["val"]["val/images"] == 12 and metrics["val"]["val/rmse"] > 0
+    assert (run / "config.yaml").is_file() and (run / "checkpoints" / "best.pt").is_file()
+    assert len(list((run / "checkpoints").glob("step*.pt"))) <= 3  # keep-top-k
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(run / "tb"))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    for tag in ("train/berhu", "train/ce", "train/smooth", "train/kendall_depth_weight",
+                "train/kendall_seg_weight", "train/grad_norm", "train/samples_per_s",
+                "train/lr/kendall", "val/rmse", "val/abs_rel", "val/delta1", "val/miou"):
+        assert tag in tags, tag
+    assert "train/images" in acc.Tags()["images"]
+
+
+def _train_until(overrides_list: list[str], kill_at: int | None) -> None:
+    """Child process: train, and SIGKILL ourselves right after step ``kill_at``."""
+    def die(step, _terms):
+        if step == kill_at:
+            os.kill(os.getpid(), signal.SIGKILL)
+
+    train(compose("train", overrides_list), Hooks(on_step_end=die))
+
+
+def test_sigkill_and_resume_gives_the_uninterrupted_weights(store, tmp_path):
+    common = ["dataset.loader.num_workers=2", "aug=deploy", "trainer.max_steps=10",
+              "trainer.ckpt_every_steps=4", "trainer.val_every_epochs=null"]
+    a = overrides(store, tmp_path / "a", *common)
+    b = overrides(store, tmp_path / "b", *common)
+    ctx = mp.get_context("spawn")
+    for args, kill in ((a, None), (b, 5)):
+        p = ctx.Process(target=_train_until, args=(args, kill))
+        p.start()
+        p.join(300)
+        assert p.exitcode == (-signal.SIGKILL if kill else 0)
+    last_b = ckpt.load(tmp_path / "b" / "default" / "main" / "checkpoints" / "last.pt")
+    assert last_b["state"]["step"] == 4  # killed at step 5: the step-4 checkpoint survives
+    result = train(compose("train", b))  # resume=auto
+    assert result["resumed_from"] and result["steps"] == 10
+    wa = ckpt.load(tmp_path / "a" / "default" / "main" / "checkpoints" / "last.pt")
+    wb = ckpt.load(tmp_path / "b" / "default" / "main" / "checkpoints" / "last.pt")
+    assert wa["state"]["step"] == wb["state"]["step"] == 10
+    diff = max((wa["model"][k].float() - wb["model"][k].float()).abs().max().item()
+               for k in wa["model"])
+    assert diff <= 1e-6
+    assert torch.equal(wa["objective"]["kendall.log_var_depth"],
+                       wb["objective"]["kendall.log_var_depth"])
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_ddp_two_processes_end_with_identical_weights(store, tmp_path):
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
+           "--master_addr", "127.0.0.1", "--master_port", str(_free_port()),
+           "-m", "distill", "train", *overrides(store, tmp_path, "trainer.max_steps=3",
+                                                "dataset.loader.batch_size=2")]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    metrics = json.loads((tmp_path / "default" / "main" / "metrics.json").read_text())
+    assert metrics["world_size"] == 2 and metrics["steps"] == 3
+    assert metrics["ddp_max_weight_difference"] == 0.0
+    assert metrics["val"]["val/images"] == 12  # both ranks' validation shards summed
+
+
+def test_nonfinite_losses_are_skipped_then_stop_the_run(store, tmp_path):
+    def poison(steps):
+        def hook(batch, step):
+            if step in steps:
+                batch = {**batch, "image": batch["image"] * float("nan")}
+            return batch
+        return hook
+
+    result = train(compose("train", overrides(store, tmp_path / "ok", "trainer.max_steps=6")),
+                   Hooks(on_batch=poison({1, 2})))
+    assert result["skipped_nonfinite"] == 2 and result["steps"] == 6
+    cfg = compose("train", overrides(store, tmp_path / "bad", "trainer.max_steps=20",
+                                     "trainer.max_nonfinite_in_row=3"))
+    with pytest.raises(TrainingError, match="3 non-finite losses in a row"):
+        train(cfg, Hooks(on_batch=poison(set(range(2, 20)))))
+    last = ckpt.load(tmp_path / "bad" / "default" / "main" / "checkpoints" / "last.pt")
+    assert last["state"]["step"] == 5 and last["state"]["skipped_nonfinite"] == 3
+
+
+def test_init_from_and_bad_checkpoints(store, tmp_path):
+    base = overrides(store, tmp_path, "trainer.max_steps=1", "experiment=e")
+    train(compose("train", [*base, "phase=first"]))
+    good = tmp_path / "e" / "first" / "checkpoints" / "best.pt"  # a phase gives its best
+    r = train(compose("train", [*base, "phase=second", "init_from=first"]))
+    assert r["init_from"]["path"] == str(good) and r["init_from"]["missing"] == []
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(good.read_bytes()[:1000])
+    for content, message in ((None, "not a readable checkpoint"),
+                             (b"hello", "not a readable checkpoint")):
+        if content is not None:
+            bad.write_bytes(content)
+        with pytest.raises(ckpt.CheckpointError, match=message) as e:
+            train(compose("train", [*base, "phase=third", f"init_from={bad}"]))
+        assert str(bad) in str(e.value)
+    torch.save({"weights": torch.ones(2)}, bad)
+    with pytest.raises(ckpt.CheckpointError, match="not a bootstrap-distill checkpoint"):
+        train(compose("train", [*base, "phase=third", f"init_from={bad}"]))
+    from distill.models import StudentConfig, build_student
+
+    other = build_student(StudentConfig(backbone="efficientvit_b1"))
+    ckpt.save(bad, {"model": other.state_dict()})
+    with pytest.raises(ckpt.CheckpointError, match="another architecture"):
+        train(compose("train", [*base, "phase=third", f"init_from={bad}"]))
+    with pytest.raises(ckpt.CheckpointError, match="neither a checkpoint file nor"):
+        train(compose("train", [*base, "phase=third", "init_from=nophase"]))
+
+
+def test_checkpoint_writes_are_atomic(tmp_path):
+    path = tmp_path / "last.pt"
+    ckpt.save(path, {"model": {"w": torch.ones(3)}})
+    with pytest.raises(Exception):  # noqa: B017 - any failure while pickling
+        ckpt.save(path, {"model": {"w": torch.zeros(3)}, "bad": lambda: None})
+    assert torch.equal(ckpt.load(path)["model"]["w"], torch.ones(3))
+    assert sorted(p.name for p in Path(tmp_path).iterdir()) == ["last.pt"]
