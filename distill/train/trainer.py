@@ -146,6 +146,14 @@ class TrainModule(torch.nn.Module):
 # --------------------------------------------------------------------------- set-up
 
 
+def _quiet_worker(_worker_id: int) -> None:
+    """Loader workers use one OpenCV thread (torch already gives them one): on a small
+    machine their thread pools would otherwise compete with the training step's."""
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
 def _device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -303,12 +311,12 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
     loader = DataLoader(train_ds, batch_size=lc.batch_size, sampler=sampler,
                         num_workers=lc.num_workers, drop_last=True,
                         pin_memory=lc.pin_memory and device.type == "cuda",
-                        persistent_workers=False)
+                        persistent_workers=False, worker_init_fn=_quiet_worker)
     val_loader = None
     if val_ds is not None:
         val_loader = DataLoader(val_ds, batch_size=lc.batch_size,
                                 sampler=ShardSampler(len(val_ds), info.rank, info.world_size),
-                                num_workers=lc.num_workers)
+                                num_workers=lc.num_workers, worker_init_fn=_quiet_worker)
     # ---- model, objective, optimisation
     student = build_student(to_dataclass(StudentConfig, cfg.model, "model"))
     objective = DistillObjective(to_dataclass(LossConfig, cfg.loss, "loss"))
