@@ -171,3 +171,19 @@ def test_checkpoint_writes_are_atomic(tmp_path):
         ckpt.save(path, {"model": {"w": torch.zeros(3)}, "bad": lambda: None})
     assert torch.equal(ckpt.load(path)["model"]["w"], torch.ones(3))
     assert sorted(p.name for p in Path(tmp_path).iterdir()) == ["last.pt"]
+
+
+def test_ema_weights_are_kept_resumed_and_used_for_validation(store, tmp_path):
+    cfg = compose("train", overrides(store, tmp_path, "trainer.max_steps=4", "trainer.ema=true",
+                                     "trainer.ema_decay=0.5", "trainer.lr=1e-2"))
+    train(cfg)
+    last = ckpt.load(tmp_path / "default" / "main" / "checkpoints" / "last.pt")
+    ema = {k[len("module."):]: v for k, v in last["ema"].items() if k.startswith("module.")}
+    assert int(last["ema"]["n_averaged"]) == 4
+    key = next(k for k in last["model"] if k.endswith("weight") and "decoder" in k)
+    assert not torch.equal(ema[key], last["model"][key])  # an average, not the weights
+    cfg2 = compose("train", overrides(store, tmp_path, "trainer.max_steps=6", "trainer.ema=true",
+                                      "trainer.ema_decay=0.5", "trainer.lr=1e-2"))
+    assert train(cfg2)["resumed_from"]
+    again = ckpt.load(tmp_path / "default" / "main" / "checkpoints" / "last.pt")
+    assert int(again["ema"]["n_averaged"]) == 6  # the average went on from the checkpoint

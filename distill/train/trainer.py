@@ -473,10 +473,16 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
             bar.update(1)
             bar.set_postfix({k: f"{running[k]:.3f}" for k in ("total", "berhu", "ce")
                              if k in running})
+            if tb is not None:  # the Kendall weights every step (the issue asks for it)
+                for k in ("kendall_depth_weight", "kendall_seg_weight", "log_var_depth",
+                          "log_var_seg"):
+                    if k in terms:
+                        tb.add_scalar(f"train/{k}", terms[k], state.step)
             if tb is not None and (state.step % tc.log_every_steps == 0 or state.step == 1):
                 now = time.perf_counter()
                 for k, v in terms.items():
-                    tb.add_scalar(f"train/{k}", v, state.step)
+                    if not k.startswith(("kendall_", "log_var_")):
+                        tb.add_scalar(f"train/{k}", v, state.step)
                 for g in optimizer.param_groups:
                     tb.add_scalar(f"train/lr/{g.get('name', 'group')}", g["lr"], state.step)
                 tb.add_scalar("train/grad_norm", grad_norm, state.step)
