@@ -187,3 +187,11 @@ def test_ema_weights_are_kept_resumed_and_used_for_validation(store, tmp_path):
     assert train(cfg2)["resumed_from"]
     again = ckpt.load(tmp_path / "default" / "main" / "checkpoints" / "last.pt")
     assert int(again["ema"]["n_averaged"]) == 6  # the average went on from the checkpoint
+
+
+@pytest.mark.slow
+def test_torch_compile_trains(store, tmp_path):
+    """torch.compile compiles the student and objective (minutes on a CPU: slow)."""
+    result = train(compose("train", overrides(store, tmp_path, "trainer.max_steps=2",
+                                              "trainer.compile=true")))
+    assert result["steps"] == 2 and result["skipped_nonfinite"] == 0

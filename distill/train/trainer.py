@@ -146,6 +146,22 @@ class TrainModule(torch.nn.Module):
 # --------------------------------------------------------------------------- set-up
 
 
+LOADER_TIMEOUT_S = 600  # a worker that delivers nothing for this long is an error, not a hang
+
+
+def _worker_options(num_workers: int) -> dict[str, Any]:
+    """DataLoader worker settings. Workers start from a fork server: forking the training
+    process itself (which runs thread pools: OpenMP, TensorBoard's writer) can deadlock a
+    child on a lock held by another thread at fork time."""
+    if num_workers <= 0:
+        return {"num_workers": 0}
+    import multiprocessing as mp
+
+    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+    return {"num_workers": num_workers, "multiprocessing_context": method,
+            "worker_init_fn": _quiet_worker, "timeout": LOADER_TIMEOUT_S}
+
+
 def _quiet_worker(_worker_id: int) -> None:
     """Loader workers use one OpenCV thread (torch already gives them one): on a small
     machine their thread pools would otherwise compete with the training step's."""
@@ -308,15 +324,15 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
     total = tc.max_steps if tc.max_steps is not None else tc.max_epochs * steps_per_epoch
     # a new worker pool per epoch (persistent_workers off): workers copy the dataset with its
     # epoch set, so augmentation stays a function of (seed, epoch, index)
-    loader = DataLoader(train_ds, batch_size=lc.batch_size, sampler=sampler,
-                        num_workers=lc.num_workers, drop_last=True,
+    workers = _worker_options(lc.num_workers)
+    loader = DataLoader(train_ds, batch_size=lc.batch_size, sampler=sampler, drop_last=True,
                         pin_memory=lc.pin_memory and device.type == "cuda",
-                        persistent_workers=False, worker_init_fn=_quiet_worker)
+                        persistent_workers=False, **workers)
     val_loader = None
     if val_ds is not None:
         val_loader = DataLoader(val_ds, batch_size=lc.batch_size,
                                 sampler=ShardSampler(len(val_ds), info.rank, info.world_size),
-                                num_workers=lc.num_workers, worker_init_fn=_quiet_worker)
+                                **workers)
     # ---- model, objective, optimisation
     student = build_student(to_dataclass(StudentConfig, cfg.model, "model"))
     objective = DistillObjective(to_dataclass(LossConfig, cfg.loss, "loss"))
