@@ -53,8 +53,9 @@ def trainer_rate(store: Path, root: Path, backbone: str, batch: int, steps: int,
         f"data={store}", f"runs_root={root}", f"model={_model_cfg(backbone)}",
         f"dataset.loader.batch_size={batch}", f"dataset.loader.num_workers={workers}",
         f"trainer.max_steps={steps + 1}", "trainer.freeze_encoder_epochs=0",
+        "trainer.ckpt_every_steps=3",
         f"trainer.precision={precision}", f"trainer.channels_last={channels_last}",
-        "trainer.progress=false", "trainer.val_every_epochs=null", "trainer.log_every_steps=10",
+        "trainer.progress=false", "trainer.val_every_epochs=null", "trainer.log_every_steps=2",
         "trainer.image_every_steps=null", "resume=never"])
     train(cfg, Hooks(on_step_end=lambda step, terms: stamps.append(time.perf_counter())))
     return batch * steps / (stamps[-1] - stamps[0])
@@ -108,7 +109,7 @@ def main() -> None:
             print(f"trainer (data, losses, logging, checkpoints), fastest setting: "
                   f"{full:.2f} samples/s = {full / bare:.2f} of the bare step "
                   f"(overhead {bare / full - 1:+.0%}; issue target <= +20 %)")
-        loader = loader_rate(store, args.batch, args.workers, 4)
+        loader = loader_rate(store, args.batch, args.workers, 30)
         print(f"data loader, {args.workers} workers: {loader:.1f} samples/s = "
               f"{loader / full:.1f}x the trainer's consumption (issue target >= 3)")
 

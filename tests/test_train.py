@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from distill.config import compose
+from distill.config import ConfigError, compose
 from distill.data.synthetic.generate import generate, job_from_config
 from distill.train import checkpoint as ckpt
 from distill.train.trainer import Hooks, TrainingError, train
@@ -50,7 +50,10 @@ def test_loss_falls_and_everything_is_logged(store, tmp_path):
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["val"]["val/images"] == 12 and metrics["val"]["val/rmse"] > 0
     assert (run / "config.yaml").is_file() and (run / "checkpoints" / "best.pt").is_file()
-    assert len(list((run / "checkpoints").glob("step*.pt"))) <= 3  # keep-top-k
+    kept = sorted(p.name for p in (run / "checkpoints").glob("step*.pt"))
+    assert len(kept) == 3 and kept == sorted(name for _, name in result["top_k"])  # top-k
+    scores = [score for score, _ in result["top_k"]]
+    assert ckpt.load(run / "checkpoints" / "best.pt")["state"]["best"] == min(scores)
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     acc = EventAccumulator(str(run / "tb"))
@@ -74,7 +77,9 @@ def _train_until(overrides_list: list[str], kill_at: int | None) -> None:
 
 def test_sigkill_and_resume_gives_the_uninterrupted_weights(store, tmp_path):
     common = ["dataset.loader.num_workers=2", "aug=deploy", "trainer.max_steps=10",
-              "trainer.ckpt_every_steps=4", "trainer.val_every_epochs=null"]
+              "trainer.ckpt_every_steps=4", "trainer.val_every_steps=2",
+              "trainer.freeze_encoder_epochs=1", "trainer.ema=true",
+              "+model.backbone_kwargs.drop_path_rate=0.2"]
     a = overrides(store, tmp_path / "a", *common)
     b = overrides(store, tmp_path / "b", *common)
     ctx = mp.get_context("spawn")
@@ -93,8 +98,15 @@ def test_sigkill_and_resume_gives_the_uninterrupted_weights(store, tmp_path):
     diff = max((wa["model"][k].float() - wb["model"][k].float()).abs().max().item()
                for k in wa["model"])
     assert diff <= 1e-6
-    assert torch.equal(wa["objective"]["kendall.log_var_depth"],
-                       wb["objective"]["kendall.log_var_depth"])
+    for k in wa["objective"]:
+        assert torch.equal(wa["objective"][k], wb["objective"][k])
+    for k in wa["ema"]:
+        assert (wa["ema"][k].float() - wb["ema"][k].float()).abs().max() <= 1e-6, k
+    moments = [(sa["exp_avg"] - sb["exp_avg"]).abs().max().item()
+               for sa, sb in zip(wa["optimizer"]["state"].values(),
+                                 wb["optimizer"]["state"].values(), strict=True)]
+    assert max(moments) <= 1e-6
+    assert wa["state"]["top_k"] == wb["state"]["top_k"] and len(wa["state"]["top_k"]) == 3
 
 
 def _free_port() -> int:
@@ -106,13 +118,14 @@ def _free_port() -> int:
 def test_ddp_two_processes_end_with_identical_weights(store, tmp_path):
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
            "--master_addr", "127.0.0.1", "--master_port", str(_free_port()),
-           "-m", "distill", "train", *overrides(store, tmp_path, "trainer.max_steps=3",
-                                                "dataset.loader.batch_size=2")]
+           "-m", "distill", "train", *overrides(store, tmp_path, "trainer.max_steps=4",
+                                                "dataset.loader.batch_size=2",
+                                                "trainer.freeze_encoder_epochs=1")]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
     metrics = json.loads((tmp_path / "default" / "main" / "metrics.json").read_text())
-    assert metrics["world_size"] == 2 and metrics["steps"] == 3
+    assert metrics["world_size"] == 2 and metrics["steps"] == 4  # across the unfreeze
     assert metrics["ddp_max_weight_difference"] == 0.0
     assert metrics["val"]["val/images"] == 12  # both ranks' validation shards summed
 
@@ -128,12 +141,15 @@ def test_nonfinite_losses_are_skipped_then_stop_the_run(store, tmp_path):
     result = train(compose("train", overrides(store, tmp_path / "ok", "trainer.max_steps=6")),
                    Hooks(on_batch=poison({1, 2})))
     assert result["skipped_nonfinite"] == 2 and result["steps"] == 6
+    assert result["val"]["val/images"] == 12  # the skipped forwards left no NaN behind
     cfg = compose("train", overrides(store, tmp_path / "bad", "trainer.max_steps=20",
                                      "trainer.max_nonfinite_in_row=3"))
-    with pytest.raises(TrainingError, match="3 non-finite losses in a row"):
+    with pytest.raises(TrainingError, match="3 non-finite losses or gradients in a row"):
         train(cfg, Hooks(on_batch=poison(set(range(2, 20)))))
     last = ckpt.load(tmp_path / "bad" / "default" / "main" / "checkpoints" / "last.pt")
     assert last["state"]["step"] == 5 and last["state"]["skipped_nonfinite"] == 3
+    assert last["scheduler"]["last_epoch"] == 5  # consistent with the step for a resume
+    assert all(torch.isfinite(v).all() for v in last["model"].values())
 
 
 def test_init_from_and_bad_checkpoints(store, tmp_path):
@@ -162,6 +178,15 @@ def test_init_from_and_bad_checkpoints(store, tmp_path):
         train(compose("train", [*base, "phase=third", f"init_from={bad}"]))
     with pytest.raises(ckpt.CheckpointError, match="neither a checkpoint file nor"):
         train(compose("train", [*base, "phase=third", "init_from=nophase"]))
+
+
+def test_resume_refuses_a_changed_layout_and_never_overwrites(store, tmp_path):
+    base = overrides(store, tmp_path, "trainer.max_steps=2")
+    train(compose("train", base))
+    with pytest.raises(ConfigError, match="a resume must keep the batch size"):
+        train(compose("train", [*base, "dataset.loader.batch_size=2", "trainer.max_steps=4"]))
+    with pytest.raises(ConfigError, match="holds checkpoints of an earlier run"):
+        train(compose("train", [*base, "resume=never"]))
 
 
 def test_checkpoint_writes_are_atomic(tmp_path):

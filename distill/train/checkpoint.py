@@ -36,6 +36,12 @@ def save(path: str | os.PathLike, state: dict[str, Any]) -> Path:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
+        try:  # make the rename itself durable
+            fd = os.open(path.parent, os.O_RDONLY)
+            os.fsync(fd)
+            os.close(fd)
+        except OSError:
+            pass
     finally:
         tmp.unlink(missing_ok=True)
     return path
@@ -110,8 +116,11 @@ def set_rng_state(state: dict[str, Any]) -> None:
 
 def keep_top_k(folder: Path, scores: list[tuple[float, str]], k: int, mode: str
                ) -> list[tuple[float, str]]:
-    """Delete all but the ``k`` best scored checkpoints in ``folder``; returns the kept list."""
-    ranked = sorted(scores, key=lambda s: s[0], reverse=(mode == "max"))
+    """Delete all but the ``k`` best scored checkpoints in ``folder``; returns the kept list
+    (one entry per file: a re-scored file keeps its latest score)."""
+    latest = {name: score for score, name in scores}
+    ranked = sorted(((v, n) for n, v in latest.items()), key=lambda s: s[0],
+                    reverse=(mode == "max"))
     for _, name in ranked[k:]:
         (folder / name).unlink(missing_ok=True)
     return ranked[:k]

@@ -86,6 +86,7 @@ class TrainState:
     nonfinite_in_row: int = 0
     best: float | None = None
     top_k: list[tuple[float, str]] = field(default_factory=list)
+    last_val_step: int = -1  # validation runs at most once per step (also across a resume)
 
 
 @dataclass
@@ -327,7 +328,7 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
     workers = _worker_options(lc.num_workers)
     loader = DataLoader(train_ds, batch_size=lc.batch_size, sampler=sampler, drop_last=True,
                         pin_memory=lc.pin_memory and device.type == "cuda",
-                        persistent_workers=False, **workers)
+                        persistent_workers=False, generator=torch.Generator(), **workers)
     val_loader = None
     if val_ds is not None:
         val_loader = DataLoader(val_ds, batch_size=lc.batch_size,
@@ -351,25 +352,45 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
 
         ema = AveragedModel(student, multi_avg_fn=get_ema_multi_avg_fn(tc.ema_decay))
     state = TrainState()
-    # ---- resume or initialise
-    last = ck_dir / "last.pt"
+    layout = {"steps_per_epoch": steps_per_epoch, "world_size": info.world_size,
+              "batch_size": lc.batch_size}
+    # ---- resume or initialise (rank 0 decides, so all ranks agree without a shared disk)
     resume = str(cfg.get("resume", "auto"))
-    resume_path = last if resume == "auto" and last.is_file() else (
-        Path(resume) if resume not in ("auto", "never", "none", "") else None)
+    last = ck_dir / "last.pt"
+    resume_path = None
+    if resume == "auto":
+        resume_path = last if last.is_file() else None
+    elif resume in ("never", "none", ""):
+        if info.main and any(ck_dir.glob("*.pt")):
+            raise ConfigError(f"resume={resume}: {ck_dir} holds checkpoints of an earlier run; "
+                              f"use resume=auto, or another experiment/phase (or delete them)")
+    else:
+        resume_path = Path(resume)
+    resume_path = _broadcast_object(resume_path, info)
     report: dict[str, Any] = {"resumed_from": None, "init_from": None}
     if resume_path is not None:
         s = ckpt.load(resume_path)
-        ckpt.load_weights(student, s, resume_path)
+        saved = s.get("layout", {})
+        if saved and saved != layout:
+            raise ConfigError(f"{resume_path}: saved with {saved}, this run has {layout}; a "
+                              f"resume must keep the batch size, process count and data set "
+                              f"(use init_from= to start a new run from these weights)")
+        missing, unexpected = ckpt.load_weights(student, s, resume_path)
+        if missing or unexpected:
+            raise ckpt.CheckpointError(f"{resume_path}: does not match this model exactly "
+                                       f"(missing {missing[:3]}, unexpected {unexpected[:3]})")
         objective.load_state_dict(s["objective"])
         optimizer.load_state_dict(s["optimizer"])
         scheduler.load_state_dict(s["scheduler"])
-        scaler.load_state_dict(s["scaler"])
+        if s["scaler"]:  # an empty state: saved with the scaler off (CPU, bf16, fp32)
+            scaler.load_state_dict(s["scaler"])
         if ema is not None and s.get("ema") is not None:
             ema.load_state_dict(s["ema"])
         st = s["state"]
         state = TrainState(int(st["step"]), int(st["skipped_nonfinite"]),
                            int(st["nonfinite_in_row"]), st["best"],
-                           [(float(a), str(b)) for a, b in st["top_k"]])
+                           [(float(a), str(b)) for a, b in st["top_k"]],
+                           int(st.get("last_val_step", -1)))
         ckpt.set_rng_state(s["rng"])
         report["resumed_from"] = str(resume_path)
     elif cfg.get("init_from"):
@@ -389,6 +410,8 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
     tb = None
     if info.main:
         run_dir.mkdir(parents=True, exist_ok=True)
+        for stale in ck_dir.glob(".*.tmp.*"):  # left by a process killed mid-write
+            stale.unlink(missing_ok=True)
         (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
         from torch.utils.tensorboard import SummaryWriter
 
@@ -402,21 +425,30 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
             "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
             "scaler": scaler.state_dict(), "ema": ema.state_dict() if ema is not None else None,
             "state": {**asdict(state), "top_k": [list(t) for t in state.top_k]},
-            "epoch": state.step // steps_per_epoch, "rng": ckpt.rng_state(),
+            "epoch": state.step // steps_per_epoch, "rng": ckpt.rng_state(), "layout": layout,
             "config": OmegaConf.to_yaml(cfg, resolve=True), "code_version": _code_version(),
             "arch": str(cfg.model.backbone)})
 
     def run_validation() -> dict[str, Any] | None:
-        if val_loader is None:
+        """Validate once per step at most; rank 0 then keeps best.pt and the top-k."""
+        if val_loader is None or state.last_val_step == state.step:
             return None
-        metrics = validate(ema.module if ema is not None else student, val_loader, device,
-                           dtype, info, tc.channels_last)
+        state.last_val_step = state.step
+        evaluated = ema.module if ema is not None else student
+        _broadcast_buffers(evaluated, info)  # every rank validates rank 0's model
+        metrics = validate(evaluated, val_loader, device, dtype, info, tc.channels_last)
+        if tc.best_metric not in metrics:
+            raise ConfigError(f"trainer.best_metric={tc.best_metric!r} is not a validation "
+                              f"metric; choose from {sorted(metrics)}")
         if info.main:
             for k, v in metrics.items():
-                if isinstance(v, (int, float)) and v is not None:
+                if isinstance(v, (int, float)):
                     tb.add_scalar(k, v, state.step)
-            score = metrics.get(tc.best_metric)
-            if score is not None:
+            score = metrics[tc.best_metric]
+            if score is None:
+                print(f"step {state.step}: {tc.best_metric} is undefined (no valid truth in the "
+                      f"validation split); best.pt not updated")
+            else:
                 better = state.best is None or (score < state.best if tc.best_mode == "min"
                                                 else score > state.best)
                 if better:
@@ -441,24 +473,30 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
         sampler.set_epoch(epoch)
         sampler.set_start(start)
         train_ds.set_epoch(epoch)
+        # the loader's own generator (worker seeds), reseeded per epoch: a resumed run makes
+        # the same draws as an uninterrupted one, and the global RNG is left to the model
+        loader.generator.manual_seed(int(cfg.seed) * 1_000_003 + epoch)
         freeze_encoder(student, epoch < tc.freeze_encoder_epochs)
         for batch in loader:
             if hooks.on_batch is not None:
                 batch = hooks.on_batch(batch, state.step)
             b = _to(batch, device, tc.channels_last)
+            buffers = [t.detach().clone() for t in student.buffers()]
             with torch.autocast(device.type, dtype=dtype or torch.float32,
                                 enabled=dtype is not None):
                 out, loss = forward(b)
-            finite = torch.isfinite(loss.total.detach()).to(torch.float32)
-            if info.enabled:  # every rank must agree to skip, or DDP deadlocks
-                torch.distributed.all_reduce(finite, op=torch.distributed.ReduceOp.MIN)
             optimizer.zero_grad(set_to_none=True)
             grad_norm = float("nan")
-            if finite.item() > 0:
+            ok = _all_agree(torch.isfinite(loss.total.detach()), info)
+            if ok:
                 scaler.scale(loss.total).backward()
                 scaler.unscale_(optimizer)
                 grad_norm = float(torch.nn.utils.clip_grad_norm_(module.parameters(),
                                                                  tc.grad_clip))
+                # with the scaler on, it skips non-finite gradients itself; without it, we do
+                # (DDP all-reduced the gradients, so every rank sees the same norm)
+                ok = scaler.is_enabled() or math.isfinite(grad_norm)
+            if ok:
                 scaler.step(optimizer)
                 scaler.update()
                 objective.project_()
@@ -466,23 +504,27 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
                     ema.update_parameters(student)
                 state.nonfinite_in_row = 0
             else:
+                optimizer.zero_grad(set_to_none=True)
+                for t, saved in zip(student.buffers(), buffers, strict=True):
+                    t.copy_(saved)  # the bad forward must not leave NaN in the norm statistics
                 state.skipped_nonfinite += 1
                 state.nonfinite_in_row += 1
                 if tb is not None:
                     tb.add_scalar("train/nonfinite_skipped", state.skipped_nonfinite, state.step)
-                if state.nonfinite_in_row >= tc.max_nonfinite_in_row:
-                    state.step += 1
-                    save_state(ck_dir / "last.pt")
-                    raise TrainingError(
-                        f"{state.nonfinite_in_row} non-finite losses in a row at step "
-                        f"{state.step} ({state.skipped_nonfinite} skipped in all); the last good "
-                        f"state is in {ck_dir / 'last.pt'} - check the data and lower "
-                        f"trainer.lr")
             scheduler.step()
             state.step += 1
+            if state.nonfinite_in_row >= tc.max_nonfinite_in_row:
+                save_state(ck_dir / "last.pt")
+                raise TrainingError(
+                    f"{state.nonfinite_in_row} non-finite losses or gradients in a row at step "
+                    f"{state.step} ({state.skipped_nonfinite} skipped in all); the last good "
+                    f"state is in {ck_dir / 'last.pt'} - check the data and lower trainer.lr")
             n_last += b["image"].shape[0] * info.world_size
             terms = {k: float(v.detach()) for k, v in loss.terms.items()}
             terms["total"] = float(loss.total.detach())
+            log_now = state.step % tc.log_every_steps == 0 or state.step == 1
+            if info.enabled and log_now:
+                terms = _mean_over_ranks(terms, info)
             for k, v in terms.items():
                 if math.isfinite(v):
                     running[k] = v if k not in running else 0.9 * running[k] + 0.1 * v
@@ -494,7 +536,7 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
                           "log_var_seg"):
                     if k in terms:
                         tb.add_scalar(f"train/{k}", terms[k], state.step)
-            if tb is not None and (state.step % tc.log_every_steps == 0 or state.step == 1):
+            if tb is not None and log_now:
                 now = time.perf_counter()
                 for k, v in terms.items():
                     if not k.startswith(("kendall_", "log_var_")):
@@ -509,31 +551,60 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
                 tb.add_image("train/images", image_grid(batch, out), state.step)
             if hooks.on_step_end is not None:
                 hooks.on_step_end(state.step, terms)
-            if tc.val_every_steps and state.step % tc.val_every_steps == 0:
-                val_metrics = run_validation()
-            if tc.ckpt_every_steps and state.step % tc.ckpt_every_steps == 0:
+            # validation before any checkpoint of this step, so a resume never loses one
+            epoch_done = state.step % steps_per_epoch == 0
+            if (epoch_done and tc.val_every_epochs
+                    and (state.step // steps_per_epoch) % tc.val_every_epochs == 0) or (
+                    tc.val_every_steps and state.step % tc.val_every_steps == 0):
+                val_metrics = run_validation() or val_metrics
+            if epoch_done or (tc.ckpt_every_steps and state.step % tc.ckpt_every_steps == 0):
                 save_state(ck_dir / "last.pt")
             if state.step >= total:
                 break
-        if state.step % steps_per_epoch == 0:  # a whole epoch is done
-            done_epoch = state.step // steps_per_epoch
-            if tc.val_every_epochs and done_epoch % tc.val_every_epochs == 0:
-                val_metrics = run_validation()
-            save_state(ck_dir / "last.pt")
     bar.close()
-    if val_metrics is None or not (state.step % steps_per_epoch == 0):
-        val_metrics = run_validation() if val_loader is not None else None
+    if tc.val_every_epochs or tc.val_every_steps:  # the final weights are always validated
+        val_metrics = run_validation() or val_metrics
     save_state(ck_dir / "last.pt")
     barrier(info)
     ddp_diff = _ddp_weight_difference(student, info)
     result = {"steps": state.step, "skipped_nonfinite": state.skipped_nonfinite,
               "world_size": info.world_size, "ddp_max_weight_difference": ddp_diff,
               "best": state.best, "best_metric": tc.best_metric,
-              "train": running, "val": val_metrics, **report}
+              "train": running, "val": val_metrics, "top_k": state.top_k, **report}
     if info.main:
         (run_dir / "metrics.json").write_text(json.dumps(result, indent=2, default=str))
         tb.close()
     return result
+
+
+def _broadcast_object(obj: Any, info: DistInfo) -> Any:
+    if not info.enabled:
+        return obj
+    box = [obj]
+    torch.distributed.broadcast_object_list(box, src=0)
+    return box[0]
+
+
+def _broadcast_buffers(model: torch.nn.Module, info: DistInfo) -> None:
+    """Norm statistics drift apart across ranks (each updates them with its own batches)."""
+    if info.enabled:
+        for t in model.buffers():
+            torch.distributed.broadcast(t, src=0)
+
+
+def _all_agree(flag: torch.Tensor, info: DistInfo) -> bool:
+    """True when the flag holds on every rank (all must skip together, or DDP deadlocks)."""
+    f = flag.to(torch.float32).reshape(1)
+    if info.enabled:
+        torch.distributed.all_reduce(f, op=torch.distributed.ReduceOp.MIN)
+    return bool(f.item() > 0)
+
+
+def _mean_over_ranks(terms: dict[str, float], info: DistInfo) -> dict[str, float]:
+    keys = sorted(terms)
+    v = torch.tensor([terms[k] for k in keys], dtype=torch.float64)
+    torch.distributed.all_reduce(v, op=torch.distributed.ReduceOp.SUM)
+    return {k: float(x) / info.world_size for k, x in zip(keys, v.tolist(), strict=True)}
 
 
 def _ddp_weight_difference(model: torch.nn.Module, info: DistInfo) -> float | None:
@@ -551,16 +622,21 @@ def _ddp_weight_difference(model: torch.nn.Module, info: DistInfo) -> float | No
 
 def _maybe_val(data_cfg: dict[str, Any], val_split: str | None
                ) -> FrameDataset | MixedDataset | None:
+    """The validation set, or None (said once) when the store(s) have no such split."""
     if not val_split:
         return None
-    try:
-        return build_dataset({**data_cfg, "split": val_split}, aug=None)
-    except KeyError:
-        return None  # the store has no such split: no validation (said in the config docs)
+    paths = [data_cfg.get("path")] if not data_cfg.get("mix") else [
+        m.get("path") for m in data_cfg["mix"]]
+    from distill.data.framestore import FrameStore
+
+    missing = [p for p in paths if p and val_split not in FrameStore(p).meta.splits]
+    if missing:
+        print(f"no validation: split {val_split!r} is not in {missing} (dataset.val_split)")
+        return None
+    return build_dataset({**data_cfg, "split": val_split}, aug=None)
 
 
 def run(cfg: DictConfig) -> int:
-    os.environ.setdefault("OMP_NUM_THREADS", str(os.cpu_count() or 1))
     result = train(cfg)
     if int(os.environ.get("RANK", "0")) == 0:
         val = result.get("val") or {}
