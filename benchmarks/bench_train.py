@@ -53,7 +53,6 @@ def trainer_rate(store: Path, root: Path, backbone: str, batch: int, steps: int,
         f"data={store}", f"runs_root={root}", f"model={_model_cfg(backbone)}",
         f"dataset.loader.batch_size={batch}", f"dataset.loader.num_workers={workers}",
         f"trainer.max_steps={steps + 1}", "trainer.freeze_encoder_epochs=0",
-        "trainer.ckpt_every_steps=3",
         f"trainer.precision={precision}", f"trainer.channels_last={channels_last}",
         "trainer.progress=false", "trainer.val_every_epochs=null", "trainer.log_every_steps=2",
         "trainer.image_every_steps=null", "resume=never"])
@@ -61,16 +60,41 @@ def trainer_rate(store: Path, root: Path, backbone: str, batch: int, steps: int,
     return batch * steps / (stamps[-1] - stamps[0])
 
 
+def checkpoint_seconds(backbone: str, root: Path) -> float:
+    """Time to write one full training checkpoint (model, AdamW moments, RNG, config)."""
+    from distill.train import checkpoint as ckpt
+
+    model = build_student(StudentConfig(backbone=backbone))
+    opt = torch.optim.AdamW(param_groups(model, 1e-3))
+    out = model(torch.randn(1, 3, 64, 96))
+    (out.depth.mean() + out.seg_logits.mean()).backward()
+    opt.step()
+    times = []
+    for i in range(3):
+        t0 = time.perf_counter()
+        ckpt.save(root / f"c{i}.pt", {"model": model.state_dict(),
+                                      "optimizer": opt.state_dict(), "rng": ckpt.rng_state()})
+        times.append(time.perf_counter() - t0)
+    return sorted(times)[1]
+
+
 def loader_rate(store: Path, batch: int, workers: int, batches: int) -> float:
     from distill.data.dataset import FrameDataset, LoaderConfig, make_loader
 
     ds = FrameDataset(store, split="train")
-    it = iter(make_loader(ds, LoaderConfig(batch_size=batch, num_workers=workers)))
+    loader = make_loader(ds, LoaderConfig(batch_size=batch, num_workers=workers,
+                                          persistent_workers=True))
+    it = iter(loader)
     next(it)
     t0 = time.perf_counter()
     n = 0
     for _ in range(batches):
-        n += next(it)["image"].shape[0]
+        try:
+            b = next(it)
+        except StopIteration:  # epochs roll over; persistent workers keep running
+            it = iter(loader)
+            b = next(it)
+        n += b["image"].shape[0]
     return n / (time.perf_counter() - t0)
 
 
@@ -84,6 +108,8 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--steps", type=int, default=6)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--epoch-steps", type=int, default=94,
+                    help="steps per epoch for the checkpoint cost (1,500 frames / batch 16)")
     ap.add_argument("--backbone", default="efficientvit_b1",
                     choices=["efficientvit_b1", "mobilenetv3_small_100"])
     args = ap.parse_args()
@@ -106,9 +132,15 @@ def main() -> None:
             full = trainer_rate(store, Path(tmp) / "runs", args.backbone, args.batch,
                                 args.steps, args.workers, "bf16" if bf16 else "fp32", cl)
             bare = rows[(bf16, cl)]
-            print(f"trainer (data, losses, logging, checkpoints), fastest setting: "
-                  f"{full:.2f} samples/s = {full / bare:.2f} of the bare step "
-                  f"(overhead {bare / full - 1:+.0%}; issue target <= +20 %)")
+            ck = checkpoint_seconds(args.backbone, Path(tmp))
+            step_s = args.batch / full
+            ck_share = ck / (args.epoch_steps * step_s)
+            total = bare / full * (1 + ck_share) - 1
+            print(f"trainer (data, losses, logging), fastest setting: {full:.2f} samples/s = "
+                  f"{full / bare:.2f} of the bare step (overhead {bare / full - 1:+.0%})")
+            print(f"checkpoint: {ck:.2f} s each, once per epoch of {args.epoch_steps} steps = "
+                  f"{ck_share:+.1%} per step; all together {total:+.0%} "
+                  f"(issue target <= +20 %)")
         loader = loader_rate(store, args.batch, args.workers, 30)
         print(f"data loader, {args.workers} workers: {loader:.1f} samples/s = "
               f"{loader / full:.1f}x the trainer's consumption (issue target >= 3)")

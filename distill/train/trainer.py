@@ -151,15 +151,13 @@ LOADER_TIMEOUT_S = 600  # a worker that delivers nothing for this long is an err
 
 
 def _worker_options(num_workers: int) -> dict[str, Any]:
-    """DataLoader worker settings. Workers start from a fork server: forking the training
-    process itself (which runs thread pools: OpenMP, TensorBoard's writer) can deadlock a
-    child on a lock held by another thread at fork time."""
+    """DataLoader worker settings. Workers are spawned: forking the training process (which
+    runs thread pools: OpenMP, TensorBoard's writer) can deadlock a child on a lock held by
+    another thread at fork time, and a fork server's children outlive a killed trainer.
+    Spawned workers are the trainer's own children and exit with it."""
     if num_workers <= 0:
         return {"num_workers": 0}
-    import multiprocessing as mp
-
-    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
-    return {"num_workers": num_workers, "multiprocessing_context": method,
+    return {"num_workers": num_workers, "multiprocessing_context": "spawn",
             "worker_init_fn": _quiet_worker, "timeout": LOADER_TIMEOUT_S}
 
 
@@ -333,7 +331,9 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
     if val_ds is not None:
         val_loader = DataLoader(val_ds, batch_size=lc.batch_size,
                                 sampler=ShardSampler(len(val_ds), info.rank, info.world_size),
-                                **workers)
+                                persistent_workers=bool(workers.get("num_workers")),
+                                generator=torch.Generator().manual_seed(int(cfg.seed)),
+                                **workers)  # its own generator: no draw from the global RNG
     # ---- model, objective, optimisation
     student = build_student(to_dataclass(StudentConfig, cfg.model, "model"))
     objective = DistillObjective(to_dataclass(LossConfig, cfg.loss, "loss"))
