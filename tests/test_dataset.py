@@ -336,3 +336,20 @@ def test_lookback_read_failure_is_counted_once(tmp_path):
     strict = FrameDataset(root, split=None, size=None, hybrid=hyb)
     with pytest.raises(FrameStoreError, match="000001.png"):
         strict[2]
+
+
+def test_epoch_index_keys_equal_set_epoch(store, tmp_path):
+    """Persistent loader workers get (epoch, index) keys instead of a per-epoch copy."""
+    aug = AugConfig(rotate_p=1.0, scale_p=1.0, hflip_p=0.5)
+    ds = FrameDataset(store, size=(6, 8), aug=aug, seed=3)
+    keyed = ds[(1, 2)]["target"]
+    assert ds.epoch == 0  # a keyed read does not change the dataset's own epoch
+    ds.set_epoch(1)
+    assert torch.equal(ds[2]["target"], keyed)
+    a = FrameDataset(write_store(tmp_path / "a", name="corridor"), size=None)
+    b = FrameDataset(write_store(tmp_path / "b", name="nyu", n=2), size=None)
+    mix = MixedDataset([a, b], [1.0, 1.0], seed=1)
+    keyed_mix = [mix[(3, i)]["id"] for i in range(len(mix))]
+    other = MixedDataset([a, b], [1.0, 1.0], seed=1)
+    other.set_epoch(3)
+    assert [other[i]["id"] for i in range(len(other))] == keyed_mix

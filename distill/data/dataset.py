@@ -139,8 +139,11 @@ class FrameDataset(Dataset):
         """Select the epoch's augmentation draws (call once per epoch)."""
         self.epoch = int(epoch)
 
-    def __getitem__(self, index: int) -> dict[str, Any]:
-        return self.load(index, (self.seed, self.epoch, index))
+    def __getitem__(self, key: int | tuple[int, int]) -> dict[str, Any]:
+        """``ds[index]`` uses the epoch set by :meth:`set_epoch`; ``ds[(epoch, index)]``
+        names it (so persistent loader workers need no per-epoch copy of the dataset)."""
+        epoch, index = key if isinstance(key, tuple) else (self.epoch, key)
+        return self.load(index, (self.seed, int(epoch), index))
 
     # ---- reading
     def _try_read(self, ref: FrameRef, modalities: tuple[str, ...]) -> Frame | None:
@@ -377,7 +380,14 @@ class MixedDataset(Dataset):
     def __len__(self) -> int:
         return self.length
 
-    def __getitem__(self, i: int) -> dict[str, Any]:
+    def __getitem__(self, key: int | tuple[int, int]) -> dict[str, Any]:
+        """``ds[i]`` in the epoch set by :meth:`set_epoch`, or ``ds[(epoch, i)]``."""
+        if isinstance(key, tuple):
+            epoch, i = key
+            if int(epoch) != self.epoch:
+                self.set_epoch(int(epoch))  # the plan is a pure function of (seed, epoch)
+        else:
+            i = key
         if not -self.length <= i < self.length:
             raise IndexError(f"index {i} out of range for {self.length} items")
         i %= self.length

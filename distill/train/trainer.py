@@ -111,9 +111,11 @@ class ResumableSampler(DistributedSampler):
     def set_start(self, batch_index: int) -> None:
         self.start_batch = int(batch_index)
 
-    def __iter__(self) -> Iterator[int]:
+    def __iter__(self) -> Iterator[tuple[int, int]]:
+        """(epoch, index) keys: the dataset draws the epoch's augmentation from them, so
+        persistent workers need no fresh copy of the dataset per epoch."""
         idx = list(super().__iter__())
-        return iter(idx[self.start_batch * self.batch_size:])
+        return iter([(self.epoch, i) for i in idx[self.start_batch * self.batch_size:]])
 
     def __len__(self) -> int:
         return max(0, self.num_samples - self.start_batch * self.batch_size)
@@ -321,12 +323,13 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
         raise ConfigError(f"dataset: {len(train_ds)} training frames cannot fill one batch of "
                           f"{lc.batch_size} per process; lower dataset.loader.batch_size")
     total = tc.max_steps if tc.max_steps is not None else tc.max_epochs * steps_per_epoch
-    # a new worker pool per epoch (persistent_workers off): workers copy the dataset with its
-    # epoch set, so augmentation stays a function of (seed, epoch, index)
+    # persistent workers: the sampler's (epoch, index) keys carry the epoch to them, so the
+    # augmentation stays a function of (seed, epoch, index) without a new pool per epoch
     workers = _worker_options(lc.num_workers)
     loader = DataLoader(train_ds, batch_size=lc.batch_size, sampler=sampler, drop_last=True,
                         pin_memory=lc.pin_memory and device.type == "cuda",
-                        persistent_workers=False, generator=torch.Generator(), **workers)
+                        persistent_workers=bool(workers.get("num_workers")),
+                        generator=torch.Generator(), **workers)
     val_loader = None
     if val_ds is not None:
         val_loader = DataLoader(val_ds, batch_size=lc.batch_size,
