@@ -106,7 +106,7 @@ def _model_cfg(backbone: str) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=16)
-    ap.add_argument("--steps", type=int, default=6)
+    ap.add_argument("--steps", type=int, default=12)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--epoch-steps", type=int, default=94,
                     help="steps per epoch for the checkpoint cost (1,500 frames / batch 16)")
@@ -125,9 +125,12 @@ def main() -> None:
         print(f"  {label:<32}{r:>10.2f}{r / base:>8.2f}")
     with tempfile.TemporaryDirectory() as tmp:
         store = Path(tmp) / "corridor"
+        # one epoch longer than the measured steps: no end-of-epoch checkpoint falls inside
+        # the window (the checkpoint's share is added below from its own measurement)
+        frames = args.batch * (args.steps + 3)
         generate(job_from_config(compose("synth", [
-            f"out={store}", "frames=96", "sequence_length=96", "val_fraction=0"])),
-            progress=False)
+            f"out={store}", f"frames={frames}", f"sequence_length={frames}",
+            "val_fraction=0"])), progress=False)
         for (bf16, cl) in [max(rows, key=rows.get)]:
             full = trainer_rate(store, Path(tmp) / "runs", args.backbone, args.batch,
                                 args.steps, args.workers, "bf16" if bf16 else "fp32", cl)

@@ -149,18 +149,20 @@ def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
 def _apply(raw: np.ndarray, kind: str, scale: float, shift: float,
            eps: float) -> tuple[np.ndarray, int]:
     """Metric depth from raw teacher output and a model; returns (metric, n_nonpositive)."""
-    r = raw.astype(np.float64)
+    r = np.asarray(raw, np.float32)  # float16 on disk: float32 holds it exactly
     finite = np.isfinite(r)
     out = np.zeros(r.shape, np.float64)
     n_bad = 0
     if kind == "relative_disparity":
-        disp = np.where(finite, scale * np.where(finite, r, 0.0) + shift, 0.0)
+        disp = np.where(finite, scale * np.where(finite, r, np.float32(0)).astype(np.float64)
+                        + shift, 0.0)
         good = finite & (disp > MIN_DISPARITY)
         n_bad = int(np.count_nonzero(finite & ~good))
         out[good] = 1.0 / disp[good]
     else:
-        good = finite & (r > eps)
-        out[good] = scale * r[good]
+        with np.errstate(invalid="ignore"):
+            good = finite & (r > eps)
+        out[good] = scale * r[good].astype(np.float64)
     out[~np.isfinite(out) | (out > np.finfo(np.float32).max)] = 0.0
     return out.astype(np.float32), n_bad
 

@@ -171,6 +171,21 @@ def _quiet_worker(_worker_id: int) -> None:
     cv2.setNumThreads(1)
 
 
+def _wrap(module: torch.nn.Module, info: DistInfo, device: torch.device,
+          compile_model: bool) -> torch.nn.Module:
+    """The callable training module: DDP under torchrun, compiled on request.
+
+    DDP all-reduces the parameters that need gradients when it is built, so it is rebuilt
+    when the encoder is frozen or unfrozen; every registered parameter is then used in
+    each step and ``find_unused_parameters`` (an extra graph traversal per step) stays off.
+    """
+    model = module
+    if info.enabled:
+        model = torch.nn.parallel.DistributedDataParallel(
+            module, device_ids=[device.index] if device.type == "cuda" else None)
+    return torch.compile(model) if compile_model else model
+
+
 def _device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -403,12 +418,8 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
         if info.main:
             print(f"init_from {path}: {len(missing)} missing, {len(unexpected)} unexpected keys"
                   + (f" (missing: {missing[:5]})" if missing else ""))
-    model = module
-    if info.enabled:
-        model = torch.nn.parallel.DistributedDataParallel(
-            module, device_ids=[device.index] if device.type == "cuda" else None,
-            find_unused_parameters=tc.freeze_encoder_epochs > 0)
-    forward = torch.compile(model) if tc.compile else model
+    wrapped_frozen: bool | None = None  # the encoder state the DDP wrapper was built for
+    forward: Any = None
     # ---- logging
     tb = None
     if info.main:
@@ -479,7 +490,11 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
         # the loader's own generator (worker seeds), reseeded per epoch: a resumed run makes
         # the same draws as an uninterrupted one, and the global RNG is left to the model
         loader.generator.manual_seed(int(cfg.seed) * 1_000_003 + epoch)
-        freeze_encoder(student, epoch < tc.freeze_encoder_epochs)
+        frozen = epoch < tc.freeze_encoder_epochs
+        freeze_encoder(student, frozen)
+        if frozen != wrapped_frozen:  # DDP registers the parameters that need gradients
+            forward = _wrap(module, info, device, tc.compile)
+            wrapped_frozen = frozen
         for batch in loader:
             if hooks.on_batch is not None:
                 batch = hooks.on_batch(batch, state.step)
@@ -523,8 +538,7 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
                     f"{state.step} ({state.skipped_nonfinite} skipped in all); the last good "
                     f"state is in {ck_dir / 'last.pt'} - check the data and lower trainer.lr")
             n_last += b["image"].shape[0] * info.world_size
-            terms = {k: float(v.detach()) for k, v in loss.terms.items()}
-            terms["total"] = float(loss.total.detach())
+            terms = loss.scalars()
             log_now = state.step % tc.log_every_steps == 0 or state.step == 1
             if info.enabled and log_now:
                 terms = _mean_over_ranks(terms, info)
