@@ -55,10 +55,18 @@ COMMANDS: dict[str, dict[str, Command]] = {
             "train a student (resume, DDP under torchrun, TensorBoard, checkpoints)", (),
             "distill train data=data/demo/corridor trainer.max_steps=200 experiment=demo"),
     },
+    "eval": {
+        "": Command(
+            "eval", "distill.eval.evaluate:run",
+            "measure a checkpoint, export bundle, saved predictions or the teacher on a split",
+            (), "distill eval checkpoint=runs/default/main/checkpoints/best.pt "
+                "data=data/demo/corridor"),
+    },
 }
 
 GROUP_SUMMARY = {"data": "make, convert and inspect frame stores",
-                 "train": "train a student"}
+                 "train": "train a student",
+                 "eval": "evaluation reports (metrics.json, table, error maps)"}
 
 
 def _usage() -> str:

@@ -1,0 +1,308 @@
+"""``distill eval``: measure a predictor on a frame-store split and write the results.
+
+The truth of a frame is its true depth (``gt``) when the store has it, else (``truth=auto``)
+the valid ToF pixels (confidence >= tau, d_min < d < d_max: what a real recording such as
+the Femto Bolt corridor offers). Metrics (:mod:`distill.eval.metrics`) are computed per image
+and averaged; images without a valid truth pixel are skipped and counted. Range bands (the
+0.3-1.0 m near range by default) restrict the truth to ``[lo, hi)`` metres.
+
+Outputs in ``out``: ``metrics.json`` (stable keys, below), ``metrics.md`` (a table),
+TensorBoard scalars under ``tb/`` and ``worst_frames.png`` (RGB, truth, prediction and
+absolute error of the frames with the largest RMSE).
+
+``metrics.json``::
+
+    {"source": {...}, "data": {"paths": [...], "split": ...}, "frames": N,
+     "truth": {"gt": n, "tof": n, "none": n},
+     "depth": {abs_rel, sq_rel, rmse, rmse_log, log10, silog, mae, delta1..3, images, skipped},
+     "bands": {"0.3-1.0": {... the same keys ...}},
+     "seg": {"miou", "iou": {class: value}, "pixel_acc"} | null,
+     "worst": [{"id", "rmse", "abs_rel"}], "config": {...}}
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import ConcatDataset, DataLoader, Dataset
+from tqdm import tqdm
+
+from distill.config import ConfigError, to_dataclass
+from distill.data.colorize import colorize_depth
+from distill.data.dataset import IMAGENET_MEAN, IMAGENET_STD, DatasetConfig, FrameDataset
+from distill.data.hybrid import HybridConfig, tof_valid_mask
+from distill.eval.metrics import (
+    ALIGNMENTS,
+    DEPTH_KEYS,
+    DepthMetrics,
+    SegMetrics,
+    align,
+    image_depth_metrics,
+)
+from distill.eval.predictors import Prediction, Predictor
+
+TRUTHS = ("auto", "gt", "tof")
+EIGEN_CROP = (45, 471, 41, 601)  # rows, cols of the Eigen crop on NYU's 480 x 640 frames
+
+
+@dataclass
+class EvalConfig:
+    """``conf/eval.yaml`` ``metrics`` section."""
+
+    min_depth: float = 1e-3
+    max_depth: float = 10.0
+    alignment: str = "none"          # none | median | lsq, per image
+    truth: str = "auto"              # auto (gt, else valid ToF) | gt | tof
+    eigen_crop: bool = False
+    bands: list[list[float]] = field(default_factory=lambda: [[0.3, 1.0]])
+    worst_k: int = 4                 # frames in worst_frames.png (0: no picture)
+    max_frames: int | None = None    # evaluate the first N frames only
+
+    def __post_init__(self) -> None:
+        if self.alignment not in ALIGNMENTS:
+            raise ConfigError(f"metrics.alignment: expected one of {ALIGNMENTS}, "
+                              f"got {self.alignment!r}")
+        if self.truth not in TRUTHS:
+            raise ConfigError(f"metrics.truth: expected one of {TRUTHS}, got {self.truth!r}")
+        if not 0 <= self.min_depth < self.max_depth:
+            raise ConfigError(f"metrics: need 0 <= min_depth < max_depth, got "
+                              f"{self.min_depth}, {self.max_depth}")
+        bands = []
+        for b in self.bands or []:
+            if len(b) != 2 or not 0 <= float(b[0]) < float(b[1]):
+                raise ConfigError(f"metrics.bands: each band is [lo, hi) metres with "
+                                  f"0 <= lo < hi, got {b!r}")
+            bands.append([float(b[0]), float(b[1])])
+        self.bands = bands
+
+
+def band_name(band: list[float] | tuple[float, float]) -> str:
+    """``[0.3, 1.0]`` -> ``"0.3-1.0"`` (the key in metrics.json)."""
+    def num(v: float) -> str:
+        text = f"{float(v):.3f}".rstrip("0")
+        return text + "0" if text.endswith(".") else text
+    return f"{num(band[0])}-{num(band[1])}"
+
+
+def eigen_mask(h: int, w: int) -> np.ndarray:
+    """The Eigen crop scaled to an (h, w) image."""
+    r0, r1, c0, c1 = EIGEN_CROP
+    m = np.zeros((h, w), bool)
+    m[round(r0 * h / 480):round(r1 * h / 480), round(c0 * w / 640):round(c1 * w / 640)] = True
+    return m
+
+
+def eval_dataset(data_cfg: Any, split: str | None, size: tuple[int, int] | None
+                 ) -> tuple[Dataset, list[str]]:
+    """Every frame of ``split`` of the configured store(s), once, without augmentation.
+
+    A mix is evaluated as the concatenation of its stores (not sampled by weight).
+    """
+    dc = to_dataclass(DatasetConfig, data_cfg, "dataset")
+    hyb = to_dataclass(HybridConfig, dc.hybrid, "dataset.hybrid")
+    size = size if size is not None else (tuple(dc.size) if dc.size is not None else None)
+    paths = [m["path"] for m in dc.mix] if dc.mix else [dc.path]
+    if not all(paths):
+        raise ConfigError("dataset.path: set it to a frame store folder (data=...)")
+    parts = [FrameDataset(Path(p), split=split, size=size, hybrid=hyb, on_error=dc.on_error,
+                          teacher_kind=dc.teacher_kind, lookback=dc.lookback) for p in paths]
+    return (parts[0] if len(parts) == 1 else ConcatDataset(parts)), [str(p) for p in paths]
+
+
+def _truth(batch: dict[str, Any], i: int, cfg: EvalConfig, hyb: HybridConfig
+           ) -> tuple[np.ndarray, str]:
+    """(truth depth (H, W), its source) of item i; zeros and 'none' when there is none."""
+    gt = batch["gt"][i, 0].numpy()
+    if cfg.truth in ("auto", "gt") and bool(batch["has_gt"][i]):
+        return gt, "gt"
+    if cfg.truth in ("auto", "tof") and bool(batch["has_tof"][i]):
+        tof, conf = batch["tof"][i, 0].numpy(), batch["conf"][i, 0].numpy()
+        valid = tof_valid_mask(tof, conf, hyb.tau, hyb.d_min, hyb.d_max)
+        return np.where(valid, tof, 0.0).astype(np.float32), "tof"
+    return np.zeros_like(gt), "none"
+
+
+def _rgb(image: torch.Tensor) -> np.ndarray:
+    mean = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
+    std = torch.tensor(IMAGENET_STD).view(3, 1, 1)
+    x = ((image.float() * std + mean).clamp(0, 1) * 255).round().byte()
+    return x.permute(1, 2, 0).numpy()
+
+
+def worst_frames_png(path: Path, worst: list[dict[str, Any]], max_depth: float) -> None:
+    """Rows of RGB | truth | prediction | |error| (0..1 m turbo) for the worst frames."""
+    rows = []
+    for w in worst:
+        err = np.where(w["truth"] > 0, np.abs(w["pred"] - w["truth"]), 0.0)
+        tiles = [w["rgb"], colorize_depth(w["truth"], max_depth),
+                 colorize_depth(w["pred"], max_depth),
+                 colorize_depth(np.where(w["truth"] > 0, err + 1e-6, 0.0), 1.0)]
+        row = np.concatenate(tiles, 1)
+        cv2.putText(row, f"{w['id']}  rmse {w['rmse']:.3f} m", (4, 14),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+        rows.append(row)
+    if rows:
+        cv2.imwrite(str(path), cv2.cvtColor(np.concatenate(rows, 0), cv2.COLOR_RGB2BGR))
+
+
+def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = None,
+             hybrid: HybridConfig | None = None, batch_size: int = 8, num_workers: int = 0,
+             progress: bool = True) -> dict[str, Any]:
+    """Run ``predictor`` over ``dataset`` and return the ``metrics.json`` dict (without the
+    ``source``/``data`` fields, which :func:`write_outputs`'s callers add)."""
+    cfg = cfg or EvalConfig()
+    hyb = hybrid or HybridConfig()
+    n = len(dataset) if cfg.max_frames is None else min(len(dataset), cfg.max_frames)
+    subset = torch.utils.data.Subset(dataset, range(n))
+    loader = DataLoader(subset, batch_size=batch_size, shuffle=False, num_workers=num_workers)
+    whole = DepthMetrics(cfg.min_depth, cfg.max_depth, cfg.alignment)
+    bands = {band_name(b): DepthMetrics(cfg.min_depth, cfg.max_depth, cfg.alignment,
+                                        band=tuple(b)) for b in cfg.bands}
+    seg = SegMetrics()
+    seg_seen = False
+    truth_counts = {"gt": 0, "tof": 0, "none": 0}
+    per_frame: list[dict[str, Any]] = []
+    worst: list[dict[str, Any]] = []
+    crop = None
+    for batch in tqdm(loader, desc=f"eval {getattr(predictor, 'name', '')}", unit="batch",
+                      disable=not progress):
+        pred: Prediction = predictor.predict(batch)
+        depth = np.asarray(pred.depth, np.float32)
+        hw = tuple(batch["image"].shape[-2:])
+        if depth.shape[-2:] != hw:
+            depth = np.stack([cv2.resize(d[0], (hw[1], hw[0]), interpolation=cv2.INTER_LINEAR)
+                              for d in depth])[:, None]
+        if cfg.eigen_crop and crop is None:
+            crop = eigen_mask(*hw)
+        for i in range(depth.shape[0]):
+            truth, src = _truth(batch, i, cfg, hyb)
+            truth_counts[src] += 1
+            mask = crop if crop is not None else None
+            p = depth[i, 0]
+            whole.update(p, truth, mask)
+            for m in bands.values():
+                m.update(p, truth, mask)
+            # the frame's own numbers, for the worst-frame picture
+            valid = whole.valid_mask(truth) & (mask if mask is not None else True)
+            p_al = align(p, truth, valid & (p > 0), cfg.alignment)
+            r = image_depth_metrics(p_al, truth, valid)
+            if r is not None:
+                fid = str(batch["id"][i])
+                per_frame.append({"id": fid, "rmse": r["rmse"], "abs_rel": r["abs_rel"]})
+                if cfg.worst_k > 0:
+                    worst.append({"id": fid, "rmse": r["rmse"], "rgb": _rgb(batch["image"][i]),
+                                  "truth": np.where(valid, truth, 0.0), "pred": p_al.copy()})
+                    worst = sorted(worst, key=lambda w: -w["rmse"])[:cfg.worst_k]
+        if pred.seg is not None:
+            labels = batch["seg"]
+            if bool((labels != 255).any()):
+                seg_seen = True
+                s = pred.seg
+                s = torch.from_numpy(s).argmax(1) if s.ndim == 4 else torch.from_numpy(s)
+                if tuple(s.shape[-2:]) != hw:
+                    s = torch.nn.functional.interpolate(s[:, None].float(), size=hw,
+                                                        mode="nearest")[:, 0].long()
+                seg.update(s, labels)
+    per_frame.sort(key=lambda r: -r["rmse"])
+    result = {
+        "frames": n,
+        "truth": truth_counts,
+        "depth": whole.compute(),
+        "bands": {k: m.compute() for k, m in bands.items()},
+        "seg": seg.compute() if seg_seen else None,
+        "worst": per_frame[:max(cfg.worst_k, 0)],
+        "config": asdict(cfg),
+    }
+    result["_worst_images"] = worst
+    return result
+
+
+def _fmt(v: Any, pct: bool = False) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{100 * v:.1f}%" if pct else f"{v:.3f}"
+
+
+def markdown(result: dict[str, Any], title: str) -> str:
+    """A person's view of one ``metrics.json``."""
+    d = result["depth"]
+    lines = [f"# {title}", "",
+             f"{result['frames']} frames; truth: {result['truth']['gt']} true depth, "
+             f"{result['truth']['tof']} valid ToF, {result['truth']['none']} none; "
+             f"{d['skipped']} skipped (no valid truth pixel); alignment "
+             f"{result['config']['alignment']}", "",
+             "| " + " | ".join(DEPTH_KEYS) + " |", "|" + "---|" * len(DEPTH_KEYS),
+             "| " + " | ".join(_fmt(d[k]) for k in DEPTH_KEYS) + " |", ""]
+    if result["bands"]:
+        lines += ["| band (m) | RMSE | MAE | AbsRel | delta1 | images |",
+                  "|---|---|---|---|---|---|"]
+        for name, b in result["bands"].items():
+            lines.append(f"| {name} | {_fmt(b['rmse'])} | {_fmt(b['mae'])} | "
+                         f"{_fmt(b['abs_rel'])} | {_fmt(b['delta1'], True)} | {b['images']} |")
+        lines.append("")
+    s = result["seg"]
+    if s is not None:
+        lines += ["| mIoU | " + " | ".join(s["iou"]) + " |",
+                  "|---|" + "---|" * len(s["iou"]),
+                  f"| {_fmt(s['miou'], True)} | "
+                  + " | ".join(_fmt(v, True) for v in s["iou"].values()) + " |", ""]
+    return "\n".join(lines)
+
+
+def write_outputs(result: dict[str, Any], out: Path, title: str, step: int = 0) -> None:
+    """metrics.json, metrics.md, TensorBoard scalars and worst_frames.png in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    worst = result.pop("_worst_images", [])
+    (out / "metrics.json").write_text(json.dumps(result, indent=2, default=str))
+    (out / "metrics.md").write_text(markdown(result, title) + "\n")
+    from torch.utils.tensorboard import SummaryWriter
+
+    with SummaryWriter(str(out / "tb")) as tb:
+        for k in DEPTH_KEYS:
+            if result["depth"][k] is not None:
+                tb.add_scalar(f"eval/{k}", result["depth"][k], step)
+        for name, b in result["bands"].items():
+            for k in ("rmse", "mae", "abs_rel", "delta1"):
+                if b[k] is not None:
+                    tb.add_scalar(f"eval/band_{name}/{k}", b[k], step)
+        if result["seg"] is not None and result["seg"]["miou"] is not None:
+            tb.add_scalar("eval/miou", result["seg"]["miou"], step)
+    if worst:
+        worst_frames_png(out / "worst_frames.png", worst, result["config"]["max_depth"])
+
+
+def _slug(predictor: Predictor) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in predictor.name) or "eval"
+
+
+def run(cfg: Any) -> int:
+    """``distill eval``: one source on one split; prints the table and where it went."""
+    from distill.eval.predictors import build_predictor
+
+    ecfg = to_dataclass(EvalConfig, cfg.metrics, "metrics")
+    predictor = build_predictor(cfg.get("checkpoint"), cfg.get("bundle"), cfg.get("predictions"),
+                                bool(cfg.get("teacher")), str(cfg.get("device", "cpu")),
+                                str(cfg.get("weights", "auto")))
+    data_cfg = dict(cfg.dataset)
+    if cfg.get("data"):
+        data_cfg["path"] = str(cfg.data)
+    dataset, paths = eval_dataset(data_cfg, cfg.get("split"), predictor.input_size)
+    hyb = to_dataclass(HybridConfig, data_cfg.get("hybrid"), "dataset.hybrid")
+    result = evaluate(predictor, dataset, ecfg, hyb, int(cfg.batch_size), int(cfg.num_workers),
+                      progress=bool(cfg.get("progress", True)))
+    result = {"source": predictor.describe(),
+              "data": {"paths": paths, "split": cfg.get("split")}, **result}
+    out = Path(str(cfg.out)) if cfg.get("out") else Path("runs") / "eval" / _slug(predictor)
+    title = f"{predictor.name} on {', '.join(Path(p).name for p in paths)} ({cfg.get('split')})"
+    write_outputs(result, out, title)
+    print(markdown(result, title))
+    print(f"wrote {out / 'metrics.json'}, {out / 'metrics.md'}, {out / 'tb'}"
+          + (f", {out / 'worst_frames.png'}" if (out / "worst_frames.png").exists() else ""))
+    return 0
