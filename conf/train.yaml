@@ -7,6 +7,8 @@ defaults:
   - dataset: default
   - aug: none
   - _self_
+  - scale: paper           # budgets and sizes: paper | smoke (conf/scale/)
+  - optional recipe: null  # a phase recipe from recipes/: recipe=v5
 
 data: null                 # shortcut for dataset.path: a frame store folder
 experiment: default
@@ -17,10 +19,27 @@ seed: 0
 resume: auto               # auto: continue from run_dir/checkpoints/last.pt if it exists;
                            # never: start fresh; or a checkpoint path
 init_from: null            # weights only (fine-tuning): a checkpoint file or a phase name
+summary: null              # what the recipe changes (set by recipes/*.yaml, shown in reports)
+budget: train              # the scale's budget used: train | finetune | pretrain
+
+# named data roles (distill/data/roles.py); a recipe trains on train_roles when neither
+# data= nor dataset.path/mix is given. Point a role at real data with one override:
+#   roles.general.path=data/nyu   roles.corridor.path=data/corridor
+train_roles: [general]
+roles:
+  general: {path: null, scenes: [rooms], seed: 100}               # NYU in the paper
+  pretrain: {path: null, scenes: [rooms, lobby, corridor], seed: 200}   # SUN RGB-D / DIODE
+  corridor: {path: null, scenes: [corridor, glass_corridor], seed: 300} # the Femto Bolt run
+  dynamic: {path: null, scenes: [lobby], seed: 400}               # LILocBench dynamics_0
+data_root: data            # synthetic role stores are cached in data_root/synthetic/
+
+dataset:
+  loader:
+    batch_size: ${scale.budgets.${budget}.batch_size}
 
 trainer:                   # distill/train/trainer.py: TrainerConfig
-  max_epochs: 200
-  max_steps: null          # overrides max_epochs when set
+  max_epochs: ${scale.budgets.${budget}.max_epochs}
+  max_steps: ${scale.budgets.${budget}.max_steps}   # overrides max_epochs when set
   lr: 1.0e-3               # decoder lr; the encoder gets lr * encoder_lr_mult
   encoder_lr_mult: 0.1
   weight_decay: 1.0e-4     # none on norms and biases

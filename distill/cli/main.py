@@ -24,6 +24,10 @@ class Command:
     summary: str
     positional: tuple[str, ...] = ()  # leading bare arguments become these keys
     example: str = ""
+    # --option [value] spellings of config keys: {"--only": ("only", "list")}; kinds:
+    # "list" (a,b -> [a,b]), "value", "flag" (-> true)
+    flags: tuple[tuple[str, str, str], ...] = ()
+    pass_overrides: bool = False  # the target is called as fn(cfg, overrides)
 
 
 COMMANDS: dict[str, dict[str, Command]] = {
@@ -55,6 +59,15 @@ COMMANDS: dict[str, dict[str, Command]] = {
             "train a student (resume, DDP under torchrun, TensorBoard, checkpoints)", (),
             "distill train data=data/demo/corridor trainer.max_steps=200 experiment=demo"),
     },
+    "ablate": {
+        "": Command(
+            "ablate", "distill.train.ablation:run",
+            "run the ablation graph V3..V9 resumably, evaluate every phase, write the report",
+            (), "distill ablate scale=smoke   |   distill ablate --dry-run --from v5",
+            flags=(("--only", "only", "list"), ("--from", "from_phase", "value"),
+                   ("--dry-run", "dry_run", "flag")),
+            pass_overrides=True),
+    },
     "eval": {
         "": Command(
             "eval", "distill.eval.evaluate:run",
@@ -66,6 +79,7 @@ COMMANDS: dict[str, dict[str, Command]] = {
 
 GROUP_SUMMARY = {"data": "make, convert and inspect frame stores",
                  "train": "train a student",
+                 "ablate": "the V3..V9 ablation pipeline and its report",
                  "eval": "evaluation reports (metrics.json, table, error maps)"}
 
 
@@ -99,9 +113,15 @@ def _command_help(group: str, name: str, cmd: Command) -> str:
              "", cmd.summary, ""]
     if cmd.example:
         lines += ["example:", f"  {cmd.example}", ""]
+    if cmd.flags:
+        lines.append("options:")
+        for flag, key, kind in cmd.flags:
+            arg = {"list": " a,b", "value": " NAME", "flag": ""}[kind]
+            lines.append(f"  {flag + arg:<20} same as {key}=...")
+        lines.append("")
     groups = sorted(p.name for p in root.iterdir() if p.is_dir())
     primary = (root / f"{cmd.config}.yaml").read_text()
-    used = [g for g in groups if f"- {g}:" in primary]
+    used = [g for g in groups if f"- {g}:" in primary or f"- optional {g}:" in primary]
     if used:
         lines.append("config groups (choose with group=option):")
         for g in used:
@@ -145,7 +165,19 @@ def main(argv: list[str] | None = None) -> int:
     show_cfg = "--cfg" in args
     args = [a for a in args if a != "--cfg"]
     overrides, pos = [], list(cmd.positional)
-    for a in args:
+    flags = {f: (key, kind) for f, key, kind in cmd.flags}
+    while args:
+        a = args.pop(0)
+        if a in flags:
+            key, kind = flags[a]
+            if kind == "flag":
+                overrides.append(f"{key}=true")
+                continue
+            if not args or args[0].startswith("-") or "=" in args[0]:
+                return _error(f"{a} needs a value (e.g. {a} v5)")
+            value = args.pop(0)
+            overrides.append(f"{key}=[{value}]" if kind == "list" else f"{key}={value}")
+            continue
         if a.startswith("-"):
             return _error(f"unknown option {a!r} (overrides are key=value; see --help)")
         if "=" not in a:
@@ -173,7 +205,7 @@ def _run(cmd: Command, overrides: list[str], show_cfg: bool) -> int:
     module, func = cmd.target.split(":")
     fn = getattr(importlib.import_module(module), func)
     try:
-        return int(fn(cfg) or 0)
+        return int((fn(cfg, overrides) if cmd.pass_overrides else fn(cfg)) or 0)
     except (ValueError, KeyError, FileNotFoundError, OmegaConfBaseException) as e:
         # FrameStoreError, ConfigError and MapError are ValueErrors that name the file/field
         if os.environ.get("DISTILL_DEBUG"):

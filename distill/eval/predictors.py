@@ -108,7 +108,7 @@ class CheckpointPredictor:
     def describe(self) -> dict[str, Any]:
         return {"kind": "checkpoint", "path": str(self.path), "weights": self.weights,
                 "step": self.step, "backbone": str(self.config.model.backbone),
-                "recipe": self.config.get("recipe")}
+                "phase": self.config.get("phase"), "summary": self.config.get("summary")}
 
 
 class OnnxPredictor:

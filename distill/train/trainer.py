@@ -323,9 +323,7 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
            ck_dir: Path, hooks: Hooks) -> dict[str, Any]:
     _seed_all(int(cfg.seed))
     # ---- data
-    data_cfg = OmegaConf.to_container(cfg.dataset, resolve=True)
-    if cfg.get("data"):
-        data_cfg["path"] = str(cfg.data)
+    data_cfg = training_data(cfg, info)
     aug = OmegaConf.to_container(cfg.aug, resolve=True) if cfg.get("aug") else None
     lc = to_dataclass(LoaderConfig, data_cfg.get("loader"), "dataset.loader")
     train_ds = build_dataset(data_cfg, aug=aug)
@@ -635,6 +633,28 @@ def _ddp_weight_difference(model: torch.nn.Module, info: DistInfo) -> float | No
     diff = (flat - ref).abs().max()
     torch.distributed.all_reduce(diff, op=torch.distributed.ReduceOp.MAX)
     return float(diff)
+
+
+def training_data(cfg: DictConfig, info: DistInfo) -> dict[str, Any]:
+    """The ``dataset`` section with its data: ``data=``, ``dataset.path``/``mix``, or else
+    the stores of ``train_roles`` (synthetic ones rendered on first use, by rank 0)."""
+    if OmegaConf.select(cfg, "recipe.phases") is not None:
+        raise ConfigError("recipe=ablation is the ablation graph, not a recipe: run "
+                          "`distill ablate` (or pick a phase, e.g. recipe=v5)")
+    data_cfg = OmegaConf.to_container(cfg.dataset, resolve=True)
+    if cfg.get("data"):
+        data_cfg["path"] = str(cfg.data)
+    if data_cfg.get("path") or data_cfg.get("mix") or not cfg.get("train_roles"):
+        return data_cfg
+    from distill.data.roles import roles_dataset
+
+    roles = list(cfg.train_roles)
+    if info.main:
+        print(f"data: roles {roles} (roles.<name>.path=... points a role at a frame store)")
+        roles_dataset(cfg, roles, render=True, progress=bool(cfg.trainer.progress))
+    barrier(info)
+    data_cfg.update(roles_dataset(cfg, roles, render=False))
+    return data_cfg
 
 
 def _maybe_val(data_cfg: dict[str, Any], val_split: str | None

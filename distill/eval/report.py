@@ -1,0 +1,167 @@
+"""The ablation report: the paper's two tables from the phases' evaluation results.
+
+Reads ``runs/<experiment>/<phase>/eval/<role>/metrics.json`` (and ``teacher/eval/...``) and
+writes ``report.md``, ``report.json`` (stable keys: ``phases.<phase>.eval.<role>`` with the
+depth metrics, the near-range band and mIoU) and plots: ``report_metrics.png`` (every
+table column per phase) and ``report_near_range.png``; the worst-frame error maps of each
+phase stay in its eval folders and are linked from the report.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from distill.eval.evaluate import band_name
+
+TEACHER = "teacher"
+
+
+def _load(folder: Path) -> dict[str, Any]:
+    out = {}
+    if folder.is_dir():
+        for f in sorted(folder.glob("*/metrics.json")):
+            out[f.parent.name] = json.loads(f.read_text())
+    return out
+
+
+def _cell(v: float | None, metric: str) -> str:
+    if v is None or not math.isfinite(v):
+        return "-"
+    if metric in ("miou", "delta1", "delta2", "delta3"):
+        return f"{100 * v:.1f}%"
+    if metric in ("rmse", "mae"):
+        return f"{v:.3f} m"
+    return f"{v:.3f}"
+
+
+def collect(graph: Any, steps: list[Any], experiment_dir: Path) -> dict[str, Any]:
+    """``report.json``: per phase its recipe, summary, checkpoint and results per role."""
+    band = band_name(graph.report.get("near_range", {}).get("band", [0.3, 1.0]))
+    phases = {}
+    for s in steps:
+        evals = _load(s.run_dir / "eval")
+        phases[s.phase.name] = {
+            "recipe": s.phase.recipe, "summary": s.cfg.get("summary"), "after": s.phase.after,
+            "fingerprint": s.fingerprint, "run_dir": str(s.run_dir),
+            "eval": {role: _slim(r, band) for role, r in evals.items()}}
+    teacher = _load(experiment_dir / TEACHER / "eval")
+    return {"experiment": experiment_dir.name, "graph": str(graph.path),
+            "scale": str(steps[0].cfg.scale.name) if steps else None, "band": band,
+            "phases": phases,
+            "teacher": {role: _slim(r, band) for role, r in teacher.items()} or None}
+
+
+def _slim(res: dict[str, Any], band: str) -> dict[str, Any]:
+    keep = ("abs_rel", "rmse", "mae", "delta1", "silog", "images", "skipped")
+    return {"depth": {k: res["depth"].get(k) for k in keep},
+            "near_range": {k: res["bands"].get(band, {}).get(k) for k in keep},
+            "miou": (res.get("seg") or {}).get("miou"), "frames": res.get("frames")}
+
+
+def _rows(rep: dict[str, Any], names: list[str]) -> list[tuple[str, str, dict[str, Any]]]:
+    rows = []
+    for n in names:
+        if n in rep["phases"]:
+            p = rep["phases"][n]
+            rows.append((n.upper(), p.get("summary") or p["recipe"], p["eval"]))
+    return rows
+
+
+def _value(ev: dict[str, Any], role: str, metric: str, near: bool = False) -> float | None:
+    r = ev.get(role)
+    if not r:
+        return None
+    if metric == "miou":
+        return r["miou"]
+    return r["near_range" if near else "depth"].get(metric)
+
+
+def markdown(rep: dict[str, Any], graph: Any) -> str:
+    main = graph.report.get("main", {})
+    groups = main.get("phase_groups") or {"Phases": list(rep["phases"])}
+    columns = main.get("columns") or [["General RMSE", "general", "rmse"]]
+    lines = [f"# Ablation report: {rep['experiment']} (scale {rep['scale']})", "",
+             "## Student distillation ablation", "",
+             "| | Design decision | " + " | ".join(c[0] for c in columns) + " |",
+             "|---|---|" + "---:|" * len(columns)]
+    for title, names in groups.items():
+        lines.append(f"| *{title}* | |" + " |" * len(columns))
+        for name, summary, ev in _rows(rep, list(names)):
+            lines.append(f"| {name} | {summary} | " + " | ".join(
+                _cell(_value(ev, role, metric), metric) for _, role, metric in columns) + " |")
+    if rep["teacher"]:
+        lines.append("| Teacher | teacher labels, ToF-aligned per frame | " + " | ".join(
+            _cell(_value(rep["teacher"], role, metric), metric)
+            for _, role, metric in columns) + " |")
+    near = graph.report.get("near_range", {})
+    role = near.get("role", "corridor")
+    metrics = ("rmse", "mae", "abs_rel", "delta1")
+    lines += ["", f"## Near-range depth accuracy ({rep['band']} m, role {role})", "",
+              "| Model | RMSE | MAE | AbsRel | delta < 1.25 | images |",
+              "|---|---:|---:|---:|---:|---:|"]
+    entries = []
+    if rep["teacher"]:
+        entries.append(("Teacher", rep["teacher"]))
+    for name, summary, ev in _rows(rep, list(near.get("phases") or rep["phases"])):
+        entries.append((f"{summary} ({name})", ev))
+    for label, ev in entries:
+        r = ev.get(role)
+        imgs = r["near_range"].get("images") if r else None
+        lines.append(f"| {label} | " + " | ".join(
+            _cell(_value(ev, role, m, near=True), m) for m in metrics) + f" | {imgs or '-'} |")
+    lines += ["", "Per phase and role: `<phase>/eval/<role>/metrics.md` and "
+              "`worst_frames.png` (error maps of the worst frames).", "",
+              "![metrics per phase](report_metrics.png)", "",
+              "![near range](report_near_range.png)", ""]
+    return "\n".join(lines)
+
+
+def plots(rep: dict[str, Any], graph: Any, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(rep["phases"])
+    columns = graph.report.get("main", {}).get("columns") or [["General RMSE", "general", "rmse"]]
+    fig, axes = plt.subplots(1, len(columns), figsize=(3.2 * len(columns), 3), squeeze=False)
+    for ax, (title, role, metric) in zip(axes[0], columns, strict=True):
+        vals = [_value(rep["phases"][n]["eval"], role, metric) for n in names]
+        ax.bar(range(len(names)), [v if v is not None else 0 for v in vals], color="#4878a8")
+        if rep["teacher"] and _value(rep["teacher"], role, metric) is not None:
+            ax.axhline(_value(rep["teacher"], role, metric), color="#c44e52", ls="--",
+                       label="teacher")
+            ax.legend(fontsize=7)
+        ax.set_xticks(range(len(names)), [n.upper() for n in names], rotation=45, fontsize=7)
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "report_metrics.png", dpi=110)
+    plt.close(fig)
+    near = graph.report.get("near_range", {})
+    role = near.get("role", "corridor")
+    show = [n for n in (near.get("phases") or names) if n in rep["phases"]]
+    fig, axes = plt.subplots(1, 4, figsize=(12, 3))
+    for ax, m in zip(axes, ("rmse", "mae", "abs_rel", "delta1"), strict=True):
+        vals = [_value(rep["phases"][n]["eval"], role, m, near=True) for n in show]
+        ax.bar(range(len(show)), [v if v is not None else 0 for v in vals], color="#55a868")
+        if rep["teacher"] and _value(rep["teacher"], role, m, near=True) is not None:
+            ax.axhline(_value(rep["teacher"], role, m, near=True), color="#c44e52", ls="--")
+        ax.set_xticks(range(len(show)), [n.upper() for n in show], fontsize=8)
+        ax.set_title(f"{m} ({rep['band']} m)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "report_near_range.png", dpi=110)
+    plt.close(fig)
+
+
+def write_report(graph: Any, steps: list[Any], experiment_dir: Path) -> Path:
+    experiment_dir.mkdir(parents=True, exist_ok=True)
+    rep = collect(graph, steps, experiment_dir)
+    (experiment_dir / "report.json").write_text(json.dumps(rep, indent=2, default=str))
+    text = markdown(rep, graph)
+    (experiment_dir / "report.md").write_text(text)
+    plots(rep, graph, experiment_dir)
+    print(text)
+    return experiment_dir / "report.md"
