@@ -1,0 +1,210 @@
+"""Recipes, data roles and the ablation pipeline (`distill ablate`) at the smoke scale."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from distill.cli.main import main
+from distill.config import ConfigError, compose
+from distill.data.roles import role_paths, roles_dataset
+from distill.train.ablation import load_graph, plan
+
+RECIPES = ["v3", "v4", "v5", "v6_pretrain", "v6", "v7", "v8", "v9"]
+
+
+def _logic(cfg) -> dict:
+    return {"backbone": cfg.model.backbone, "aug": dict(cfg.aug), "init_from": cfg.init_from,
+            "roles": list(cfg.train_roles), "loss": dict(cfg.loss), "phase": cfg.phase,
+            "budget": cfg.budget, "freeze": cfg.trainer.freeze_encoder_epochs}
+
+
+def test_recipes_follow_the_paper_and_the_scale_keeps_their_logic():
+    smoke = {r: compose("train", [f"recipe={r}", "scale=smoke"]) for r in RECIPES}
+    paper = {r: compose("train", [f"recipe={r}"]) for r in RECIPES}
+    for r in RECIPES:
+        assert _logic(smoke[r]) == _logic(paper[r]), r
+    assert smoke["v3"].model.backbone == "mobilenetv3_small_100"
+    assert all(smoke[r].model.backbone == "efficientvit_b1" for r in RECIPES[1:])
+    assert smoke["v3"].aug.rotate_p == 0 and smoke["v4"].aug.rotate_p == 0
+    assert all(smoke[r].aug.rotate_deg == 10.0 and smoke[r].aug.rotate_p > 0
+               for r in RECIPES[2:])
+    assert {r: paper[r].init_from for r in RECIPES} == {
+        "v3": None, "v4": None, "v5": None, "v6_pretrain": None, "v6": "v6_pretrain",
+        "v7": "v5", "v8": "v5", "v9": "v6"}
+    assert list(paper["v6_pretrain"].train_roles) == ["pretrain"]
+    assert list(paper["v8"].train_roles) == ["general", "corridor"]
+    assert list(paper["v7"].train_roles) == list(paper["v9"].train_roles) == ["corridor"]
+    # the paper's budgets: 200 epochs at batch 16, corridor fine-tuning 50 at batch 128
+    assert (paper["v5"].trainer.max_epochs, paper["v5"].dataset.loader.batch_size) == (200, 16)
+    assert (paper["v7"].trainer.max_epochs, paper["v7"].dataset.loader.batch_size) == (50, 128)
+    assert list(paper["v5"].dataset.size) == [240, 320]
+    assert list(smoke["v5"].dataset.size) == [64, 96] and smoke["v5"].trainer.max_steps == 3
+
+
+def test_the_graph_is_ordered_and_checked(tmp_path):
+    g = load_graph("ablation")
+    order = g.order()
+    assert set(order) == set(RECIPES)
+    for name, ph in g.phases.items():
+        assert all(order.index(d) < order.index(name) for d in ph.after)
+    assert g.downstream("v5") == {"v5", "v7", "v8"}
+    assert g.downstream("v6_pretrain") == {"v6_pretrain", "v6", "v9"}
+
+    def graph(phases) -> str:
+        p = tmp_path / f"g{len(list(tmp_path.iterdir()))}.yaml"
+        p.write_text(yaml.safe_dump({"phases": phases}))
+        return str(p)
+
+    with pytest.raises(ConfigError, match="cycle"):
+        load_graph(graph({"a": {"recipe": "v3", "after": ["b"]},
+                          "b": {"recipe": "v4", "after": ["a"]}})).order()
+    with pytest.raises(ConfigError, match="unknown phases"):
+        load_graph(graph({"a": {"recipe": "v3", "after": ["zz"]}}))
+    with pytest.raises(ConfigError, match="recipe 'nope' not found"):
+        load_graph(graph({"a": {"recipe": "nope"}}))
+    # a warm start from a phase that is not a dependency would train on stale weights
+    with pytest.raises(ConfigError, match="list it in phases.v7.after"):
+        plan(load_graph(graph({"v5": {"recipe": "v5"}, "v7": {"recipe": "v7"}})),
+             ["scale=smoke", f"runs_root={tmp_path}"], "x")
+
+
+def test_roles_render_once_and_point_at_real_data(tmp_path, tiny_store):
+    cfg = compose("train", ["scale=smoke", f"data_root={tmp_path}/data",
+                            "synthetic.frames=4", f"roles.general.path={tiny_store}"])
+    assert role_paths(cfg, "general") == [str(tiny_store)]
+    bad = compose("train", [f"roles.general.path={tmp_path}/missing"])
+    with pytest.raises(ConfigError, match="not a frame store"):
+        role_paths(bad, "general")
+    with pytest.raises(ConfigError, match="no such data role"):
+        role_paths(cfg, "nyu")
+    paths = role_paths(cfg, "corridor", progress=False)
+    assert [Path(p).name.split("-")[0] for p in paths] == ["corridor", "glass_corridor"]
+    stamp = (Path(paths[0]) / "dataset.yaml").stat().st_mtime_ns
+    assert role_paths(cfg, "corridor", progress=False) == paths  # reused, not rendered again
+    assert (Path(paths[0]) / "dataset.yaml").stat().st_mtime_ns == stamp
+    (Path(paths[0]) / "stats.json").unlink()  # an interrupted render is rendered again
+    role_paths(cfg, "corridor", progress=False)
+    assert (Path(paths[0]) / "stats.json").is_file()
+    mix = roles_dataset(cfg, ["general", "corridor"], render=False)
+    assert [m["weight"] for m in mix["mix"]] == [1.0, 0.5, 0.5]
+    other = compose("train", ["scale=smoke", f"data_root={tmp_path}/data", "synthetic.frames=6"])
+    assert role_paths(other, "corridor", render=False) != paths  # another config, another store
+
+
+def _ablate(root: Path, *extra: str) -> int:
+    return main(["ablate", "scale=smoke", f"runs_root={root}/runs", f"data_root={root}/data",
+                 "trainer.progress=false", *extra])
+
+
+@pytest.fixture(scope="module")
+def smoke_ablation(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ablate")
+    assert _ablate(root) == 0
+    return root
+
+
+def test_smoke_ablation_runs_the_whole_graph_and_reports_both_tables(smoke_ablation):
+    exp = smoke_ablation / "runs" / "ablation"
+    rep = json.loads((exp / "report.json").read_text())
+    assert set(rep["phases"]) == set(RECIPES)
+    for name, p in rep["phases"].items():
+        assert set(p["eval"]) == {"general", "pretrain", "corridor", "dynamic"}, name
+        assert json.loads((exp / name / "phase.json").read_text())["status"] == "done"
+        gen = p["eval"]["general"]
+        assert gen["depth"]["rmse"] > 0 and gen["miou"] is not None
+        assert (exp / name / "eval" / "corridor" / "worst_frames.png").is_file()
+    assert rep["teacher"]["general"]["depth"]["rmse"] < rep["phases"]["v3"]["eval"][
+        "general"]["depth"]["rmse"]  # the teacher is far better than a 3-step student
+    text = (exp / "report.md").read_text()
+    assert "## Student distillation ablation" in text and "## Near-range depth accuracy" in text
+    for name in RECIPES:
+        if name != "v6_pretrain":
+            assert f"| {name.upper()} |" in text
+    assert "| Teacher |" in text and "Corridor FT from V6 (V9)" in text
+    assert (exp / "report_metrics.png").is_file() and (exp / "report_near_range.png").is_file()
+    # warm starts came from the right checkpoints
+    v9 = json.loads((exp / "v9" / "metrics.json").read_text())
+    assert v9["init_from"]["path"].endswith("v6/checkpoints/best.pt")
+
+
+def test_a_rerun_skips_finished_phases_and_an_edit_reruns_only_its_dependents(
+        smoke_ablation, tmp_path, capsys):
+    exp = smoke_ablation / "runs" / "ablation"
+    before = (exp / "report.json").read_text()
+    assert _ablate(smoke_ablation) == 0
+    out = capsys.readouterr().out
+    assert "== " not in out  # nothing trained again
+    assert json.loads((exp / "report.json").read_text())["phases"] == json.loads(before)["phases"]
+    # an edited V5 (here: one more override on that phase) re-runs V5, V7 and V8 only
+    g = yaml.safe_load(Path(load_graph("ablation").path).read_text())
+    g["phases"]["v5"]["overrides"] = ["loss.lambda_smooth=0.2"]
+    (tmp_path / "edited.yaml").write_text(yaml.safe_dump(g))
+    steps = plan(load_graph(str(tmp_path / "edited.yaml")),
+                 ["scale=smoke", f"runs_root={smoke_ablation}/runs",
+                  f"data_root={smoke_ablation}/data"], "ablation")
+    actions = {s.phase.name: s.action for s in steps}
+    assert {n for n, a in actions.items() if a != "skip"} == {"v5", "v7", "v8"}
+    assert actions["v5"] == "rerun" and "loss.lambda_smooth" in {
+        s.phase.name: s.reason for s in steps}["v5"]
+    # --only needs its inputs finished with their current config
+    with pytest.raises(ConfigError, match="v7 needs v5"):
+        plan(load_graph(str(tmp_path / "edited.yaml")),
+             ["scale=smoke", f"runs_root={smoke_ablation}/runs",
+              f"data_root={smoke_ablation}/data"], "ablation", only=["v7"])
+    assert main(["ablate", "scale=smoke", f"runs_root={smoke_ablation}/runs",
+                 f"data_root={smoke_ablation}/data", "--dry-run", "--only", "v7,v8"]) == 0
+    assert "keep" in capsys.readouterr().out
+
+
+def _small_graph(path: Path) -> Path:
+    path.write_text(yaml.safe_dump({
+        # small students keep it quick: V3, and V7's corridor fine-tuning from it
+        "phases": {"base": {"recipe": "v3"},
+                   "ft": {"recipe": "v7", "after": ["base"],
+                          "overrides": ["model=mobilenetv3_small", "init_from=base"]}},
+        "eval_roles": ["general", "corridor"], "teacher": False,
+        "report": {"main": {"columns": [["General RMSE", "general", "rmse"]]},
+                   "near_range": {"role": "corridor", "band": [0.3, 1.0], "phases": ["ft"]}}}))
+    return path
+
+
+def test_a_killed_pipeline_run_again_ends_like_an_uninterrupted_one(tmp_path):
+    graph = _small_graph(tmp_path / "small.yaml")
+    common = ["scale=smoke", f"graph={graph}", f"runs_root={tmp_path}/runs",
+              f"data_root={tmp_path}/data", "trainer.progress=false",
+              "trainer.ckpt_every_steps=1"]
+    assert main(["ablate", *common, "experiment=straight"]) == 0
+    cmd = [sys.executable, "-m", "distill", "ablate", *common, "experiment=killed"]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    mark = tmp_path / "runs" / "killed" / "ft" / "checkpoints" / "last.pt"  # mid-training
+    deadline = time.time() + 240
+    while not mark.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    assert proc.poll() is None, "the pipeline ended before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    status = json.loads((mark.parents[1] / "phase.json").read_text())["status"]
+    assert status == "running"
+    assert main(["ablate", *common, "experiment=killed"]) == 0
+    a = json.loads((tmp_path / "runs" / "straight" / "report.json").read_text())["phases"]
+    b = json.loads((tmp_path / "runs" / "killed" / "report.json").read_text())["phases"]
+    for name in a:
+        for role in a[name]["eval"]:
+            for part in ("depth", "near_range"):
+                for k, v in a[name]["eval"][role][part].items():
+                    w = b[name]["eval"][role][part][k]
+                    assert (v is None and w is None) or w == pytest.approx(v, rel=1e-5), \
+                        (name, role, part, k)
+            assert b[name]["eval"][role]["miou"] == pytest.approx(a[name]["eval"][role]["miou"])
+    resumed = json.loads((tmp_path / "runs" / "killed" / "ft" / "metrics.json").read_text())
+    assert resumed["resumed_from"].endswith("last.pt")
