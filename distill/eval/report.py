@@ -156,12 +156,45 @@ def plots(rep: dict[str, Any], graph: Any, out: Path) -> None:
     plt.close(fig)
 
 
+def error_maps(rep: dict[str, Any], graph: Any, steps: list[Any], out: Path) -> bool:
+    """``report_error_maps.png``: the worst frame on the near-range role of each near-range
+    phase (RGB | truth | prediction | error, the first row of its ``worst_frames.png``)."""
+    import cv2
+    import numpy as np
+
+    near = graph.report.get("near_range", {})
+    role = near.get("role", "corridor")
+    height = {s.phase.name: int(s.cfg.dataset.size[0]) for s in steps}
+    rows = []
+    for name in near.get("phases") or list(rep["phases"]):
+        if name not in rep["phases"]:
+            continue
+        png = Path(rep["phases"][name]["run_dir"]) / "eval" / role / "worst_frames.png"
+        img = cv2.imread(str(png)) if png.is_file() else None
+        if img is None:
+            continue
+        row = img[:height[name]]
+        label = np.zeros((16, row.shape[1], 3), np.uint8)
+        cv2.putText(label, name.upper(), (4, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                    (255, 255, 255), 1, cv2.LINE_AA)
+        rows.append(np.concatenate([label, row], 0))
+    if not rows:
+        return False
+    width = max(r.shape[1] for r in rows)
+    rows = [np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0))) for r in rows]
+    cv2.imwrite(str(out / "report_error_maps.png"), np.concatenate(rows, 0))
+    return True
+
+
 def write_report(graph: Any, steps: list[Any], experiment_dir: Path) -> Path:
     experiment_dir.mkdir(parents=True, exist_ok=True)
     rep = collect(graph, steps, experiment_dir)
     (experiment_dir / "report.json").write_text(json.dumps(rep, indent=2, default=str))
     text = markdown(rep, graph)
-    (experiment_dir / "report.md").write_text(text)
     plots(rep, graph, experiment_dir)
+    if error_maps(rep, graph, steps, experiment_dir):
+        text += ("\n![worst near-range frames: RGB, truth, prediction, error]"
+                 "(report_error_maps.png)\n")
+    (experiment_dir / "report.md").write_text(text)
     print(text)
     return experiment_dir / "report.md"

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -197,6 +198,7 @@ class Step:
     action: str        # skip | resume | run | rerun | keep (not selected)
     reason: str = ""
     current: bool = True   # finished with this fingerprint (what a "keep" phase must be)
+    status: str = ""       # phase.json's status when the plan was made
 
     @property
     def run_dir(self) -> Path:
@@ -247,7 +249,8 @@ def plan(graph: Graph, base: list[str], experiment: str, only: list[str] | None 
         current = action == "skip"
         if name not in selected:
             action, reason = "keep", "not selected" + ("" if current else f" (would {action})")
-        steps.append(Step(ph, cfg, fp, action, reason, current))
+        status = str(st.get("status", "")) if action in ("resume", "skip", "keep") else ""
+        steps.append(Step(ph, cfg, fp, action, reason, current, status))
     by_name = {s.phase.name: s for s in steps}
     for s in steps:
         if s.action in ("keep", "skip"):
@@ -360,23 +363,30 @@ def _teacher(graph: Graph, steps: list[Step], experiment_dir: Path, progress: bo
 
 def run_plan(graph: Graph, steps: list[Step], experiment_dir: Path, progress: bool = True
              ) -> None:
+    """Train and evaluate what the plan says. Under ``torchrun`` every rank trains each
+    phase (DDP); rank 0 alone moves folders, writes phase.json and evaluates (the next
+    phase's process-group set-up waits for it)."""
     from distill.train.trainer import train
 
+    main_rank = int(os.environ.get("RANK", "0")) == 0
     for s in steps:
         if s.action in ("skip", "keep"):
             continue
-        print(f"\n== {s.phase.name} ({s.action}{': ' + s.reason if s.reason else ''})")
-        if s.action == "rerun":
+        if main_rank:
+            print(f"\n== {s.phase.name} ({s.action}{': ' + s.reason if s.reason else ''})")
+        if s.action == "rerun" and main_rank:
             moved = _replace_old(s.run_dir, experiment_dir)
             print(f"   the earlier {s.phase.name} moved to {moved}")
-        st = _status(s.run_dir)
-        if st.get("status") != "trained":
-            _write_status(s.run_dir, s, "running")
+        if s.status != "trained":
+            if main_rank:
+                _write_status(s.run_dir, s, "running")
             result = train(OmegaConf.merge(s.cfg, {"resume": "auto"}))
-            _write_status(s.run_dir, s, "trained", steps=result["steps"])
-        evaluate_phase(s, graph, progress)
-        _write_status(s.run_dir, s, "done")
-    if graph.teacher:
+            if main_rank:
+                _write_status(s.run_dir, s, "trained", steps=result["steps"])
+        if main_rank:
+            evaluate_phase(s, graph, progress)
+            _write_status(s.run_dir, s, "done")
+    if graph.teacher and main_rank:
         _teacher(graph, steps, experiment_dir, progress)
 
 
@@ -392,11 +402,14 @@ def run(cfg: DictConfig, overrides: list[str]) -> int:
     experiment = str(cfg.experiment)
     steps = plan(graph, base, experiment, only, cfg.get("from_phase"))
     experiment_dir = Path(str(cfg.runs_root)) / experiment
-    print(f"ablation {graph.path} -> {experiment_dir} (scale {cfg.scale.name})")
-    print(format_plan(steps))
+    if int(os.environ.get("RANK", "0")) == 0:
+        print(f"ablation {graph.path} -> {experiment_dir} (scale {cfg.scale.name})")
+        print(format_plan(steps))
     if cfg.get("dry_run"):
         return 0
     run_plan(graph, steps, experiment_dir, bool(cfg.trainer.progress))
+    if int(os.environ.get("RANK", "0")) != 0:
+        return 0
     report = write_report(graph, steps, experiment_dir)
     print(f"\nreport: {report}")
     return 0
