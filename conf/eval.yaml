@@ -20,6 +20,10 @@ batch_size: 8
 num_workers: 0
 progress: true
 
+dataset:
+  size: null         # checkpoints and bundles run at their own input size; sources without
+                     # one (predictions, teacher) at the store's resolution unless set here
+
 metrics:             # distill/eval/evaluate.py: EvalConfig
   min_depth: 1.0e-3
   max_depth: 10.0

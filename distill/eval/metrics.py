@@ -13,7 +13,8 @@ the average. Predictions may first be aligned per image to the truth: ``none``, 
 (p * median(g) / median(p), the paper's DA3 row) or ``lsq`` (least-squares scale and shift).
 
 Segmentation: a confusion matrix over the six classes with the ignore index, giving per-class
-IoU and mIoU (the mean over classes that occur in truth or prediction).
+IoU and mIoU (the mean over classes that occur in truth or prediction). Predicted ids
+outside the classes (255: no prediction) are left out like ignored truth.
 
 Accumulators keep sums, so partial results from several processes add up exactly
 (:meth:`DepthMetrics.merge`; the trainer all-reduces :meth:`DepthMetrics.state`).
@@ -161,8 +162,10 @@ class SegMetrics:
         p, t = _np(p).astype(np.int64).ravel(), _np(target).astype(np.int64).ravel()
         if p.shape != t.shape:
             raise ValueError(f"prediction size {p.size} != target size {t.size}")
-        keep = (t != self.ignore_index) & (t >= 0) & (t < self.num_classes)
-        idx = t[keep] * self.num_classes + np.clip(p[keep], 0, self.num_classes - 1)
+        # a label map's 255 (no prediction, e.g. a frame without saved labels) is left out
+        keep = ((t != self.ignore_index) & (t >= 0) & (t < self.num_classes)
+                & (p >= 0) & (p < self.num_classes))
+        idx = t[keep] * self.num_classes + p[keep]
         self.confusion += np.bincount(idx, minlength=self.num_classes ** 2).reshape(
             self.num_classes, self.num_classes)
 

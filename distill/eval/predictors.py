@@ -141,6 +141,7 @@ class OnnxPredictor:
             raise ConfigError(f"{model}: ONNX Runtime cannot load it ({e})") from e
         inp = self.session.get_inputs()[0]
         self.input_name = inp.name
+        self.fixed_batch = inp.shape[0] if isinstance(inp.shape[0], int) else None
         spec = manifest.get("input", {})
         size = spec.get("size")
         if size is None and all(isinstance(d, int) for d in inp.shape[2:4]):
@@ -166,11 +167,17 @@ class OnnxPredictor:
         std = np.asarray(IMAGENET_STD, np.float32).reshape(1, 3, 1, 1)
         x = ((img * std + mean) - self.mean) / self.std
         wanted = [self.depth_name] + ([self.seg_name] if self.seg_name else [])
-        res = self.session.run(wanted, {self.input_name: x.astype(np.float32)})
-        depth = np.asarray(res[0], np.float32)
+        x = x.astype(np.float32)
+        # a model exported with a fixed batch size runs in chunks of that size
+        step = self.fixed_batch or len(x)
+        parts = [self.session.run(wanted, {self.input_name: x[i:i + step]})
+                 for i in range(0, len(x), step)]
+        depth = np.concatenate([np.asarray(p[0], np.float32) for p in parts])
         if depth.ndim == 3:
             depth = depth[:, None]
-        return Prediction(depth, np.asarray(res[1], np.float32) if self.seg_name else None)
+        seg = np.concatenate([np.asarray(p[1], np.float32) for p in parts]) \
+            if self.seg_name else None
+        return Prediction(depth, seg)
 
     def describe(self) -> dict[str, Any]:
         return {"kind": "onnx", "path": str(self.path),
@@ -227,8 +234,9 @@ class SavedPredictor:
         depth = np.stack([d for d, _ in items])[:, None]
         segs = [s for _, s in items]
         seg = None
-        if all(s is not None for s in segs):
-            seg = np.stack(segs).astype(np.int64)
+        if any(s is not None for s in segs):  # a frame without labels is left out (255)
+            seg = np.stack([s if s is not None else np.full(hw, 255, np.uint8)
+                            for s in segs]).astype(np.int64)
         return Prediction(depth, seg)
 
     def describe(self) -> dict[str, Any]:
