@@ -68,6 +68,13 @@ COMMANDS: dict[str, dict[str, Command]] = {
                    ("--dry-run", "dry_run", "flag")),
             pass_overrides=True),
     },
+    "label": {
+        "": Command(
+            "label", "distill.teachers.label:run",
+            "write teacher labels into a frame store (ONNX, transformers or simulated teacher)",
+            (), "distill label teacher=onnx teacher.path=models/da2_small.onnx "
+                "store=data/corridor"),
+    },
     "eval": {
         "": Command(
             "eval", "distill.eval.evaluate:run",
@@ -80,6 +87,7 @@ COMMANDS: dict[str, dict[str, Command]] = {
 GROUP_SUMMARY = {"data": "make, convert and inspect frame stores",
                  "train": "train a student",
                  "ablate": "the V3..V9 ablation pipeline and its report",
+                 "label": "teacher labels for a frame store",
                  "eval": "evaluation reports (metrics.json, table, error maps)"}
 
 

@@ -101,7 +101,19 @@ def predict(view: View, cfg: TeacherSimConfig, rng: np.random.Generator) -> np.n
             if draw < cfg.glass_mistake_prob:
                 blend[glass & (prim.obj == obj)] = b
         depth = (1.0 - blend) * depth + blend * behind_depth
+    return predict_from_depth(depth, cfg, rng, checked=True)
 
+
+def predict_from_depth(depth: np.ndarray, cfg: TeacherSimConfig, rng: np.random.Generator,
+                       checked: bool = False) -> np.ndarray:
+    """The teacher's errors on a depth map alone (no glass mistakes: those need the view's
+    surface behind the glass). Used by :func:`predict` after its glass step, and by
+    ``distill label teacher=sim`` on stored true depth (0 = no return -> ``far_depth``)."""
+    if not checked:
+        _check(cfg)
+        depth = np.where(np.isfinite(depth) & (depth > 0), depth, cfg.far_depth)
+        depth = np.maximum(depth, np.float32(cfg.min_depth)).astype(np.float32)
+    h, w = depth.shape
     log_d = np.log(depth)
     # blurred edges: blend a blurred copy of the log-depth in near discontinuities
     sigma = max(cfg.edge_blur * w, 1e-3)

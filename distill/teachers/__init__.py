@@ -1,0 +1,1 @@
+"""Depth teachers (ONNX, transformers, simulated) and ``distill label``."""
