@@ -75,6 +75,12 @@ COMMANDS: dict[str, dict[str, Command]] = {
             (), "distill label teacher=onnx teacher.path=models/da2_small.onnx "
                 "store=data/corridor"),
     },
+    "export": {
+        "": Command(
+            "export", "distill.export.bundle:run",
+            "export a checkpoint: ONNX FP32/FP16/INT8, TensorRT engine, parity, manifest",
+            (), "distill export checkpoint=runs/ablation/v9/checkpoints/best.pt benchmark=true"),
+    },
     "eval": {
         "": Command(
             "eval", "distill.eval.evaluate:run",
@@ -88,6 +94,7 @@ GROUP_SUMMARY = {"data": "make, convert and inspect frame stores",
                  "train": "train a student",
                  "ablate": "the V3..V9 ablation pipeline and its report",
                  "label": "teacher labels for a frame store",
+                 "export": "deployable bundles (ONNX, TensorRT) with parity checks",
                  "eval": "evaluation reports (metrics.json, table, error maps)"}
 
 

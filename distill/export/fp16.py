@@ -1,0 +1,64 @@
+"""FP16 ONNX: FP16 weights and compute, FP32 inputs and outputs, and the EfficientViT
+linear attention kept in FP32.
+
+The attention's ``q @ (k^T v)`` sums over every pixel and is divided by a sum of the same
+size; in FP16 those sums overflow or lose the divisor's precision, which is the known source
+of NaN and garbage depth in TensorRT FP16 builds (REFERENCE.md). timm computes it in FP32
+in PyTorch too. Here every non-convolution node of a LiteMLA block (ONNX scope
+``.../context_module/main/...``) stays FP32; its convolutions (qkv, multi-scale
+aggregation, projection) run in FP16. Casts are inserted at the boundaries by
+``onnxconverter-common``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import onnx
+
+ATTENTION_SCOPE = "/context_module/main/"
+
+
+def attention_nodes(model: onnx.ModelProto) -> list[str]:
+    """Names of the nodes kept in FP32: the linear attention of every LiteMLA block."""
+    return [n.name for n in model.graph.node
+            if ATTENTION_SCOPE in n.name and n.op_type != "Conv"]
+
+
+def _float_outputs(model: onnx.ModelProto) -> None:
+    """Make every graph output FP32. onnxconverter-common ends a graph whose last node is
+    FP32 (here the final Resize, on its default block list) with a Cast *to* FP16 even with
+    ``keep_io_types``; such a Cast is turned into a Cast to FP32."""
+    producer = {out: n for n in model.graph.node for out in n.output}
+    for out in model.graph.output:
+        tt = out.type.tensor_type
+        if tt.elem_type != onnx.TensorProto.FLOAT16:
+            continue
+        node = producer.get(out.name)
+        if node is None or node.op_type != "Cast":
+            raise ValueError(f"FP16 graph output {out.name!r} is not produced by a Cast; "
+                             f"cannot make it FP32")
+        for attr in node.attribute:
+            if attr.name == "to":
+                attr.i = onnx.TensorProto.FLOAT
+        tt.elem_type = onnx.TensorProto.FLOAT
+
+
+def to_fp16(src: str | Path, dst: str | Path, keep_fp32: list[str] | None = None
+            ) -> tuple[Path, list[str]]:
+    """Convert ``src`` to ``dst``; returns (dst, the names of the nodes kept in FP32)."""
+    from onnxconverter_common import float16
+
+    model = onnx.load(str(src))
+    keep = attention_nodes(model) if keep_fp32 is None else list(keep_fp32)
+    fp16 = float16.convert_float_to_float16(model, keep_io_types=True, node_block_list=keep,
+                                            disable_shape_infer=False)
+    _float_outputs(fp16)
+    # the converter's own shape annotations give the two Resize outputs one symbolic shape
+    # (1 vs 6 channels), which misleads ONNX Runtime's buffer reuse: infer them afresh
+    del fp16.graph.value_info[:]
+    fp16 = onnx.shape_inference.infer_shapes(fp16)
+    dst = Path(dst)
+    onnx.save(fp16, str(dst))
+    onnx.checker.check_model(str(dst))
+    return dst, keep
