@@ -142,8 +142,9 @@ def export_bundle(cfg: DictConfig) -> dict[str, Any]:
     artifacts[FILES["fp32"]] = {"precision": "fp32", "parity": compare(
         ref, run_artifact(_session(fp32), parity_images), _limits(cfg, "fp32"))}
     if "fp16" in wanted:
-        p, kept = to_fp16(fp32, out / FILES["fp16"])
+        p, kept, truncated = to_fp16(fp32, out / FILES["fp16"])
         artifacts[FILES["fp16"]] = {"precision": "fp16", "fp32_nodes": len(kept),
+                                    "weights_flushed_to_1e-7": truncated,
                                     "fp32_scope": "EfficientViT linear attention (LiteMLA)",
                                     "parity": compare(ref, run_artifact(_session(p),
                                                       parity_images), _limits(cfg, "fp16"))}

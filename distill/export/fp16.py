@@ -12,6 +12,7 @@ aggregation, projection) run in FP16. Casts are inserted at the boundaries by
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import onnx
@@ -45,14 +46,18 @@ def _float_outputs(model: onnx.ModelProto) -> None:
 
 
 def to_fp16(src: str | Path, dst: str | Path, keep_fp32: list[str] | None = None
-            ) -> tuple[Path, list[str]]:
-    """Convert ``src`` to ``dst``; returns (dst, the names of the nodes kept in FP32)."""
+            ) -> tuple[Path, list[str], int]:
+    """Convert ``src`` to ``dst``; returns (dst, the names of the nodes kept in FP32, the
+    number of weights too small for FP16 that were flushed to +-1e-7)."""
     from onnxconverter_common import float16
 
     model = onnx.load(str(src))
     keep = attention_nodes(model) if keep_fp32 is None else list(keep_fp32)
-    fp16 = float16.convert_float_to_float16(model, keep_io_types=True, node_block_list=keep,
-                                            disable_shape_infer=False)
+    with warnings.catch_warnings(record=True) as caught:  # one per tiny weight: counted
+        warnings.simplefilter("always")
+        fp16 = float16.convert_float_to_float16(model, keep_io_types=True,
+                                                node_block_list=keep, disable_shape_infer=False)
+    truncated = sum("truncated" in str(w.message) for w in caught)
     _float_outputs(fp16)
     # the converter's own shape annotations give the two Resize outputs one symbolic shape
     # (1 vs 6 channels), which misleads ONNX Runtime's buffer reuse: infer them afresh
@@ -61,4 +66,4 @@ def to_fp16(src: str | Path, dst: str | Path, keep_fp32: list[str] | None = None
     dst = Path(dst)
     onnx.save(fp16, str(dst))
     onnx.checker.check_model(str(dst))
-    return dst, keep
+    return dst, keep, truncated

@@ -1,0 +1,137 @@
+"""`distill export`: ONNX FP32/FP16/INT8 artifacts, parity, manifest, benchmark table."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import onnx
+import pytest
+
+from distill.cli.main import main
+from distill.config import compose
+from distill.export.bundle import export_bundle, failed
+from distill.export.fp16 import attention_nodes
+from distill.export.parity import ParityThresholds, compare
+from distill.export.tensorrt_engine import available, trtexec_command
+from distill.train.trainer import train
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A 2-step EfficientViT-B1 student on a tiny synthetic corridor (with a val split)."""
+    root = tmp_path_factory.mktemp("export")
+    cfg = compose("train", ["scale=smoke", f"runs_root={root}/runs", f"data_root={root}/data",
+                            "train_roles=[corridor]", "roles.corridor.scenes=[corridor]",
+                            "trainer.max_steps=2", "trainer.progress=false",
+                            "experiment=exp", "phase=p"])
+    train(cfg)
+    return root, root / "runs" / "exp" / "p" / "checkpoints" / "last.pt"
+
+
+def _export_cfg(root, ckpt, *extra):
+    return compose("export", [f"checkpoint={ckpt}", f"out={root}/bundle", "parity_frames=3",
+                              "int8.calibration_frames=4", *extra])
+
+
+def test_bundle_artifacts_pass_parity_and_the_manifest_describes_them(trained):
+    root, ckpt = trained
+    manifest = export_bundle(_export_cfg(root, ckpt))
+    out = root / "bundle"
+    assert failed(manifest) == []
+    arts = manifest["artifacts"]
+    assert set(arts) == {"model.onnx", "model.fp16.onnx", "model.int8.onnx", "model.engine"}
+    for name in ("model.onnx", "model.fp16.onnx", "model.int8.onnx"):
+        assert (out / name).is_file() and arts[name]["parity"]["passed"], name
+        assert arts[name]["parity"]["frames"] == manifest["parity_frames"]["frames"] >= 2
+        assert arts[name]["size_mb"] > 0
+    assert arts["model.onnx"]["parity"]["depth_max_abs_m"] < 1e-4
+    # FP16 halves the file and keeps the attention in FP32
+    assert arts["model.fp16.onnx"]["size_mb"] < 0.6 * arts["model.onnx"]["size_mb"]
+    fp16 = onnx.load(str(out / "model.fp16.onnx"))
+    fp32_model = onnx.load(str(out / "model.onnx"))
+    kept = attention_nodes(fp32_model)
+    assert arts["model.fp16.onnx"]["fp32_nodes"] == len(kept) > 0
+    matmuls = [n for n in fp16.graph.node if n.op_type == "MatMul"]
+    assert matmuls and all("/context_module/main/" in n.name for n in matmuls)
+    types = {vi.name: vi.type.tensor_type.elem_type for vi in fp16.graph.value_info}
+    assert all(types.get(n.output[0]) == onnx.TensorProto.FLOAT for n in matmuls)
+    convs = [n for n in fp16.graph.node if n.op_type == "Conv"]
+    assert any(types.get(n.output[0]) == onnx.TensorProto.FLOAT16 for n in convs)
+    assert [o.type.tensor_type.elem_type for o in fp16.graph.output] == [1, 1]  # FP32 out
+    # INT8: static QDQ
+    int8 = onnx.load(str(out / "model.int8.onnx"))
+    assert any(n.op_type == "QuantizeLinear" for n in int8.graph.node)
+    # the manifest has what the runtime configures itself from
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["input"]["size"] == [64, 96] and m["input"]["name"] == "image"
+    assert m["outputs"]["depth"]["units"] == "m" and len(m["outputs"]["seg_logits"][
+        "classes"]) == 6
+    assert m["source"]["sha256"] and m["opset"] == 17 and m["recipe"] == "p"
+    ok, _ = available()
+    if not ok:
+        assert arts["model.engine"]["status"] == "not_built"
+        assert "--stronglyTyped" in arts["model.engine"]["trtexec"]
+    readme = (out / "README.md").read_text()
+    assert "trtexec" in readme and "| `model.int8.onnx` | int8 |" in readme
+
+
+def test_the_bundle_is_measured_by_distill_eval_like_the_checkpoint(trained):
+    root, ckpt = trained
+    export_bundle(_export_cfg(root, ckpt, "artifacts=[fp32]", f"out={root}/b32"))
+    store = compose("train", ["scale=smoke", f"data_root={root}/data",
+                              "roles.corridor.scenes=[corridor]"])
+    from distill.data.roles import role_paths
+
+    data = role_paths(store, "corridor", render=False)[0]
+    for source, out in ((f"checkpoint={ckpt}", "e_ck"), (f"bundle={root}/b32", "e_onnx")):
+        assert main(["eval", source, f"data={data}", f"out={root}/{out}",
+                     "progress=false"]) == 0
+    a = json.loads((root / "e_ck" / "metrics.json").read_text())["depth"]
+    b = json.loads((root / "e_onnx" / "metrics.json").read_text())["depth"]
+    assert b["rmse"] == pytest.approx(a["rmse"], rel=1e-4)
+
+
+def test_a_failing_artifact_is_marked_and_the_command_exits_nonzero(trained, capsys):
+    root, ckpt = trained
+    rc = main(["export", f"checkpoint={ckpt}", f"out={root}/strict", "parity_frames=2",
+               "artifacts=[fp32,fp16]", "parity.fp16.max_abs_m=0.0", "parity.fp16.rmse_m=0.0"])
+    assert rc == 1
+    assert "parity FAILED for ['model.fp16.onnx']" in capsys.readouterr().out
+    m = json.loads((root / "strict" / "manifest.json").read_text())
+    assert m["artifacts"]["model.fp16.onnx"]["parity"]["passed"] is False
+    assert m["artifacts"]["model.onnx"]["parity"]["passed"] is True
+
+
+def test_benchmark_table_has_every_backend(trained, capsys):
+    root, ckpt = trained
+    rc = main(["export", f"checkpoint={ckpt}", f"out={root}/bench", "parity_frames=2",
+               "int8.calibration_frames=2", "benchmark=true", "bench.runs=3",
+               "bench.warmup=1", "bench.eval_frames=2"])
+    assert rc == 0
+    out = capsys.readouterr().out
+    for row in ("pytorch eager fp32", "onnxruntime fp32", "onnxruntime fp16",
+                "onnxruntime int8"):
+        assert row in out
+    lat = json.loads((root / "bench" / "manifest.json").read_text())["latency"]
+    rows = {r["row"]: r for r in lat["rows"]}
+    assert all(r["latency_ms_median"] > 0 and r["peak_rss_mb"] > 10 for r in rows.values())
+    assert rows["onnxruntime fp32"]["accuracy"]["rmse"] == pytest.approx(
+        rows["pytorch eager fp32"]["accuracy"]["rmse"], rel=1e-3)
+
+
+def test_parity_compare_and_errors(trained):
+    ref = (np.ones((2, 4, 4), np.float32), np.zeros((2, 4, 4), np.int64))
+    lim = ParityThresholds(0.1, 0.05, 0.9)
+    assert compare(ref, (ref[0] + 0.05, ref[1]), lim)["passed"]
+    assert not compare(ref, (ref[0] + 0.2, ref[1]), lim)["passed"]
+    nan = ref[0].copy()
+    nan[0, 0, 0] = np.nan
+    bad = compare(ref, (nan, ref[1]), lim)
+    assert not bad["passed"] and bad["finite"] is False
+    assert not compare(ref, (ref[0], ref[1] + 1), lim)["passed"]
+    assert "--maxShapes=image:4x3x240x320" in trtexec_command("model.fp16.onnx", (240, 320))
+    root, _ = trained
+    assert main(["export", f"checkpoint={root}/nope.pt"]) == 2
+    assert main(["export", f"checkpoint={trained[1]}", "artifacts=[fp64]",
+                 f"out={root}/x"]) == 2
