@@ -41,6 +41,13 @@ CONFIGS = {  # name -> Int8Config fields
     "Conv w/o depthwise, per-tensor": dict(per_channel=False),
     "Conv w/o depthwise, QOperator": dict(format="qoperator"),
     "Conv + MatMul w/o depthwise": dict(op_types=["Conv", "MatMul"], exclude_attention=False),
+    "every op ORT quantizes, w/o depthwise": dict(op_types=[], exclude_attention=False),
+    "every op ORT quantizes, depthwise too": dict(op_types=[], exclude_depthwise=False,
+                                                  exclude_attention=False),
+    "every op, depthwise too, QOperator": dict(op_types=[], exclude_depthwise=False,
+                                               exclude_attention=False, format="qoperator"),
+    "Conv w/o depthwise, entropy calibration": dict(method="entropy"),
+    "Conv w/o depthwise, percentile calibration": dict(method="percentile"),
 }
 
 

@@ -9,7 +9,7 @@ out: null            # null = export/<name>
 overwrite: false
 weights: auto        # auto (EMA when saved) | model | ema
 size: null           # [H, W]; null = the checkpoint's training size
-dynamic_hw: false    # also dynamic height and width (multiples of 32)
+dynamic_hw: false    # also dynamic height and width
 opset: 17
 artifacts: [fp32, fp16, int8, engine]   # fp32 is always written (the others derive from it)
 max_batch: 4         # TensorRT optimisation profile

@@ -1,5 +1,5 @@
 # @package _global_
-# A CPU-sized ablation that still learns something (about 10-15 minutes on 2 cores):
+# A CPU-sized ablation that still learns something (about 20 minutes on 2 cores):
 # 96x128 input, 300-frame synthetic stores, 8 epochs per phase at batch 8.
 scale:
   name: small

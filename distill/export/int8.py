@@ -26,7 +26,7 @@ from distill.export.fp16 import ATTENTION_SCOPE
 class Int8Config:
     """``export.int8`` in ``conf/export.yaml``."""
 
-    op_types: list[str] = field(default_factory=lambda: ["Conv"])
+    op_types: list[str] = field(default_factory=lambda: ["Conv"])   # [] = every op ORT can
     exclude_depthwise: bool = True     # grouped convolutions stay FP32
     exclude_attention: bool = True     # LiteMLA blocks (their convolutions too) stay FP32
     per_channel: bool = True
@@ -101,7 +101,7 @@ def to_int8(src: str | Path, dst: str | Path, calibration: list[np.ndarray],
         quantize_static(
             str(prepped), str(dst), _Reader(name, calibration),
             quant_format=QuantFormat.QDQ if cfg.format == "qdq" else QuantFormat.QOperator,
-            op_types_to_quantize=cfg.op_types, per_channel=cfg.per_channel,
+            op_types_to_quantize=cfg.op_types or None, per_channel=cfg.per_channel,
             reduce_range=cfg.reduce_range, activation_type=QuantType.QInt8 if
             cfg.symmetric_activations else QuantType.QUInt8, weight_type=QuantType.QInt8,
             nodes_to_exclude=exclude, calibrate_method=method,
@@ -113,7 +113,7 @@ def to_int8(src: str | Path, dst: str | Path, calibration: list[np.ndarray],
     q = onnx.load(str(dst))
     n_q = sum(1 for n in q.graph.node if n.op_type in ("QuantizeLinear", "QLinearConv",
                                                         "ConvInteger", "QLinearMatMul"))
-    targets = [n for n in model.graph.node if n.op_type in cfg.op_types]
+    targets = [n for n in model.graph.node if not cfg.op_types or n.op_type in cfg.op_types]
     return dst, {"quantizable_nodes": len(targets),
                  "excluded": len([n for n in targets if n.name in set(exclude)]),
                  "quantize_nodes": n_q, "calibration_frames": len(calibration)}

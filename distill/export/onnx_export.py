@@ -2,7 +2,7 @@
 normalised; outputs ``depth`` (B, 1, H, W) metres and ``seg_logits`` (B, 6, H, W).
 
 The batch is dynamic; height and width are fixed to the training size unless
-``dynamic_hw`` (the decoders then follow the input size, which must stay a multiple of 32).
+``dynamic_hw`` (the decoders resize each stage to its skip connection, so any size works).
 Exported with the TorchScript-based exporter, whose node names keep the module path (the
 FP16 and TensorRT steps find the attention layers by it).
 """
@@ -25,8 +25,8 @@ def export_onnx(student: torch.nn.Module, size: tuple[int, int], path: str | Pat
                 opset: int = 17, dynamic_hw: bool = False) -> Path:
     """Write and check ``path``; returns it."""
     h, w = int(size[0]), int(size[1])
-    if h % 32 or w % 32:
-        raise ConfigError(f"export size {h}x{w}: height and width must be multiples of 32")
+    if h < 32 or w < 32:
+        raise ConfigError(f"export size {h}x{w}: height and width must be at least 32")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     model = student.eval().to(memory_format=torch.contiguous_format).float().cpu()
