@@ -1,7 +1,7 @@
 # distill eval: measure a checkpoint, an export bundle, saved predictions or the teacher.
 #   distill eval checkpoint=runs/default/main/checkpoints/best.pt data=data/demo/corridor
 #   distill eval bundle=export/v9 data=data/corridor split=val metrics.bands=[[0.3,1.0],[1,3]]
-#   distill eval teacher=true data=data/demo/corridor metrics.alignment=median
+#   distill eval teacher_labels=true data=data/demo/corridor metrics.alignment=median
 defaults:
   - dataset: default
   - _self_
@@ -9,7 +9,7 @@ defaults:
 checkpoint: null     # a training checkpoint (EMA weights when it has them, see weights)
 bundle: null         # an export bundle folder (model.onnx + manifest.json) or an .onnx file
 predictions: null    # a folder of <seq>/NNNNNN.npy depth maps in metres (+ .seg.png labels)
-teacher: false       # the store's teacher labels, aligned to the ToF per frame
+teacher_labels: false  # the store's teacher labels, aligned to the ToF per frame
 weights: auto        # checkpoint weights: auto (EMA if saved) | model | ema
 device: cpu
 

@@ -456,7 +456,7 @@ def test_onnx_bundle_errors(bundle, tmp_path):
 
 def test_teacher_on_the_tiny_store(tiny_store, tmp_path):
     out = tmp_path / "out"
-    assert main(["eval", "teacher=true", f"data={tiny_store}", "split=null", f"out={out}",
+    assert main(["eval", "teacher_labels=true", f"data={tiny_store}", "split=null", f"out={out}",
                  "progress=false", "dataset.size=null"]) == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["source"]["kind"] == "teacher" and m["source"]["unaligned_frames"] == 0
@@ -485,8 +485,8 @@ def test_teacher_frames_that_fail_to_align_are_counted(tmp_path):
 
 
 def test_build_predictor_needs_exactly_one_source(tmp_path):
-    with pytest.raises(ConfigError, match="checkpoint=, bundle=, predictions=, teacher=true") \
-            as e:
+    with pytest.raises(ConfigError,
+                       match="checkpoint=, bundle=, predictions=, teacher_labels=true") as e:
         build_predictor()
     assert "none" in str(e.value)
     with pytest.raises(ConfigError, match="exactly one") as e:

@@ -288,7 +288,7 @@ def run(cfg: Any) -> int:
 
     ecfg = to_dataclass(EvalConfig, cfg.metrics, "metrics")
     predictor = build_predictor(cfg.get("checkpoint"), cfg.get("bundle"), cfg.get("predictions"),
-                                bool(cfg.get("teacher")), str(cfg.get("device", "cpu")),
+                                bool(cfg.get("teacher_labels")), str(cfg.get("device", "cpu")),
                                 str(cfg.get("weights", "auto")))
     data_cfg = dict(cfg.dataset)
     if cfg.get("data"):

@@ -269,10 +269,10 @@ def build_predictor(checkpoint: str | None = None, bundle: str | None = None,
     """Exactly one source: a checkpoint, an export bundle / .onnx, a predictions folder or
     the teacher."""
     given = [n for n, v in (("checkpoint", checkpoint), ("bundle", bundle),
-                            ("predictions", predictions), ("teacher", teacher)) if v]
+                            ("predictions", predictions), ("teacher_labels", teacher)) if v]
     if len(given) != 1:
         raise ConfigError(f"give exactly one of checkpoint=, bundle=, predictions=, "
-                          f"teacher=true (got {given or 'none'})")
+                          f"teacher_labels=true (got {given or 'none'})")
     if checkpoint:
         return CheckpointPredictor(checkpoint, device, weights)
     if bundle:
