@@ -34,7 +34,7 @@ from distill.models import StudentConfig, build_student
 H, W = 240, 320
 CONFIGS = {  # name -> Int8Config fields
     "all Conv, QDQ, per-channel": dict(exclude_depthwise=False, exclude_attention=False),
-    "Conv w/o depthwise (default)": dict(),
+    "Conv w/o depthwise": dict(),
     "Conv w/o depthwise, attention kept FP32": dict(exclude_attention=True),
     "Conv w/o depthwise, attention quantized": dict(exclude_attention=False),
     "Conv w/o depthwise, symmetric activations": dict(symmetric_activations=True),
@@ -48,6 +48,16 @@ CONFIGS = {  # name -> Int8Config fields
                                                exclude_attention=False, format="qoperator"),
     "Conv w/o depthwise, entropy calibration": dict(method="entropy"),
     "Conv w/o depthwise, percentile calibration": dict(method="percentile"),
+    "decoders + heads, Conv/ConvTranspose": dict(op_types=["Conv", "ConvTranspose"],
+                                                 scopes=["decoder", "head"]),
+    "decoders + heads, every op": dict(op_types=[], scopes=["decoder", "head"]),
+    "decoders + heads + stage 3, every op": dict(op_types=[], exclude_attention=False,
+                                                 scopes=["decoder", "head", "stages_3"]),
+    "decoders + heads, every op, percentile": dict(op_types=[], scopes=["decoder", "head"],
+                                                   method="percentile"),
+    "decoders, every op (heads FP32)": dict(op_types=[], scopes=["decoder"]),
+    "decoders, Conv/ConvTranspose (heads FP32)": dict(op_types=["Conv", "ConvTranspose"],
+                                                      scopes=["decoder"]),
 }
 
 
@@ -77,6 +87,16 @@ def latency(fn, x, warmup: int, runs: int) -> float:
     for _ in range(warmup):
         fn(x)
     return float(np.median([_timed(lambda: fn(x)) for _ in range(runs)]))
+
+
+def paired(a, b, x, warmup: int, runs: int, rounds: int = 3) -> tuple[float, float]:
+    """Median latencies of sessions a and b measured in alternating rounds, so that a
+    change in machine load hits both (the ratio is what is reported)."""
+    ta, tb = [], []
+    for _ in range(rounds):
+        ta.append(latency(lambda v: a.run(None, {"image": v}), x, warmup, runs))
+        tb.append(latency(lambda v: b.run(None, {"image": v}), x, warmup, runs))
+    return float(np.median(ta)), float(np.median(tb))
 
 
 def session(path: Path):
@@ -132,20 +152,21 @@ def main() -> None:
         print(f"{'backend':<44}{'ms':>8}{'x eager':>9}{'x floor':>9}")
         for name, t in rows:
             print(f"  {name:<42}{t * 1e3:>8.1f}{t / base:>9.2f}{t / floor:>9.1f}")
-        ort32 = rows[1][1]
-        print(f"ONNX Runtime FP32 / PyTorch eager FP32 = {ort32 / base:.2f} (issue target <= 0.8)")
+        print(f"ONNX Runtime FP32 / PyTorch eager FP32 = {rows[1][1] / base:.2f} "
+              f"(issue target <= 0.8)")
         ref = reference_outputs(student, par)
         loose = ParityThresholds(1e9, 1e9, 0.0)
-        print(f"\nINT8 configurations ({len(cal)} calibration frames, parity on {len(par)}):")
+        print(f"\nINT8 configurations ({len(cal)} calibration frames, parity on {len(par)}; "
+              f"x ort32: against ONNX Runtime FP32 timed in alternating rounds):")
         print(f"{'configuration':<44}{'ms':>8}{'x ort32':>9}{'x floor':>9}{'max|d| m':>10}"
               f"{'rmse m':>9}{'seg agr':>9}")
         for name, kw in CONFIGS.items():
             out = tmp / f"int8_{abs(hash(name))}.onnx"
             to_int8(fp32, out, [c[None] for c in cal], Int8Config(**kw))
             s = session(out)
-            t = latency(lambda a, s=s: s.run(None, {"image": a}), x, args.warmup, args.runs)
+            t, t32 = paired(s, sessions["onnxruntime fp32"], x, args.warmup, args.runs)
             p = compare(ref, run_artifact(s, par), loose)
-            print(f"  {name:<42}{t * 1e3:>8.1f}{t / ort32:>9.2f}{t / floor:>9.1f}"
+            print(f"  {name:<42}{t * 1e3:>8.1f}{t / t32:>9.2f}{t / floor:>9.1f}"
                   f"{p['depth_max_abs_m']:>10.3f}{p['depth_rmse_m']:>9.3f}"
                   f"{p['seg_agreement']:>9.3f}")
 

@@ -135,3 +135,21 @@ def test_parity_compare_and_errors(trained):
     assert main(["export", f"checkpoint={root}/nope.pt"]) == 2
     assert main(["export", f"checkpoint={trained[1]}", "artifacts=[fp64]",
                  f"out={root}/x"]) == 2
+
+
+def test_int8_scopes_quantize_only_the_named_layers(trained, tmp_path):
+    from distill.export.int8 import Int8Config, to_int8
+    from distill.export.onnx_export import export_onnx
+    from distill.models import StudentConfig, build_student
+
+    src = export_onnx(build_student(StudentConfig()), (64, 96), tmp_path / "m.onnx")
+    cal = [np.random.default_rng(i).standard_normal((1, 3, 64, 96)).astype(np.float32)
+           for i in range(2)]
+    dst, _ = to_int8(src, tmp_path / "q.onnx", cal, Int8Config(op_types=["Conv"],
+                                                               scopes=["decoder"]))
+    model = onnx.load(str(dst))
+    quantized = {n.input[0] for n in model.graph.node if n.op_type == "DequantizeLinear"}
+    consumers = [n for n in model.graph.node if n.op_type == "Conv"
+                 and any(i in quantized or i.endswith("_DequantizeLinear_Output")
+                         for i in n.input)]
+    assert consumers and all("decoder" in n.name for n in consumers)

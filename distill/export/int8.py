@@ -27,6 +27,7 @@ class Int8Config:
     """``export.int8`` in ``conf/export.yaml``."""
 
     op_types: list[str] = field(default_factory=lambda: ["Conv"])   # [] = every op ORT can
+    scopes: list[str] = field(default_factory=list)  # only nodes whose name contains one
     exclude_depthwise: bool = True     # grouped convolutions stay FP32
     exclude_attention: bool = True     # LiteMLA blocks (their convolutions too) stay FP32
     per_channel: bool = True
@@ -45,6 +46,7 @@ class Int8Config:
         if self.calibration_frames < 1:
             raise ConfigError("export.int8.calibration_frames must be >= 1")
         self.op_types = [str(o) for o in self.op_types]
+        self.scopes = [str(o) for o in self.scopes]
 
 
 def excluded_nodes(model: onnx.ModelProto, cfg: Int8Config) -> list[str]:
@@ -97,6 +99,10 @@ def to_int8(src: str | Path, dst: str | Path, calibration: list[np.ndarray],
     method = {"minmax": CalibrationMethod.MinMax, "entropy": CalibrationMethod.Entropy,
               "percentile": CalibrationMethod.Percentile}[cfg.method]
     name = model.graph.input[0].name
+    only = None
+    if cfg.scopes:
+        only = [n.name for n in model.graph.node if any(sc in n.name for sc in cfg.scopes)
+                and (not cfg.op_types or n.op_type in cfg.op_types)]
     try:
         quantize_static(
             str(prepped), str(dst), _Reader(name, calibration),
@@ -104,7 +110,7 @@ def to_int8(src: str | Path, dst: str | Path, calibration: list[np.ndarray],
             op_types_to_quantize=cfg.op_types or None, per_channel=cfg.per_channel,
             reduce_range=cfg.reduce_range, activation_type=QuantType.QInt8 if
             cfg.symmetric_activations else QuantType.QUInt8, weight_type=QuantType.QInt8,
-            nodes_to_exclude=exclude, calibrate_method=method,
+            nodes_to_exclude=exclude, nodes_to_quantize=only, calibrate_method=method,
             extra_options={"ActivationSymmetric": cfg.symmetric_activations})
     finally:
         prepped.unlink(missing_ok=True)
