@@ -1,0 +1,81 @@
+"""Back-projection of fused depth into an obstacle cloud in the robot base frame.
+
+Optical frame (x right, y down, z forward): ``X = (u - cx) z / fx``, ``Y = (v - cy) z / fy``,
+``Z = z``, then ``T_base_camera``. The per-pixel rays (and their product with the rotation)
+are computed once per intrinsics, so a frame costs one multiply-add per coordinate. Points
+outside the height band ``[z_min, z_max]`` of the base frame are dropped; optional voxel
+down-sampling keeps one point per occupied voxel. The cloud is also packed as ROS
+``sensor_msgs/PointCloud2`` xyz float32 bytes (point_step 12).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class CloudConfig:
+    z_min: float = 0.05     # height band in the base frame (m)
+    z_max: float = 2.0
+    voxel: float | None = None   # voxel edge (m) for down-sampling; None keeps every point
+    stride: int = 1              # use every stride-th pixel in u and v
+
+    def __post_init__(self) -> None:
+        if not self.z_min < self.z_max:
+            raise ValueError(f"cloud: need z_min < z_max, got {self.z_min}, {self.z_max}")
+        if self.voxel is not None and not self.voxel > 0:
+            raise ValueError(f"cloud.voxel must be > 0 or null, got {self.voxel}")
+        if self.stride < 1:
+            raise ValueError(f"cloud.stride must be >= 1, got {self.stride}")
+
+
+class BackProjector:
+    """Precomputed rays for one depth grid, intrinsics and extrinsics."""
+
+    def __init__(self, K: np.ndarray, shape: tuple[int, int], T_base_camera: np.ndarray,
+                 cfg: CloudConfig | None = None):
+        self.cfg = cfg or CloudConfig()
+        h, w = shape
+        s = self.cfg.stride
+        v, u = np.mgrid[0:h:s, 0:w:s].astype(np.float32)
+        K = np.asarray(K, np.float64)
+        rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1],
+                         np.ones_like(u)], -1).reshape(-1, 3)
+        T = np.asarray(T_base_camera, np.float64)
+        # base-frame point = z * (R @ ray) + t
+        self.dirs = (rays @ T[:3, :3].T).astype(np.float32)      # (N, 3)
+        self.origin = T[:3, 3].astype(np.float32)
+        self.shape = (h, w)
+        self.sel = (slice(0, h, s), slice(0, w, s))
+
+    def points(self, depth: np.ndarray, source: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(N, 3) float32 base-frame points of pixels with depth > 0 inside the height band,
+        and their source codes (when ``source`` is given)."""
+        if depth.shape != self.shape:
+            raise ValueError(f"depth {depth.shape} does not match the grid {self.shape}")
+        z = depth[self.sel].reshape(-1)
+        keep = np.flatnonzero(np.isfinite(z) & (z > 0))
+        pts = self.dirs[keep] * z[keep, None] + self.origin
+        band = (pts[:, 2] >= self.cfg.z_min) & (pts[:, 2] <= self.cfg.z_max)
+        pts = pts[band]
+        src = source[self.sel].reshape(-1)[keep][band] if source is not None else None
+        if self.cfg.voxel is not None and len(pts):
+            keys = np.floor(pts / self.cfg.voxel).astype(np.int64)
+            _, first = np.unique(keys, axis=0, return_index=True)
+            first.sort()
+            pts = pts[first]
+            src = src[first] if src is not None else None
+        return pts.astype(np.float32), src
+
+
+def pointcloud2(points: np.ndarray, frame_id: str = "base_link") -> dict:
+    """sensor_msgs/PointCloud2 fields for an xyz float32 cloud (height 1, dense)."""
+    pts = np.ascontiguousarray(points, dtype="<f4")
+    return {"header": {"frame_id": frame_id}, "height": 1, "width": int(len(pts)),
+            "fields": [{"name": n, "offset": 4 * i, "datatype": 7, "count": 1}
+                       for i, n in enumerate("xyz")],
+            "is_bigendian": False, "point_step": 12, "row_step": 12 * int(len(pts)),
+            "data": pts.tobytes(), "is_dense": True}
