@@ -1,0 +1,208 @@
+"""Depth inference backends for the runtime: an RGB frame in, raw depth (and classes) out.
+
+- :class:`OnnxBackend`: ONNX Runtime (CPU, CUDA or TensorRT execution providers). It
+  configures itself from an export bundle's ``manifest.json`` (input size, mean/std, output
+  names, depth kind), or, for a foreign model such as a Depth Anything ONNX export, from a
+  small YAML: ``{model: da3.onnx, input: {size: [H, W], mean: [...], std: [...]},
+  output: {name: null, kind: relative_disparity}}``.
+- :class:`TorchBackend`: a training checkpoint (needs torch; optional import).
+- :class:`TensorRTBackend`: a serialised engine (needs tensorrt; optional import).
+- ``None``: no network (LiDAR / sensor-only configurations).
+
+``infer(rgb)`` returns a :class:`Inference` at the network's output size; the pipeline
+resizes it to the depth grid.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import yaml
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+KINDS = ("metric_depth", "relative_depth", "relative_disparity")
+
+
+@dataclass
+class Inference:
+    depth: np.ndarray                  # (h, w) float32 raw output
+    kind: str                          # metric_depth | relative_depth | relative_disparity
+    labels: np.ndarray | None = None   # (h, w) uint8 class ids when the model segments
+    seconds: float = 0.0
+
+
+@dataclass
+class InputSpec:
+    size: tuple[int, int]
+    mean: tuple[float, ...] = IMAGENET_MEAN
+    std: tuple[float, ...] = IMAGENET_STD
+
+    def prepare(self, rgb: np.ndarray) -> np.ndarray:
+        """(H, W, 3) uint8 RGB -> (1, 3, h, w) float32 normalised."""
+        if rgb.ndim != 3 or rgb.shape[2] != 3:
+            raise ValueError(f"rgb must be (H, W, 3), got {rgb.shape}")
+        h, w = self.size
+        x = rgb if rgb.shape[:2] == (h, w) else cv2.resize(rgb, (w, h),
+                                                           interpolation=cv2.INTER_AREA)
+        x = (x.astype(np.float32) / 255.0 - np.asarray(self.mean, np.float32)) / \
+            np.asarray(self.std, np.float32)
+        return np.ascontiguousarray(x.transpose(2, 0, 1)[None])
+
+
+@dataclass
+class ModelSpec:
+    """What a backend needs to know about a model (from a manifest or a foreign YAML)."""
+
+    model: Path
+    input: InputSpec
+    depth_output: str | None = None
+    seg_output: str | None = None
+    kind: str = "metric_depth"
+    source: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def read_spec(path: str | Path) -> ModelSpec:
+    """A bundle folder (manifest.json), a foreign-model YAML, or a bare .onnx (ImageNet
+    normalisation, the graph's input size, metric depth)."""
+    p = Path(path)
+    if p.is_dir():
+        mf = p / "manifest.json"
+        if not mf.is_file():
+            raise ValueError(f"{p}: not an export bundle (no manifest.json)")
+        m = json.loads(mf.read_text())
+        inp = m["input"]
+        return ModelSpec(p / "model.onnx", InputSpec(tuple(inp["size"]), tuple(inp["mean"]),
+                                                     tuple(inp["std"])),
+                         "depth", "seg_logits", m["outputs"]["depth"].get("kind",
+                                                                          "metric_depth"),
+                         str(mf), m)
+    if p.suffix in (".yaml", ".yml"):
+        y = yaml.safe_load(p.read_text()) or {}
+        for key in ("model", "input"):
+            if key not in y:
+                raise ValueError(f"{p}: missing '{key}' (model file and input size)")
+        inp = y["input"]
+        if "size" not in inp:
+            raise ValueError(f"{p}: input.size [H, W] is required")
+        out = y.get("output") or {}
+        kind = out.get("kind", "relative_disparity")
+        if kind not in KINDS:
+            raise ValueError(f"{p}: output.kind must be one of {KINDS}, got {kind!r}")
+        model = (p.parent / y["model"]) if not Path(y["model"]).is_absolute() else \
+            Path(y["model"])
+        return ModelSpec(model, InputSpec(tuple(inp["size"]),
+                                          tuple(inp.get("mean", IMAGENET_MEAN)),
+                                          tuple(inp.get("std", IMAGENET_STD))),
+                         out.get("name"), out.get("seg_name"), kind, str(p), y)
+    if p.suffix == ".onnx":
+        return ModelSpec(p, InputSpec((0, 0)), None, None, "metric_depth", str(p))
+    raise ValueError(f"{p}: expected an export bundle folder, a model YAML or an .onnx file")
+
+
+class OnnxBackend:
+    name = "onnxruntime"
+
+    def __init__(self, path: str | Path, providers: list[str] | None = None,
+                 threads: int | None = None):
+        import onnxruntime as ort
+
+        self.spec = read_spec(path)
+        if not self.spec.model.is_file():
+            raise ValueError(f"{self.spec.model}: model file is missing")
+        opts = ort.SessionOptions()
+        opts.log_severity_level = 3
+        if threads:
+            opts.intra_op_num_threads = int(threads)
+        self.session = ort.InferenceSession(str(self.spec.model), opts,
+                                            providers=providers or ["CPUExecutionProvider"])
+        inp = self.session.get_inputs()[0]
+        self.input_name = inp.name
+        if self.spec.input.size == (0, 0):
+            if not all(isinstance(d, int) for d in inp.shape[2:4]):
+                raise ValueError(f"{self.spec.model}: dynamic input size; give it in a YAML")
+            self.spec.input.size = tuple(int(d) for d in inp.shape[2:4])
+        names = [o.name for o in self.session.get_outputs()]
+        self.depth_name = self.spec.depth_output or ("depth" if "depth" in names else names[0])
+        self.seg_name = self.spec.seg_output if self.spec.seg_output in names else None
+
+    def infer(self, rgb: np.ndarray) -> Inference:
+        t0 = time.perf_counter()
+        wanted = [self.depth_name] + ([self.seg_name] if self.seg_name else [])
+        out = self.session.run(wanted, {self.input_name: self.spec.input.prepare(rgb)})
+        depth = np.asarray(out[0], np.float32).reshape(out[0].shape[-2:])
+        labels = np.asarray(out[1])[0].argmax(0).astype(np.uint8) if self.seg_name else None
+        return Inference(depth, self.spec.kind, labels, time.perf_counter() - t0)
+
+
+class TorchBackend:
+    """A training checkpoint run with PyTorch (optional: needs torch and the models)."""
+
+    name = "pytorch"
+
+    def __init__(self, checkpoint: str | Path, device: str = "cpu"):
+        try:
+            import torch
+
+            from distill.eval.predictors import CheckpointPredictor
+        except ImportError as e:
+            raise ValueError("backend=torch needs PyTorch and the training extras") from e
+        self.torch = torch
+        self.pred = CheckpointPredictor(checkpoint, device)
+        if self.pred.input_size is None:
+            raise ValueError(f"{checkpoint}: no input size in its config")
+        self.input = InputSpec(self.pred.input_size)
+
+    def infer(self, rgb: np.ndarray) -> Inference:
+        t0 = time.perf_counter()
+        with self.torch.no_grad():
+            out = self.pred.student(self.torch.from_numpy(self.input.prepare(rgb)).to(
+                self.pred.device))
+        return Inference(out.depth[0, 0].float().cpu().numpy(), "metric_depth",
+                         out.seg_logits[0].argmax(0).byte().cpu().numpy(),
+                         time.perf_counter() - t0)
+
+
+class TensorRTBackend:
+    """A TensorRT engine built from a bundle (optional: needs tensorrt and a GPU)."""
+
+    name = "tensorrt"
+
+    def __init__(self, bundle: str | Path):
+        from distill.export.tensorrt_engine import EngineRunner
+
+        self.spec = read_spec(bundle)
+        engine = Path(bundle) / "model.engine"
+        if not engine.is_file():
+            raise ValueError(f"{engine}: no engine in the bundle (build it on the robot, "
+                             f"see its README.md)")
+        self.runner = EngineRunner(engine)
+
+    def infer(self, rgb: np.ndarray) -> Inference:
+        t0 = time.perf_counter()
+        d, s = self.runner.run(["depth", "seg_logits"], {"image": self.spec.input.prepare(rgb)})
+        return Inference(d[0, 0], self.spec.kind, s[0].argmax(0).astype(np.uint8),
+                         time.perf_counter() - t0)
+
+
+def build_backend(kind: str | None, path: str | None = None, **kw: Any):
+    """``onnx`` (bundle / YAML / .onnx), ``torch`` (checkpoint), ``tensorrt`` (bundle) or
+    ``none``."""
+    if kind in (None, "none"):
+        return None
+    if not path:
+        raise ValueError(f"backend {kind}: give the model's path")
+    if kind == "onnx":
+        return OnnxBackend(path, kw.get("providers"), kw.get("threads"))
+    if kind == "torch":
+        return TorchBackend(path, kw.get("device", "cpu"))
+    if kind == "tensorrt":
+        return TensorRTBackend(path)
+    raise ValueError(f"backend must be onnx, torch, tensorrt or none, got {kind!r}")
