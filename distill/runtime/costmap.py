@@ -1,0 +1,573 @@
+"""A Nav2-style rolling local costmap: obstacle layer, inflation and OccupancyGrid output.
+
+Conventions (the same as ``nav2_costmap_2d`` and ``nav_msgs/OccupancyGrid``):
+
+* The window is world-aligned. ``layer[row, col]``: **rows index +y, columns index +x**;
+  cell (row, col) covers ``x in [ox + col*res, ox + (col+1)*res)`` and
+  ``y in [oy + row*res, oy + (row+1)*res)``, where ``(ox, oy)`` is the world position of the
+  corner of cell (0, 0) (the OccupancyGrid origin). A point 1 m in +x of the robot is right of
+  the centre column, a point 1 m in +y is at a larger row index.
+* The origin is always a whole number of cells (``origin_cell * res``), so every window lies on
+  one world lattice and a shift moves content by whole cells. A world coordinate belongs to
+  lattice cell ``floor(x / res + 1e-6)``: the tiny tolerance keeps points that sit on a cell
+  edge (0.15 / 0.05 = 2.9999999999999996) in the cell they name.
+* The robot is in cell ``(height_cells // 2, width_cells // 2)``.
+* Costs: 0 free, 1..252 inflated, 253 inscribed, 254 lethal, 255 no information.
+
+The obstacle layer holds only 0 (free), 254 (lethal) and 255 (unknown; only with
+``track_unknown``). Per :meth:`RollingCostmap.update`: re-centre the window, clear along every
+clearing ray (exact Bresenham, Nav2's error-term convention, vectorised), mark every marking
+point within ``obstacle_max_range``, then free the robot footprint. Marks persist until a
+later ray passes through them.
+
+:meth:`RollingCostmap.costs` combines the layer with inflation by ``max``; an unknown (255)
+cell takes the inflation cost wherever that is > 0 (lethal, inscribed or inflated), so it stays
+255 only where no inflation applies. This is Nav2's ``inflate_unknown: true``; with Nav2's
+default (false) unknown cells only become 253 inside the inscribed radius.
+
+Choices beyond Nav2's documentation: a ray is rasterised in full (range-clipped, in metres)
+and its cells outside the window dropped, instead of first moving the end point onto the window
+edge, so the cells a ray clears do not depend on where the window is; a hit's own end cell is
+never cleared, so a hit beyond ``obstacle_max_range`` leaves an earlier mark in its cell intact.
+
+Imports numpy and OpenCV only (onboard runtime).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass, fields
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+FREE_SPACE = 0
+MAX_NON_OBSTACLE = 252
+INSCRIBED = 253
+LETHAL = 254
+NO_INFORMATION = 255
+
+_CELL_EPS = 1e-6  # cells: a coordinate on a cell edge goes to the cell it names
+_RADIUS_EPS = 1e-9  # cells: a radius that is a whole number of cells includes that ring
+
+BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.int64]
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass
+class CostmapConfig:
+    """Local costmap parameters (Nav2 names and defaults where Nav2 has them)."""
+
+    width_cells: int = 120
+    height_cells: int = 120
+    resolution: float = 0.05  # metres per cell
+    obstacle_max_range: float = 2.5  # marks only points closer than this to the sensor
+    raytrace_max_range: float = 3.0  # clearing rays are clipped to this length
+    inflation_radius: float = 0.55
+    cost_scaling_factor: float = 10.0
+    inscribed_radius: float = 0.2
+    footprint_radius: float = 0.2  # circle freed around the robot after marking
+    track_unknown: bool = False  # new cells start 255 (True) or 0 free (False, Nav2 default)
+
+    def __post_init__(self) -> None:
+        for name in ("width_cells", "height_cells"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        for f in fields(self):
+            if f.name in ("width_cells", "height_cells", "track_unknown"):
+                continue
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, int | float | np.number) \
+                    or not math.isfinite(v) or v < 0:
+                raise ValueError(f"{f.name} must be a finite number >= 0, got {v!r}")
+        for name in ("resolution", "obstacle_max_range", "raytrace_max_range"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if self.inflation_radius < self.inscribed_radius:
+            raise ValueError(f"inflation_radius ({self.inflation_radius}) must be >= "
+                             f"inscribed_radius ({self.inscribed_radius})")
+        if not isinstance(self.track_unknown, bool | np.bool_):
+            raise ValueError(f"track_unknown must be a bool, got {self.track_unknown!r}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Inflation
+
+
+def _check_mask(lethal: npt.ArrayLike) -> BoolArray:
+    m = np.asarray(lethal)
+    if m.ndim != 2:
+        raise ValueError(f"lethal must be a 2-D mask, got shape {m.shape}")
+    return m.astype(bool, copy=False)
+
+
+def _cost_lut(max_sq: int, resolution: float, inscribed_radius: float,
+              inflation_radius: float, cost_scaling_factor: float) -> npt.NDArray[np.uint8]:
+    """Cost for every squared cell distance 0..max_sq+1 (the last entry, 0, is 'beyond').
+
+    Both inflation implementations read costs from this table, so they agree exactly whenever
+    they agree on the (integer) squared distance to the nearest lethal cell.
+    """
+    sq = np.arange(max_sq + 2, dtype=np.float64)
+    d_cells = np.sqrt(sq)
+    d_m = d_cells * resolution
+    inflated = np.floor(MAX_NON_OBSTACLE * np.exp(-cost_scaling_factor
+                                                  * (d_m - inscribed_radius)))
+    lut = np.where(d_cells <= inflation_radius / resolution + _RADIUS_EPS, inflated, 0.0)
+    lut = np.where(d_cells <= inscribed_radius / resolution + _RADIUS_EPS, INSCRIBED, lut)
+    lut[0] = LETHAL
+    lut[-1] = 0
+    return np.clip(lut, 0, LETHAL).astype(np.uint8)
+
+
+def _max_sq(resolution: float, inflation_radius: float) -> int:
+    return int(math.floor((inflation_radius / resolution + _RADIUS_EPS) ** 2))
+
+
+def inflation_costs(lethal: npt.ArrayLike, resolution: float, inscribed_radius: float,
+                    inflation_radius: float, cost_scaling_factor: float) -> npt.NDArray[np.uint8]:
+    """Nav2 inflation costs (uint8) of every cell from an exact Euclidean distance transform.
+
+    254 on lethal cells, 253 within ``inscribed_radius``, ``int(252 * exp(-k (d - r_ins)))``
+    up to ``inflation_radius``, 0 beyond; ``d`` is the distance between cell centres in metres.
+    OpenCV's ``DIST_MASK_PRECISE`` is exact; its float32 distance is turned back into the
+    integer squared distance, which indexes a cost table.
+    """
+    m = _check_mask(lethal)
+    out = np.zeros(m.shape, np.uint8)
+    if not m.any():
+        return out
+    dist = cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    max_sq = _max_sq(resolution, inflation_radius)
+    lut = _cost_lut(max_sq, resolution, inscribed_radius, inflation_radius, cost_scaling_factor)
+    d = np.minimum(dist.astype(np.float64), math.sqrt(max_sq + 1))
+    sq = np.minimum(np.rint(d * d).astype(np.int64), max_sq + 1)
+    return lut[sq]
+
+
+_NEIGHBOURS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
+
+
+def inflation_costs_wavefront(lethal: npt.ArrayLike, resolution: float,
+                              inscribed_radius: float, inflation_radius: float,
+                              cost_scaling_factor: float) -> npt.NDArray[np.uint8]:
+    """The same costs as :func:`inflation_costs` from a wavefront out of the lethal cells.
+
+    A reference for tests and benchmarks (pure Python, slow). As in Nav2 each queued cell
+    carries its source obstacle cell, its distance is the true Euclidean distance to that
+    source, and cells pop in order of distance. Nav2 queues 4 neighbours and keeps only the
+    first (nearest) source to reach a cell; that is not exact, because a source's discrete
+    Voronoi region need not be connected (on random 5 % grids some cells miss their nearest
+    obstacle). Here a cell queues its 8 neighbours with every source that is within one cell of
+    its best distance so far, which is exact: if ``s`` is nearest to ``p``, the segment s-p lies
+    in the (convex) Voronoi cell of ``s``; every cell of the 8-connected Bresenham line s-p is
+    within 0.5 cell of that segment, hence at most 0.5 + 0.5 = 1 cell farther from ``s`` than
+    from its own nearest source, so ``s`` travels the whole line to ``p``.
+    """
+    m = _check_mask(lethal)
+    h, w = m.shape
+    out = np.zeros(m.shape, np.uint8)
+    sources = np.flatnonzero(m)
+    if sources.size == 0:
+        return out
+    max_sq = _max_sq(resolution, inflation_radius)
+    reach_sq = (math.sqrt(max_sq) + 1.0) ** 2 + _RADIUS_EPS  # farther cells never matter
+    big = 1 << 62
+    best = [big] * (h * w)
+    done: set[tuple[int, int]] = set()
+    heap = [(0, int(s), int(s)) for s in sources]
+    heapq.heapify(heap)
+
+    def wanted(sq: int, b: int) -> bool:
+        return b == big or math.sqrt(sq) <= math.sqrt(b) + 1.0 + _RADIUS_EPS
+
+    while heap:
+        sq, idx, src = heapq.heappop(heap)
+        if (idx, src) in done or not wanted(sq, best[idx]):
+            continue
+        done.add((idx, src))
+        best[idx] = min(best[idx], sq)
+        r, c = divmod(idx, w)
+        sr, sc = divmod(src, w)
+        for dr, dc in _NEIGHBOURS:
+            nr, nc = r + dr, c + dc
+            if not (0 <= nr < h and 0 <= nc < w):
+                continue
+            nidx = nr * w + nc
+            nsq = (nr - sr) ** 2 + (nc - sc) ** 2
+            if nsq > reach_sq or (nidx, src) in done or not wanted(nsq, best[nidx]):
+                continue
+            heapq.heappush(heap, (nsq, nidx, src))
+    lut = _cost_lut(max_sq, resolution, inscribed_radius, inflation_radius, cost_scaling_factor)
+    sq_map = np.minimum(np.asarray(best, np.int64), max_sq + 1).reshape(h, w)
+    return lut[sq_map]
+
+
+# ---------------------------------------------------------------------------------------------
+# OccupancyGrid
+
+
+def _occupancy_lut() -> npt.NDArray[np.int8]:
+    c = np.arange(256)
+    lut = 1 + 97 * (c - 1) // 251
+    lut[0] = 0
+    lut[INSCRIBED] = 99
+    lut[LETHAL] = 100
+    lut[NO_INFORMATION] = -1
+    return lut.astype(np.int8)
+
+
+_OCCUPANCY_LUT = _occupancy_lut()
+
+
+def to_occupancy_grid(costs: npt.ArrayLike) -> npt.NDArray[np.int8]:
+    """Costmap costs -> nav_msgs/OccupancyGrid values (Nav2's costmap_2d_publisher table).
+
+    0 -> 0, 1..252 -> 1 + 97 (c - 1) // 251, 253 -> 99, 254 -> 100, 255 -> -1; same shape.
+    """
+    c = np.asarray(costs)
+    if c.dtype != np.uint8:
+        raise ValueError(f"costs must be uint8, got {c.dtype}")
+    return _OCCUPANCY_LUT[c]
+
+
+# ---------------------------------------------------------------------------------------------
+# Ray traversal
+
+
+def bresenham(r0: int, c0: int, r1: int, c1: int) -> IntArray:
+    """Cells (K, 2) as (row, col) from (r0, c0) to (r1, c1), both ends included, in order.
+
+    Nav2's ``bresenham2D``: the axis with the larger |delta| (columns on a tie) steps every
+    cell; the error term starts at ``|d_major| // 2`` and the minor axis steps when it reaches
+    ``|d_major|``. A per-ray loop: the reference for :func:`bresenham_rays`.
+    """
+    r0, c0, r1, c1 = int(r0), int(c0), int(r1), int(c1)
+    dr, dc = r1 - r0, c1 - c0
+    sr, sc = (dr > 0) - (dr < 0), (dc > 0) - (dc < 0)
+    ar, ac = abs(dr), abs(dc)
+    cells = []
+    r, c = r0, c0
+    if ac >= ar:
+        err = ac // 2
+        for _ in range(ac):
+            cells.append((r, c))
+            c += sc
+            err += ar
+            if err >= ac:
+                r += sr
+                err -= ac
+    else:
+        err = ar // 2
+        for _ in range(ar):
+            cells.append((r, c))
+            r += sr
+            err += ac
+            if err >= ar:
+                c += sc
+                err -= ar
+    cells.append((r, c))
+    return np.asarray(cells, np.int64).reshape(-1, 2)
+
+
+def _ray_cells(r0: IntArray, c0: IntArray, r1: IntArray,
+               c1: IntArray) -> tuple[IntArray, IntArray, IntArray, IntArray, IntArray]:
+    """Vectorised Bresenham: (ray index, step k, steps n of that ray, rows, cols)."""
+    dr, dc = r1 - r0, c1 - c0
+    ar, ac = np.abs(dr), np.abs(dc)
+    col_major = ac >= ar
+    n = np.maximum(ar, ac)
+    minor_d = np.where(col_major, ar, ac)
+    counts = n + 1
+    ray = np.repeat(np.arange(r0.size), counts)
+    starts = np.cumsum(counts) - counts
+    k = np.arange(int(counts.sum()), dtype=np.int64) - starts[ray]
+    nr = n[ray]
+    # after k major steps the error term has accumulated n//2 + k*|d_minor|: one minor step
+    # per n of it (closed form of the loop in `bresenham`)
+    minor = (nr // 2 + k * minor_d[ray]) // np.maximum(nr, 1)
+    cm = col_major[ray]
+    rows = r0[ray] + np.sign(dr)[ray] * np.where(cm, minor, k)
+    cols = c0[ray] + np.sign(dc)[ray] * np.where(cm, k, minor)
+    return ray, k, nr, rows, cols
+
+
+def bresenham_rays(r0: npt.ArrayLike, c0: npt.ArrayLike, r1: npt.ArrayLike,
+                   c1: npt.ArrayLike) -> tuple[IntArray, IntArray, IntArray]:
+    """:func:`bresenham` for many rays at once: (ray index, rows, cols), rays in order.
+
+    The cells of ray i, in order, are ``rows[ray == i], cols[ray == i]``; identical to the
+    loop version (closed form of its error term).
+    """
+    a = [np.atleast_1d(np.asarray(v, np.int64)) for v in (r0, c0, r1, c1)]
+    if len({v.shape for v in a}) != 1 or a[0].ndim != 1:
+        raise ValueError("r0, c0, r1, c1 must be 1-D and of one length")
+    ray, _, _, rows, cols = _ray_cells(*a)
+    return ray, rows, cols
+
+
+# ---------------------------------------------------------------------------------------------
+# The rolling costmap
+
+
+@dataclass
+class Observation:
+    """One sensor reading in the world frame.
+
+    ``points_xy`` (N, 2) end points; ``hit[i]`` says point i is an obstacle return (a clearing
+    ray stops before its cell and it may be marked) rather than a no-return ray end (cleared
+    all the way, never marked). ``mark``/``clear`` say which passes use this observation.
+    """
+
+    origin_xy: FloatArray
+    points_xy: FloatArray
+    hit: BoolArray
+    mark: bool = True
+    clear: bool = True
+
+    def __post_init__(self) -> None:
+        self.origin_xy = np.asarray(self.origin_xy, np.float64).reshape(-1)
+        self.points_xy = np.asarray(self.points_xy, np.float64).reshape(-1, 2)
+        self.hit = np.asarray(self.hit, bool).reshape(-1)
+        if self.origin_xy.shape != (2,):
+            raise ValueError(f"origin_xy must have 2 values, got {self.origin_xy.shape}")
+        if self.hit.shape[0] != self.points_xy.shape[0]:
+            raise ValueError(f"hit has {self.hit.shape[0]} values for "
+                             f"{self.points_xy.shape[0]} points")
+
+
+def _new_stats() -> dict[str, int]:
+    return {"updates": 0, "points_marked": 0, "points_beyond_range": 0, "points_outside": 0,
+            "rays_cleared": 0, "origins_outside": 0, "dropped_nonfinite": 0,
+            "beams_out_of_range": 0, "window_resets": 0}
+
+
+class RollingCostmap:
+    """A robot-centred, world-aligned obstacle layer with Nav2 clearing/marking semantics.
+
+    ``layer`` (height, width) uint8 holds 0 free / 254 lethal / 255 unknown; ``origin_cell``
+    is the world lattice index (x, y) of cell (0, 0), whose corner is at
+    ``origin_cell * resolution``. The window starts centred on ``robot_xy`` and filled with
+    :attr:`default_value`.
+    """
+
+    def __init__(self, config: CostmapConfig | None = None,
+                 robot_xy: tuple[float, float] = (0.0, 0.0)) -> None:
+        self.config = config if config is not None else CostmapConfig()
+        cfg = self.config
+        self.stats: dict[str, int] = _new_stats()
+        self.layer: npt.NDArray[np.uint8] = np.full((cfg.height_cells, cfg.width_cells),
+                                                    self.default_value, np.uint8)
+        self.robot_xy: tuple[float, float] = (float(robot_xy[0]), float(robot_xy[1]))
+        self.origin_cell: tuple[int, int] = self._origin_for(*self.robot_xy)
+
+    # -- geometry ------------------------------------------------------------------------------
+
+    @property
+    def default_value(self) -> int:
+        """The value of cells nobody has seen: 255 with ``track_unknown``, else 0 (free)."""
+        return NO_INFORMATION if self.config.track_unknown else FREE_SPACE
+
+    @property
+    def origin_xy(self) -> tuple[float, float]:
+        """World position of the corner of cell (0, 0) (the OccupancyGrid origin)."""
+        res = self.config.resolution
+        return self.origin_cell[0] * res, self.origin_cell[1] * res
+
+    @property
+    def centre_cell(self) -> tuple[int, int]:
+        """(row, col) of the robot's cell."""
+        return self.config.height_cells // 2, self.config.width_cells // 2
+
+    def _lattice(self, v: FloatArray) -> IntArray:
+        """World coordinates -> world lattice indices (non-finite -> a far-away index)."""
+        q = np.asarray(v, np.float64) / self.config.resolution + _CELL_EPS
+        q = np.clip(np.nan_to_num(q, nan=-1e15, posinf=1e15, neginf=-1e15), -1e15, 1e15)
+        return np.floor(q).astype(np.int64)
+
+    def _origin_for(self, x: float, y: float) -> tuple[int, int]:
+        cx, cy = self._lattice(np.array([x, y]))
+        return int(cx) - self.config.width_cells // 2, int(cy) - self.config.height_cells // 2
+
+    def world_to_cell(self, xy: npt.ArrayLike) -> tuple[IntArray, IntArray, BoolArray]:
+        """(rows, cols, inside) of world points (N, 2); rows index +y, cols index +x."""
+        p = np.asarray(xy, np.float64).reshape(-1, 2)
+        g = self._lattice(p)
+        cols = g[:, 0] - self.origin_cell[0]
+        rows = g[:, 1] - self.origin_cell[1]
+        inside = (np.isfinite(p).all(1) & (rows >= 0) & (rows < self.config.height_cells)
+                  & (cols >= 0) & (cols < self.config.width_cells))
+        return rows, cols, inside
+
+    def update_origin(self, robot_x: float, robot_y: float) -> None:
+        """Re-centre the window on the robot, moving the layer by whole cells.
+
+        Cells that stay in the window keep their values (so marks keep their world position);
+        newly exposed cells get :attr:`default_value`. A jump that leaves no overlap resets the
+        whole layer and counts in ``stats['window_resets']``.
+        """
+        if not (math.isfinite(robot_x) and math.isfinite(robot_y)):
+            raise ValueError(f"robot position must be finite, got ({robot_x}, {robot_y})")
+        self.robot_xy = (float(robot_x), float(robot_y))
+        new = self._origin_for(robot_x, robot_y)
+        dx, dy = new[0] - self.origin_cell[0], new[1] - self.origin_cell[1]
+        if dx == 0 and dy == 0:
+            return
+        h, w = self.layer.shape
+        self.origin_cell = new
+        fresh = np.full_like(self.layer, self.default_value)
+        if abs(dx) >= w or abs(dy) >= h:
+            self.layer = fresh
+            self.stats["window_resets"] += 1
+            return
+        # new[r, c] = old[r + dy, c + dx] where both are in the window
+        fresh[max(0, -dy):h - max(0, dy), max(0, -dx):w - max(0, dx)] = \
+            self.layer[max(0, dy):h - max(0, -dy), max(0, dx):w - max(0, -dx)]
+        self.layer = fresh
+
+    # -- obstacle layer ------------------------------------------------------------------------
+
+    def _finite(self, points: FloatArray, *others: npt.NDArray) -> tuple[npt.NDArray, ...]:
+        keep = np.isfinite(points).all(1)
+        self.stats["dropped_nonfinite"] += int((~keep).sum())
+        return (points[keep], *(o[keep] for o in others))
+
+    def clear_rays(self, origin_xy: npt.ArrayLike, end_xy: npt.ArrayLike,
+                   hit: npt.ArrayLike) -> None:
+        """Free the cells on the rays from the sensor origin to each end point.
+
+        Rays are clipped to ``raytrace_max_range``. A hit's own end cell is kept (the obstacle
+        is there); a no-return ray, or a hit beyond the range clip, is cleared to its end.
+        An origin outside the window skips the rays (``stats['origins_outside']``), as Nav2.
+        """
+        o = np.asarray(origin_xy, np.float64).reshape(2)
+        ends = np.asarray(end_xy, np.float64).reshape(-1, 2)
+        hit_a = np.asarray(hit, bool).reshape(-1)
+        if hit_a.shape[0] != ends.shape[0]:
+            raise ValueError(f"hit has {hit_a.shape[0]} values for {ends.shape[0]} end points")
+        ends, hit_a = self._finite(ends, hit_a)
+        if ends.shape[0] == 0:
+            return
+        orow, ocol, oin = self.world_to_cell(o[None])
+        if not oin[0]:
+            self.stats["origins_outside"] += 1
+            return
+        vec = ends - o
+        length = np.hypot(vec[:, 0], vec[:, 1])
+        rmax = self.config.raytrace_max_range
+        clipped = length > rmax
+        scale = np.where(clipped, rmax / np.maximum(length, 1e-300), 1.0)
+        ends = o + vec * scale[:, None]
+        erow, ecol, _ = self.world_to_cell(ends)
+        n_rays = ends.shape[0]
+        ray, k, n, rows, cols = _ray_cells(np.full(n_rays, orow[0]), np.full(n_rays, ocol[0]),
+                                           erow, ecol)
+        keep_end = hit_a & ~clipped
+        h, w = self.layer.shape
+        sel = ((rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+               & ~((k == n) & keep_end[ray]))
+        self.layer[rows[sel], cols[sel]] = FREE_SPACE
+        self.stats["rays_cleared"] += n_rays
+
+    def mark(self, points_xy: npt.ArrayLike, origin_xy: npt.ArrayLike) -> None:
+        """Set lethal the cells of obstacle points closer than ``obstacle_max_range``.
+
+        The range test is strict (``dist < obstacle_max_range``, as Nav2); points beyond it
+        and points outside the window are counted, not marked.
+        """
+        o = np.asarray(origin_xy, np.float64).reshape(2)
+        (p,) = self._finite(np.asarray(points_xy, np.float64).reshape(-1, 2))
+        d = p - o
+        near = d[:, 0] ** 2 + d[:, 1] ** 2 < self.config.obstacle_max_range ** 2
+        self.stats["points_beyond_range"] += int((~near).sum())
+        rows, cols, inside = self.world_to_cell(p[near])
+        self.stats["points_outside"] += int((~inside).sum())
+        self.layer[rows[inside], cols[inside]] = LETHAL
+        self.stats["points_marked"] += int(inside.sum())
+
+    def clear_footprint(self) -> None:
+        """Free every cell whose centre is within ``footprint_radius`` of the robot."""
+        res, rad = self.config.resolution, self.config.footprint_radius
+        rr, rc = self.centre_cell
+        span = int(math.ceil(rad / res)) + 1
+        h, w = self.layer.shape
+        r = np.arange(max(0, rr - span), min(h, rr + span + 1))
+        c = np.arange(max(0, rc - span), min(w, rc + span + 1))
+        cy = (self.origin_cell[1] + r + 0.5) * res - self.robot_xy[1]
+        cx = (self.origin_cell[0] + c + 0.5) * res - self.robot_xy[0]
+        inside = cy[:, None] ** 2 + cx[None, :] ** 2 <= rad * rad
+        if r.size and c.size:
+            self.layer[r[0]:r[-1] + 1, c[0]:c[-1] + 1][inside] = FREE_SPACE
+
+    def update(self, robot_xy: npt.ArrayLike, observations: list[Observation]) -> None:
+        """One costmap cycle: re-centre, clear all rays, mark all points, free the footprint.
+
+        Clearing runs for every observation before any marking, so one sensor's free rays
+        never erase another's obstacle from the same cycle.
+        """
+        x, y = (float(v) for v in np.asarray(robot_xy, np.float64).reshape(2))
+        self.update_origin(x, y)
+        self.stats["updates"] += 1
+        clean = [(ob, *self._finite(ob.points_xy, ob.hit)) for ob in observations]
+        for ob, pts, hit in clean:
+            if ob.clear:
+                self.clear_rays(ob.origin_xy, pts, hit)
+        for ob, pts, hit in clean:
+            if ob.mark:
+                self.mark(pts[hit], ob.origin_xy)
+        self.clear_footprint()
+
+    def scan_observation(self, ranges: npt.ArrayLike, angle_min: float, angle_increment: float,
+                         range_min: float, range_max: float,
+                         sensor_pose_xyyaw: tuple[float, float, float]) -> Observation:
+        """A sensor_msgs/LaserScan as a world-frame :class:`Observation` (REP-117).
+
+        +inf (no return) -> a no-hit clearing ray of ``raytrace_max_range`` (Nav2
+        ``inf_is_valid``), never marked; NaN and -inf are ignored and counted in
+        ``stats['dropped_nonfinite']``; finite ranges outside [range_min, range_max] are
+        ignored and counted in ``stats['beams_out_of_range']``.
+        """
+        r = np.asarray(ranges, np.float64).reshape(-1)
+        sx, sy, yaw = (float(v) for v in sensor_pose_xyyaw)
+        angles = yaw + angle_min + angle_increment * np.arange(r.size)
+        no_return = np.isposinf(r)
+        bad = np.isnan(r) | np.isneginf(r)
+        finite = np.isfinite(r)
+        out_of_range = finite & ((r < range_min) | (r > range_max))
+        hit = finite & ~out_of_range
+        self.stats["dropped_nonfinite"] += int(bad.sum())
+        self.stats["beams_out_of_range"] += int(out_of_range.sum())
+        use = hit | no_return
+        dist = np.where(no_return, self.config.raytrace_max_range, r)[use]
+        a = angles[use]
+        pts = np.stack([sx + dist * np.cos(a), sy + dist * np.sin(a)], axis=1)
+        return Observation(np.array([sx, sy]), pts, hit[use])
+
+    # -- output --------------------------------------------------------------------------------
+
+    def costs(self, inflate: bool = True) -> npt.NDArray[np.uint8]:
+        """The master grid: the layer combined with inflation by max (see the module notes).
+
+        An unknown cell takes the inflation cost where that is > 0, else stays 255.
+        """
+        if not inflate:
+            return self.layer.copy()
+        cfg = self.config
+        infl = inflation_costs(self.layer == LETHAL, cfg.resolution, cfg.inscribed_radius,
+                               cfg.inflation_radius, cfg.cost_scaling_factor)
+        merged = np.maximum(self.layer, infl)
+        unknown = self.layer == NO_INFORMATION
+        return np.where(unknown & (infl > 0), infl, merged).astype(np.uint8)
+
+    def occupancy_grid(self, inflate: bool = True) -> dict:
+        """Fields of a nav_msgs/OccupancyGrid: ``data`` (int8, row-major from cell (0, 0)) and
+        ``info`` (resolution, width, height, origin_x, origin_y of cell (0, 0)'s corner)."""
+        ox, oy = self.origin_xy
+        cfg = self.config
+        return {"data": to_occupancy_grid(self.costs(inflate)).reshape(-1),
+                "info": {"resolution": cfg.resolution, "width": cfg.width_cells,
+                         "height": cfg.height_cells, "origin_x": ox, "origin_y": oy}}

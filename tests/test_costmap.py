@@ -1,0 +1,349 @@
+"""The Nav2-style rolling local costmap: inflation, OccupancyGrid values, clearing/marking."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from distill.runtime.costmap import (
+    INSCRIBED,
+    LETHAL,
+    NO_INFORMATION,
+    CostmapConfig,
+    Observation,
+    RollingCostmap,
+    bresenham,
+    bresenham_rays,
+    inflation_costs,
+    inflation_costs_wavefront,
+    to_occupancy_grid,
+)
+
+NAV2 = dict(resolution=0.05, inscribed_radius=0.2, inflation_radius=0.55,
+            cost_scaling_factor=10.0)
+# the robot sits at the centre of its cell, away from cell edges
+RX, RY = 0.025, 0.025
+
+
+def lethal_cells(cmap: RollingCostmap) -> set[tuple[int, int]]:
+    return {(int(r), int(c)) for r, c in np.argwhere(cmap.layer == LETHAL)}
+
+
+def cell_of(cmap: RollingCostmap, x: float, y: float) -> tuple[int, int]:
+    rows, cols, inside = cmap.world_to_cell(np.array([[x, y]]))
+    assert inside[0]
+    return int(rows[0]), int(cols[0])
+
+
+# --- inflation --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("inflate", [inflation_costs, inflation_costs_wavefront])
+def test_inflation_cost_values_by_hand(inflate):
+    m = np.zeros((30, 30), bool)
+    m[15, 15] = True
+    c = inflate(m, **NAV2)
+    assert c.dtype == np.uint8
+    assert c[15, 15] == 254  # d = 0
+    assert c[15, 16] == 253  # 0.05 m
+    assert c[15, 19] == 253  # d = 4 cells = 0.20 m = inscribed radius (inclusive)
+    assert c[15, 20] == 152  # 0.25 m: 252 * exp(-10 * 0.05) = 152.85
+    assert c[11, 12] == 152  # (3, 4) cells: the same 0.25 m
+    assert c[21, 15] == 92  # 0.30 m: 252 * exp(-1) = 92.70
+    assert c[20, 20] == 54  # sqrt(50) * 0.05 = 0.3536 m: 252 * exp(-1.5355) = 54.27
+    assert c[15, 4] == 7  # 11 cells = 0.55 m = inflation radius: 252 * exp(-3.5) = 7.61
+    assert c[15, 3] == 0  # 12 cells: beyond the inflation radius
+    assert c[16, 26] == 0  # sqrt(122) cells = 0.552 m: just beyond
+    assert c[0, 0] == 0
+    inner = c[1:, 1:]  # rows/cols 1..29, symmetric about (15, 15)
+    assert np.array_equal(inner, inner.T) and np.array_equal(inner, inner[::-1, ::-1])
+
+
+def test_inflation_hand_values_for_the_diagonal():
+    # (3, 3) cells = 0.2121 m > 0.2 m inscribed: 252 * exp(-10 * 0.01213) = 223.2
+    m = np.zeros((9, 9), bool)
+    m[0, 0] = True
+    assert inflation_costs(m, **NAV2)[3, 3] == 223
+    assert inflation_costs(m, **NAV2)[2, 3] == 253  # sqrt(13) * 0.05 = 0.180 m
+
+
+@pytest.mark.parametrize("params", [NAV2, dict(resolution=0.1, inscribed_radius=0.25,
+                                                inflation_radius=1.0, cost_scaling_factor=3.0)])
+def test_edt_inflation_equals_wavefront_and_brute_force_on_random_grids(params):
+    rng = np.random.default_rng(7)
+    lut_checked = False
+    for _ in range(4):
+        m = rng.random((60, 60)) < 0.05
+        edt = inflation_costs(m, **params)
+        assert np.array_equal(edt, inflation_costs_wavefront(m, **params))
+        if not lut_checked:  # brute force nearest distance, the cost formula written out
+            src = np.argwhere(m)
+            rr, cc = np.mgrid[:60, :60]
+            sq = ((rr[..., None] - src[:, 0]) ** 2 + (cc[..., None] - src[:, 1]) ** 2).min(-1)
+            d = np.sqrt(sq) * params["resolution"]
+            k, rin, rinf = (params["cost_scaling_factor"], params["inscribed_radius"],
+                            params["inflation_radius"])
+            want = np.where(d <= rinf + 1e-9,
+                            np.floor(252 * np.exp(-k * (d - rin))), 0)
+            want = np.where(d <= rin + 1e-9, 253, want)
+            want[sq == 0] = 254
+            assert np.array_equal(edt, want.astype(np.uint8))
+            lut_checked = True
+    empty = np.zeros((8, 8), bool)
+    assert not inflation_costs(empty, **params).any()
+    assert not inflation_costs_wavefront(empty, **params).any()
+
+
+# --- OccupancyGrid ----------------------------------------------------------------------------
+
+
+def test_occupancy_grid_values():
+    c = np.array([[0, 1, 126, 252], [253, 254, 255, 2]], np.uint8)
+    assert to_occupancy_grid(c).tolist() == [[0, 1, 49, 98], [99, 100, -1, 1]]
+    assert to_occupancy_grid(c).dtype == np.int8
+    with pytest.raises(ValueError, match="uint8"):
+        to_occupancy_grid(c.astype(np.int32))
+
+
+def test_occupancy_grid_message_is_row_major_from_the_origin_corner():
+    cfg = CostmapConfig(width_cells=40, height_cells=30)
+    cmap = RollingCostmap(cfg, (RX, RY))
+    cmap.mark(np.array([[RX + 0.5, RY + 0.25]]), (RX, RY))
+    msg = cmap.occupancy_grid()
+    info = msg["info"]
+    assert (info["width"], info["height"], info["resolution"]) == (40, 30, 0.05)
+    # robot cell (15, 20) covers [0, 0.05): the corner of cell (0, 0) is 20 / 15 cells back
+    assert info["origin_x"] == pytest.approx(-1.0) and info["origin_y"] == pytest.approx(-0.75)
+    r, c = cell_of(cmap, RX + 0.5, RY + 0.25)
+    assert (r, c) == (20, 30)
+    assert msg["data"].dtype == np.int8 and msg["data"].shape == (1200,)
+    assert msg["data"][r * 40 + c] == 100 and msg["data"][c * 30 + r] != 100
+    assert np.array_equal(msg["data"].reshape(30, 40), to_occupancy_grid(cmap.costs()))
+
+
+# --- ray traversal ----------------------------------------------------------------------------
+
+
+def test_bresenham_by_hand():
+    assert bresenham(0, 0, 2, 5).tolist() == [[0, 0], [0, 1], [1, 2], [1, 3], [2, 4], [2, 5]]
+    assert bresenham(3, 3, 3, 3).tolist() == [[3, 3]]
+    assert bresenham(0, 0, -3, 0).tolist() == [[0, 0], [-1, 0], [-2, 0], [-3, 0]]
+    assert bresenham(0, 0, 2, -2).tolist() == [[0, 0], [1, -1], [2, -2]]
+
+
+def test_vectorised_rays_equal_the_loop():
+    rng = np.random.default_rng(3)
+    n = 400
+    r0, c0 = rng.integers(-20, 20, n), rng.integers(-20, 20, n)
+    r1, c1 = r0 + rng.integers(-40, 41, n), c0 + rng.integers(-40, 41, n)
+    r1[:5], c1[:5] = r0[:5], c0[:5]  # zero-length rays
+    ray, rows, cols = bresenham_rays(r0, c0, r1, c1)
+    for i in range(n):
+        got = np.stack([rows[ray == i], cols[ray == i]], 1)
+        assert np.array_equal(got, bresenham(r0[i], c0[i], r1[i], c1[i])), i
+
+
+# --- obstacle layer ---------------------------------------------------------------------------
+
+
+def test_marking_respects_obstacle_max_range():
+    cmap = RollingCostmap(CostmapConfig(), (RX, RY))
+    pts = np.array([[RX + 2.4, RY], [RX, RY + 2.6], [RX - 2.45, RY]])
+    cmap.update((RX, RY), [Observation((RX, RY), pts, [True, True, True])])
+    assert lethal_cells(cmap) == {cell_of(cmap, RX + 2.4, RY), cell_of(cmap, RX - 2.45, RY)}
+    assert cmap.stats["points_marked"] == 2 and cmap.stats["points_beyond_range"] == 1
+
+
+def test_clearing_frees_the_ray_and_keeps_the_end_cell_of_a_hit():
+    cmap = RollingCostmap(CostmapConfig(track_unknown=True), (RX, RY))
+    assert (cmap.layer == NO_INFORMATION).all()
+    end = (RX + 1.2, RY + 0.7)
+    cmap.clear_rays((RX, RY), [end], [True])
+    r0, c0 = cmap.centre_cell
+    line = bresenham(r0, c0, *cell_of(cmap, *end))
+    freed = {(int(r), int(c)) for r, c in np.argwhere(cmap.layer == 0)}
+    assert freed == {(int(r), int(c)) for r, c in line[:-1]}  # all but the hit's cell
+    assert cmap.layer[tuple(line[-1])] == NO_INFORMATION
+    cmap.clear_rays((RX, RY), [end], [False])  # a no-return ray clears its end too
+    assert cmap.layer[tuple(line[-1])] == 0
+    assert cmap.stats["rays_cleared"] == 2
+
+
+def test_a_hit_beyond_raytrace_range_is_cleared_to_the_clip_only():
+    cfg = CostmapConfig(width_cells=200, height_cells=200, track_unknown=True)
+    cmap = RollingCostmap(cfg, (RX, RY))
+    cmap.clear_rays((RX, RY), [(RX + 4.0, RY)], [True])
+    row = cmap.layer[100]
+    assert (row[100:161] == 0).all()  # 0 .. 3.0 m, the clipped end included
+    assert (row[161:] == NO_INFORMATION).all() and (row[:100] == NO_INFORMATION).all()
+
+
+def test_inf_beam_clears_to_raytrace_range_without_marking():
+    cfg = CostmapConfig(width_cells=200, height_cells=200, track_unknown=True)
+    cmap = RollingCostmap(cfg, (RX, RY))
+    cmap.mark(np.array([[RX + 2.0, RY]]), (RX, RY))
+    cmap.mark(np.array([[RX + 3.2, RY]]), (RX + 3.0, RY))  # seen by another sensor
+    assert len(lethal_cells(cmap)) == 2
+    ob = cmap.scan_observation([np.inf], 0.0, 0.1, 0.05, 10.0, (RX, RY, 0.0))
+    assert not ob.hit.any() and ob.points_xy[0] == pytest.approx([RX + 3.0, RY])
+    cmap.update((RX, RY), [ob])
+    row = cmap.layer[100]  # robot cell (100, 100); 3.0 m ahead is column 160
+    assert (row[100:161] == 0).all()
+    assert row[161] == NO_INFORMATION and row[95] == NO_INFORMATION  # no further, not behind
+    assert lethal_cells(cmap) == {cell_of(cmap, RX + 3.2, RY)}  # 2 m cleared, 3.2 m kept
+    assert cmap.stats["points_marked"] == 2  # the two marks made by hand, none by the beam
+
+
+def test_nan_and_negative_inf_beams_are_ignored_and_counted():
+    cmap = RollingCostmap(CostmapConfig(), (RX, RY))
+    ranges = [np.nan, -np.inf, 1.0, 0.01, 20.0]  # beams at 0, 90, 180, 270, 360 degrees
+    ob = cmap.scan_observation(ranges, 0.0, math.pi / 2, 0.05, 10.0, (RX, RY, 0.0))
+    assert ob.points_xy.shape == (1, 2) and ob.hit.tolist() == [True]
+    assert ob.points_xy[0] == pytest.approx([RX - 1.0, RY])
+    assert cmap.stats["dropped_nonfinite"] == 2 and cmap.stats["beams_out_of_range"] == 2
+    cmap.update((RX, RY), [ob])
+    assert lethal_cells(cmap) == {cell_of(cmap, RX - 1.0, RY)}
+    # non-finite points handed straight to update are dropped and counted once too
+    cmap.update((RX, RY), [Observation((RX, RY), [[np.nan, 0.0]], [True])])
+    assert cmap.stats["dropped_nonfinite"] == 3
+
+
+def test_sensor_pose_yaw_rotates_beams():
+    cmap = RollingCostmap(CostmapConfig(), (RX, RY))
+    ob = cmap.scan_observation([1.0], 0.0, 0.1, 0.05, 10.0, (RX, RY, math.pi / 2))
+    assert ob.points_xy[0] == pytest.approx([RX, RY + 1.0])
+
+
+def test_marks_persist_until_a_ray_passes_through():
+    cmap = RollingCostmap(CostmapConfig(), (RX, RY))
+    a = cell_of(cmap, RX + 1.0, RY)
+    cmap.update((RX, RY), [Observation((RX, RY), [[RX + 1.0, RY]], [True])])
+    assert lethal_cells(cmap) == {a}
+    cmap.update((RX, RY), [])
+    cmap.update((RX, RY), [Observation((RX, RY), [[RX, RY + 1.5]], [False])])  # a ray in +y
+    assert lethal_cells(cmap) == {a}
+    # in one update every ray clears before anything marks: another sensor's ray through a
+    # fresh mark does not erase it
+    b = cell_of(cmap, RX - 1.0, RY)
+    cmap.update((RX, RY), [Observation((RX, RY), [[RX - 1.0, RY]], [True]),
+                           Observation((RX, RY), [[RX - 2.0, RY]], [False])])
+    assert lethal_cells(cmap) == {a, b}
+    cmap.update((RX, RY), [Observation((RX, RY), [[RX + 2.0, RY]], [True])])  # through a
+    assert lethal_cells(cmap) == {b, cell_of(cmap, RX + 2.0, RY)}
+
+
+def test_origin_outside_the_window_traces_nothing():
+    cmap = RollingCostmap(CostmapConfig(track_unknown=True), (RX, RY))
+    cmap.clear_rays((RX + 10.0, RY), [(RX, RY)], [False])
+    assert (cmap.layer == NO_INFORMATION).all() and cmap.stats["origins_outside"] == 1
+
+
+def test_footprint_clearing_frees_marks_under_the_robot():
+    cmap = RollingCostmap(CostmapConfig(), (RX, RY))
+    pts = np.array([[RX, RY], [RX + 0.15, RY], [RX, RY - 0.15], [RX + 0.3, RY], [RX + 0.5, RY]])
+    cmap.mark(pts, (RX, RY))
+    assert len(lethal_cells(cmap)) == 5
+    cmap.update((RX, RY), [])
+    assert lethal_cells(cmap) == {cell_of(cmap, RX + 0.3, RY), cell_of(cmap, RX + 0.5, RY)}
+
+
+# --- rolling window ---------------------------------------------------------------------------
+
+
+def test_window_shift_keeps_marks_at_their_world_position():
+    cmap = RollingCostmap(CostmapConfig(), (RX, RY))
+    p = (RX + 0.5, RY + 0.25)
+    cmap.mark(np.array([p]), (RX, RY))
+    r, c = cell_of(cmap, *p)
+    ox, oy = cmap.origin_xy
+    cmap.update_origin(RX + 0.15, RY)  # 3 cells in +x
+    assert cmap.origin_xy == pytest.approx((ox + 0.15, oy))
+    assert lethal_cells(cmap) == {(r, c - 3)} and cell_of(cmap, *p) == (r, c - 3)
+    assert cmap.stats["window_resets"] == 0
+    cmap.update_origin(RX + 100.0, RY)  # far more than the 6 m window
+    assert cmap.stats["window_resets"] == 1 and (cmap.layer == 0).all()
+
+
+def test_window_moves_whole_cells_despite_float_rounding():
+    cmap = RollingCostmap(CostmapConfig(), (0.0, 0.0))
+    x0 = cmap.origin_cell[0]
+    cmap.update_origin(0.15, 0.0)  # 0.15 / 0.05 = 2.9999999999999996 in floating point
+    assert cmap.origin_cell[0] - x0 == 3
+    assert cell_of(cmap, 0.15, 0.0) == cmap.centre_cell
+
+
+def test_random_window_shifts_match_world_positions():
+    rng = np.random.default_rng(11)
+    cfg = CostmapConfig(width_cells=50, height_cells=40)
+    cmap = RollingCostmap(cfg, (RX, RY))
+    pts = rng.uniform(-0.9, 0.9, (30, 2)) + [RX, RY]
+    cmap.mark(pts, (RX, RY))
+    alive = np.ones(len(pts), bool)  # a mark that leaves the window is gone for good
+    robot = np.array([RX, RY])
+    for _ in range(20):
+        robot = robot + rng.integers(-6, 7, 2) * 0.05
+        cmap.update_origin(*robot)
+        rows, cols, inside = cmap.world_to_cell(pts)
+        alive &= inside
+        assert lethal_cells(cmap) == set(zip(rows[alive].tolist(), cols[alive].tolist(),
+                                             strict=True))
+        assert cmap.world_to_cell(robot[None])[1][0] == 25  # the robot stays central
+    assert cmap.stats["window_resets"] == 0
+
+
+def test_new_cells_are_unknown_when_tracking_unknown():
+    cmap = RollingCostmap(CostmapConfig(track_unknown=True), (RX, RY))
+    cmap.layer[:] = 0
+    cmap.update_origin(RX + 0.15, RY - 0.1)  # 3 cells +x, 2 cells -y
+    assert (cmap.layer[:, -3:] == NO_INFORMATION).all()
+    assert (cmap.layer[:2] == NO_INFORMATION).all()
+    assert (cmap.layer[2:, :-3] == 0).all()
+
+
+# --- orientation and the master grid ----------------------------------------------------------
+
+
+def test_orientation_rows_index_plus_y_columns_plus_x():
+    cmap = RollingCostmap(CostmapConfig(), (RX, RY))
+    rc, cc = cmap.centre_cell
+    assert cell_of(cmap, RX, RY) == (rc, cc) == (60, 60)
+    assert cell_of(cmap, RX + 1.0, RY) == (rc, cc + 20)
+    assert cell_of(cmap, RX, RY + 1.0) == (rc + 20, cc)
+    rows, cols, inside = cmap.world_to_cell(np.array([[RX + 3.1, RY], [np.nan, 0.0]]))
+    assert not inside.any()
+
+
+def test_master_costs_combine_layer_and_inflation_with_unknown_rule():
+    cmap = RollingCostmap(CostmapConfig(track_unknown=True), (RX, RY))
+    r, c = 30, 30
+    cmap.layer[r, c] = LETHAL
+    cmap.layer[r, c + 12] = 0  # known free, beyond the inflation radius
+    costs = cmap.costs()
+    assert costs[r, c] == LETHAL and costs[r, c + 1] == INSCRIBED
+    assert costs[r, c + 5] == 152  # unknown cell within inflation takes the inflation cost
+    assert costs[r, c + 13] == NO_INFORMATION  # unknown and no inflation: stays unknown
+    assert costs[r, c + 12] == 0
+    assert np.array_equal(cmap.costs(inflate=False), cmap.layer)
+
+
+# --- validation -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name,value", [
+    ("width_cells", 0), ("height_cells", 2.5), ("resolution", 0.0),
+    ("obstacle_max_range", -1.0), ("raytrace_max_range", math.inf),
+    ("inflation_radius", 0.1), ("cost_scaling_factor", -1.0),
+    ("inscribed_radius", math.nan), ("footprint_radius", -0.1), ("track_unknown", "yes"),
+])
+def test_config_validation_names_the_field(name, value):
+    with pytest.raises(ValueError, match=name):
+        CostmapConfig(**{name: value})
+
+
+def test_observation_validation():
+    with pytest.raises(ValueError, match="hit"):
+        Observation((0.0, 0.0), np.zeros((3, 2)), [True])
+    with pytest.raises(ValueError, match="origin_xy"):
+        Observation((0.0, 0.0, 0.0), np.zeros((1, 2)), [True])
