@@ -1,0 +1,217 @@
+"""``FusionPipeline.step(frame) -> StepResult``: the paper's per-frame runtime.
+
+1. validity of the ToF pixels (:mod:`.validity`);
+2. depth inference through a backend (:mod:`.backend`), resized to the depth grid;
+3. scale calibration with the surviving ToF pixels (:mod:`.calibrate`);
+4. fusion: ToF where valid, calibrated learned depth elsewhere (:mod:`.fuse`);
+5. back-projection into an obstacle cloud in the base frame (:mod:`.backproject`);
+6. the rolling costmap: LiDAR and depth observations, clearing then marking, inflation
+   (:mod:`.costmap`).
+
+Which sources feed the costmap is configuration: ``L`` (LiDAR only), ``L+S`` (LiDAR + the
+ToF sensor's valid depth), ``L+D`` (LiDAR + fused depth: ToF and learned), ``D`` (fused
+depth only, no LiDAR), ``S`` (ToF only) — :data:`CONFIGS`. Every result carries the scale
+and its health, the per-pixel source map, the cloud, the costmap, per-stage timings and
+counters of degraded input.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from distill.runtime.backproject import BackProjector, CloudConfig
+from distill.runtime.calibrate import CalibrationConfig, ScaleCalibrator, ScaleEstimate, apply_scale
+from distill.runtime.costmap import CostmapConfig, Observation, RollingCostmap
+from distill.runtime.fuse import SOURCE_LEARNED, fuse, resize_prediction
+from distill.runtime.validity import ValidityConfig, valid_mask
+
+
+@dataclass
+class LidarSpec:
+    angle_min: float
+    angle_increment: float
+    range_min: float
+    range_max: float
+    T_base_lidar: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+
+@dataclass
+class RuntimeFrame:
+    """One synchronised set of sensor data. Depth in metres; pose of the base in the world
+    (x, y, yaw); K and T_base_camera of the depth grid (the RGB is registered to it)."""
+
+    stamp_s: float
+    pose: tuple[float, float, float]
+    K: np.ndarray
+    T_base_camera: np.ndarray
+    rgb: np.ndarray | None = None
+    tof: np.ndarray | None = None
+    conf: np.ndarray | None = None
+    scan: np.ndarray | None = None
+    lidar: LidarSpec | None = None
+
+
+@dataclass
+class PipelineConfig:
+    use_lidar: bool = True
+    use_tof: bool = True        # ToF pixels in the fused depth and the costmap
+    use_learned: bool = True    # learned depth fills the ToF holes
+    learned_max: float = 10.0   # learned depth beyond this is not used (m)
+    depth_clearing: bool = True  # depth points also clear along their rays
+    validity: ValidityConfig = field(default_factory=ValidityConfig)
+    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
+    cloud: CloudConfig = field(default_factory=CloudConfig)
+    costmap: CostmapConfig = field(default_factory=CostmapConfig)
+
+
+CONFIGS: dict[str, dict[str, bool]] = {
+    "L": {"use_lidar": True, "use_tof": False, "use_learned": False},
+    "S": {"use_lidar": False, "use_tof": True, "use_learned": False},
+    "L+S": {"use_lidar": True, "use_tof": True, "use_learned": False},
+    "L+D": {"use_lidar": True, "use_tof": True, "use_learned": True},
+    "D": {"use_lidar": False, "use_tof": True, "use_learned": True},
+}
+
+
+def named_config(name: str, base: PipelineConfig | None = None) -> PipelineConfig:
+    if name not in CONFIGS:
+        raise ValueError(f"runtime configuration {name!r}: one of {sorted(CONFIGS)}")
+    return replace(base or PipelineConfig(), **CONFIGS[name])
+
+
+@dataclass
+class StepResult:
+    stamp_s: float
+    scale: ScaleEstimate | None       # None when no learned depth was asked for
+    fused: np.ndarray | None          # (H, W) metres, 0 = none
+    source: np.ndarray | None         # (H, W) SOURCE_* codes
+    cloud: np.ndarray                 # (N, 3) base-frame obstacle points
+    cloud_source: np.ndarray | None   # (N,) SOURCE_* of each point
+    costmap: np.ndarray               # (rows, cols) uint8 Nav2 costs
+    costmap_origin: tuple[float, float]
+    timings_ms: dict[str, float]
+    coverage: float                   # valid ToF fraction
+    counts: dict[str, int]
+
+    @property
+    def learned_fraction(self) -> float:
+        return 0.0 if self.source is None else float((self.source == SOURCE_LEARNED).mean())
+
+
+def _yaw_of(T: np.ndarray) -> float:
+    return math.atan2(T[1, 0], T[0, 0])
+
+
+class FusionPipeline:
+    def __init__(self, cfg: PipelineConfig | None = None, backend: Any = None):
+        self.cfg = cfg or PipelineConfig()
+        self.backend = backend
+        if self.cfg.use_learned and backend is None:
+            raise ValueError("use_learned needs a depth backend (or use L, S or L+S)")
+        self.calibrator = ScaleCalibrator(self.cfg.calibration)
+        self.costmap: RollingCostmap | None = None
+        self._projector: BackProjector | None = None
+        self._projector_key: tuple | None = None
+        self.last_stamp: float | None = None
+        self.counts = {"frames": 0, "no_tof": 0, "no_confidence": 0, "no_scan": 0,
+                       "out_of_order": 0, "all_invalid_tof": 0, "no_scale": 0}
+
+    def _projector_for(self, frame: RuntimeFrame, shape: tuple[int, int]) -> BackProjector:
+        key = (shape, np.asarray(frame.K).tobytes(), np.asarray(frame.T_base_camera).tobytes())
+        if key != self._projector_key:
+            self._projector = BackProjector(frame.K, shape, frame.T_base_camera, self.cfg.cloud)
+            self._projector_key = key
+        return self._projector
+
+    def step(self, frame: RuntimeFrame) -> StepResult:
+        cfg, t = self.cfg, {}
+        self.counts["frames"] += 1
+        if self.last_stamp is not None and frame.stamp_s < self.last_stamp:
+            self.counts["out_of_order"] += 1   # processed; the scale hold uses its own stamp
+        self.last_stamp = frame.stamp_s if self.last_stamp is None else max(self.last_stamp,
+                                                                            frame.stamp_s)
+        x, y, yaw = frame.pose
+        if self.costmap is None:
+            self.costmap = RollingCostmap(cfg.costmap, (x, y))
+        want_depth = cfg.use_tof or cfg.use_learned
+        fused = source = None
+        est = None
+        coverage = 0.0
+        cloud = np.zeros((0, 3), np.float32)
+        cloud_src = None
+        if want_depth:
+            t0 = time.perf_counter()
+            shape = self._grid_shape(frame)
+            tof = np.zeros(shape, np.float32) if frame.tof is None else \
+                np.asarray(frame.tof, np.float32)
+            if frame.tof is None:
+                self.counts["no_tof"] += 1
+            if frame.conf is None and frame.tof is not None:
+                self.counts["no_confidence"] += 1
+            valid, _ = valid_mask(tof, frame.conf, cfg.validity)
+            if not cfg.use_tof:
+                valid = np.zeros(shape, bool)
+            coverage = float(valid.mean())
+            if frame.tof is not None and not valid.any():
+                self.counts["all_invalid_tof"] += 1
+            t["validity"] = (time.perf_counter() - t0) * 1e3
+            learned = None
+            if cfg.use_learned:
+                if frame.rgb is None:
+                    raise ValueError("use_learned: the frame has no rgb image")
+                inf = self.backend.infer(frame.rgb)
+                t["inference"] = inf.seconds * 1e3
+                t0 = time.perf_counter()
+                pred = resize_prediction(inf.depth, shape)
+                cal_valid, _ = valid_mask(tof, frame.conf, cfg.validity)
+                est = self.calibrator.update(tof, pred, cal_valid, frame.stamp_s)
+                if est.scale is None:
+                    self.counts["no_scale"] += 1
+                learned = apply_scale(pred, est, inf.kind)
+                t["calibration"] = (time.perf_counter() - t0) * 1e3
+            t0 = time.perf_counter()
+            fused, source = fuse(tof, valid, learned, cfg.validity.d_min, cfg.learned_max)
+            t["fusion"] = (time.perf_counter() - t0) * 1e3
+            t0 = time.perf_counter()
+            cloud, cloud_src = self._projector_for(frame, shape).points(fused, source)
+            t["backprojection"] = (time.perf_counter() - t0) * 1e3
+        t0 = time.perf_counter()
+        obs = []
+        c, s = math.cos(yaw), math.sin(yaw)
+        if want_depth and len(cloud):
+            world = np.stack([x + c * cloud[:, 0] - s * cloud[:, 1],
+                              y + s * cloud[:, 0] + c * cloud[:, 1]], 1)
+            cam = np.asarray(frame.T_base_camera)[:3, 3]
+            origin = np.array([x + c * cam[0] - s * cam[1], y + s * cam[0] + c * cam[1]])
+            obs.append(Observation(origin, world, np.ones(len(world), bool), True,
+                                   cfg.depth_clearing))
+        if cfg.use_lidar:
+            if frame.scan is None or frame.lidar is None:
+                self.counts["no_scan"] += 1
+            else:
+                L = frame.lidar
+                Tl = np.asarray(L.T_base_lidar)
+                lx, ly = Tl[0, 3], Tl[1, 3]
+                pose = (x + c * lx - s * ly, y + s * lx + c * ly, yaw + _yaw_of(Tl))
+                obs.append(self.costmap.scan_observation(
+                    np.asarray(frame.scan, np.float32), L.angle_min, L.angle_increment,
+                    L.range_min, L.range_max, pose))
+        self.costmap.update((x, y), obs)
+        costs = self.costmap.costs()
+        t["costmap"] = (time.perf_counter() - t0) * 1e3
+        return StepResult(frame.stamp_s, est, fused, source, cloud, cloud_src, costs,
+                          tuple(self.costmap.origin_xy), t, coverage,
+                          {**self.counts, **self.costmap.stats})
+
+    @staticmethod
+    def _grid_shape(frame: RuntimeFrame) -> tuple[int, int]:
+        if frame.tof is not None:
+            return tuple(np.asarray(frame.tof).shape[:2])
+        if frame.rgb is not None:
+            return tuple(frame.rgb.shape[:2])
+        raise ValueError("a depth configuration needs a ToF image or an rgb image")

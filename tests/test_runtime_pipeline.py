@@ -1,0 +1,117 @@
+"""FusionPipeline on synthetic-world frames: the bootstrap end to end, and degraded input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from distill.config import compose
+from distill.data.synthetic.world import SyntheticWorld, world_config
+from distill.runtime.backend import Inference
+from distill.runtime.costmap import LETHAL
+from distill.runtime.fuse import SOURCE_LEARNED, SOURCE_TOF
+from distill.runtime.pipeline import (
+    FusionPipeline,
+    LidarSpec,
+    PipelineConfig,
+    RuntimeFrame,
+    named_config,
+)
+
+
+class HalfTruth:
+    """A 'model' that predicts half the true depth at 48 x 64: calibration must find 2."""
+
+    def __init__(self):
+        self.gt = None
+
+    def infer(self, rgb):
+        import cv2
+
+        small = cv2.resize(self.gt, (64, 48), interpolation=cv2.INTER_NEAREST)
+        return Inference(0.5 * small, "metric_depth", None, 1e-4)
+
+
+@pytest.fixture(scope="module")
+def world():
+    cfg = compose("synth", ["scene=glass_corridor", "out=x", "rig.width=128",
+                            "rig.height=96"])
+    return SyntheticWorld(world_config(cfg), seed=5)
+
+
+def _frame(world, index, backend=None, **changes):
+    f = world.frame(index)
+    if backend is not None:
+        backend.gt = f.gt
+    lid = world.lidar
+    kw = dict(stamp_s=f.stamp_ns * 1e-9, pose=f.pose, K=world.camera.K,
+              T_base_camera=world.T_base_camera, rgb=f.rgb, tof=f.tof.depth, conf=f.tof.conf,
+              scan=f.scan, lidar=LidarSpec(lid.angle_min, lid.angle_increment, lid.range_min,
+                                           lid.range_max, lid.T_base_lidar))
+    kw.update(changes)
+    return RuntimeFrame(**kw), f
+
+
+def test_learned_depth_fills_only_the_tof_holes_at_the_right_scale(world):
+    be = HalfTruth()
+    pipe = FusionPipeline(named_config("L+D"), be)
+    for i in range(3):
+        frame, truth = _frame(world, i, be)
+        res = pipe.step(frame)
+    assert res.scale.health == "ok" and res.scale.scale == pytest.approx(2.0, rel=0.05)
+    valid = res.source == SOURCE_TOF
+    assert 0.05 < res.coverage < 0.6            # the glass corridor loses most ToF pixels
+    np.testing.assert_array_equal(res.fused[valid], frame.tof[valid])   # ToF kept as is
+    filled = res.source == SOURCE_LEARNED
+    assert filled.mean() > 0.2
+    err = np.abs(res.fused[filled] - truth.gt[filled])
+    assert np.median(err) < 0.15                 # the holes hold metric depth
+    assert res.cloud.shape[1] == 3 and len(res.cloud) == len(res.cloud_source)
+    assert set(res.timings_ms) >= {"validity", "inference", "calibration", "fusion",
+                                   "backprojection", "costmap"}
+
+
+def test_learned_depth_adds_obstacle_cells_over_lidar_alone(world):
+    occupied = {}
+    for name in ("L", "L+S", "L+D"):
+        be = HalfTruth()
+        pipe = FusionPipeline(named_config(name), be if name == "L+D" else None)
+        for i in range(4):
+            frame, _ = _frame(world, i, be)
+            res = pipe.step(frame)
+        occupied[name] = int((res.costmap == LETHAL).sum())
+    assert occupied["L"] > 0
+    assert occupied["L+D"] > occupied["L+S"] >= occupied["L"] * 0.9
+
+
+def test_degraded_input_is_defined_and_counted(world):
+    be = HalfTruth()
+    pipe = FusionPipeline(named_config("L+D", PipelineConfig()), be)
+    frame, _ = _frame(world, 0, be)
+    pipe.step(frame)
+    # all-invalid ToF: the last scale is held, learned depth still fills
+    dead, _ = _frame(world, 1, be, tof=np.zeros_like(frame.tof))
+    res = pipe.step(dead)
+    assert res.scale.health == "held" and res.counts["all_invalid_tof"] == 1
+    assert (res.source == SOURCE_LEARNED).any()
+    # NaN / inf / negative depth and a missing confidence image
+    bad = frame.tof.copy()
+    bad[:10] = np.nan
+    bad[10:20] = np.inf
+    bad[20:30] = -1.0
+    res = pipe.step(_frame(world, 2, be, tof=bad, conf=None)[0])
+    assert res.counts["no_confidence"] == 1
+    assert not (res.source[:30] == SOURCE_TOF).any()
+    # a scan with NaN/inf, a pose jump beyond the window, an out-of-order stamp
+    scan = frame.scan.copy()
+    scan[::7] = np.nan
+    scan[1::7] = np.inf
+    far, _ = _frame(world, 3, be, scan=scan, pose=(frame.pose[0] + 50.0, frame.pose[1],
+                                                   frame.pose[2]), stamp_s=-1.0)
+    res = pipe.step(far)
+    assert res.counts["window_resets"] == 1 and res.counts["out_of_order"] == 1
+    assert res.counts["dropped_nonfinite"] > 0
+    with pytest.raises(ValueError, match="needs a depth backend"):
+        FusionPipeline(named_config("L+D"))
+    with pytest.raises(ValueError, match="one of"):
+        named_config("L+X")
