@@ -464,9 +464,17 @@ class RollingCostmap:
         ends = o + vec * scale[:, None]
         erow, ecol, _ = self.world_to_cell(ends)
         n_rays = ends.shape[0]
-        ray, k, n, rows, cols = _ray_cells(np.full(n_rays, orow[0]), np.full(n_rays, ocol[0]),
-                                           erow, ecol)
         keep_end = hit_a & ~clipped
+        # rays that end in the same cell (and treat it alike) free the same cells: trace one
+        # of each (a depth cloud has many points per cell)
+        off = 1 << 20
+        key = (((erow.astype(np.int64) + off) << 22) | (ecol.astype(np.int64) + off)) << 1 \
+            | keep_end.astype(np.int64)
+        _, first = np.unique(key, return_index=True)
+        erow, ecol, keep_end = erow[first], ecol[first], keep_end[first]
+        m = len(first)
+        ray, k, n, rows, cols = _ray_cells(np.full(m, orow[0]), np.full(m, ocol[0]),
+                                           erow, ecol)
         h, w = self.layer.shape
         sel = ((rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
                & ~((k == n) & keep_end[ray]))
