@@ -1,7 +1,8 @@
 """Back-projection of fused depth into an obstacle cloud in the robot base frame.
 
 Optical frame (x right, y down, z forward): ``X = (u - cx) z / fx``, ``Y = (v - cy) z / fy``,
-``Z = z``, then ``T_base_camera``. The per-pixel rays (and their product with the rotation)
+``Z = z``, then ``T_base_camera``. Pixels may be taken on a stride (:func:`auto_stride`
+keeps their spacing within half a costmap cell). The per-pixel rays (and their product with the rotation)
 are computed once per intrinsics, so a frame costs one multiply-add per coordinate. Points
 outside the height band ``[z_min, z_max]`` of the base frame are dropped; optional voxel
 down-sampling keeps one point per occupied voxel. The cloud is also packed as ROS
@@ -20,15 +21,24 @@ class CloudConfig:
     z_min: float = 0.05     # height band in the base frame (m)
     z_max: float = 2.0
     voxel: float | None = None   # voxel edge (m) for down-sampling; None keeps every point
-    stride: int = 1              # use every stride-th pixel in u and v
+    stride: int | None = None    # every stride-th pixel in u and v; None: auto (below)
 
     def __post_init__(self) -> None:
         if not self.z_min < self.z_max:
             raise ValueError(f"cloud: need z_min < z_max, got {self.z_min}, {self.z_max}")
         if self.voxel is not None and not self.voxel > 0:
             raise ValueError(f"cloud.voxel must be > 0 or null, got {self.voxel}")
-        if self.stride < 1:
-            raise ValueError(f"cloud.stride must be >= 1, got {self.stride}")
+        if self.stride is not None and self.stride < 1:
+            raise ValueError(f"cloud.stride must be >= 1 or null, got {self.stride}")
+
+
+def auto_stride(K: np.ndarray, cell: float, max_range: float) -> int:
+    """The largest pixel stride whose spacing at ``max_range`` stays within half a costmap
+    cell (a 640x576 ToF frame with fx ~ 420 and 5 cm cells at 2.5 m: 4). Thin structures
+    seen by a single pixel column can still be missed: set ``cloud.stride=1`` to keep every
+    pixel."""
+    fx = float(np.asarray(K)[0, 0])
+    return max(1, int(0.5 * cell * fx / max(max_range, 1e-6)))
 
 
 class BackProjector:
@@ -38,7 +48,7 @@ class BackProjector:
                  cfg: CloudConfig | None = None):
         self.cfg = cfg or CloudConfig()
         h, w = shape
-        s = self.cfg.stride
+        s = self.cfg.stride or 1
         v, u = np.mgrid[0:h:s, 0:w:s].astype(np.float32)
         K = np.asarray(K, np.float64)
         rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1],

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from distill.runtime.backproject import BackProjector, CloudConfig
+from distill.runtime.backproject import BackProjector, CloudConfig, auto_stride
 from distill.runtime.calibrate import CalibrationConfig, ScaleCalibrator, ScaleEstimate, apply_scale
 from distill.runtime.costmap import CostmapConfig, Observation, RollingCostmap
 from distill.runtime.fuse import SOURCE_LEARNED, fuse, resize_prediction
@@ -124,7 +124,12 @@ class FusionPipeline:
     def _projector_for(self, frame: RuntimeFrame, shape: tuple[int, int]) -> BackProjector:
         key = (shape, np.asarray(frame.K).tobytes(), np.asarray(frame.T_base_camera).tobytes())
         if key != self._projector_key:
-            self._projector = BackProjector(frame.K, shape, frame.T_base_camera, self.cfg.cloud)
+            cloud = self.cfg.cloud
+            if cloud.stride is None:
+                cm = self.cfg.costmap
+                cloud = replace(cloud, stride=auto_stride(frame.K, cm.resolution,
+                                                          cm.obstacle_max_range))
+            self._projector = BackProjector(frame.K, shape, frame.T_base_camera, cloud)
             self._projector_key = key
         return self._projector
 

@@ -1,0 +1,199 @@
+"""Runtime speed and scale accuracy, measured in one run on one CPU thread.
+
+1. Per frame at 640x576 ToF with a 240x320 prediction (synthetic glass corridor): validity,
+   calibration, fusion, back-projection, costmap update and inflation, network inference
+   excluded, against a straightforward NumPy version of the same steps (median over every
+   valid pixel, rays rebuilt each frame with full-array temporaries, one ray traced per
+   point) — the same inputs, the same costmap.
+2. Inflation on a 400 x 400 grid with 5 % obstacles: the exact distance transform against
+   the wavefront reference; the costs must be identical.
+3. Scale accuracy against valid ToF coverage (40, 20, 5, 2, 1 %) for each calibration rule,
+   on the simulated teacher's relative depth (its true scale known from the truth).
+
+Usage: python benchmarks/bench_runtime.py [--frames 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from distill.config import compose  # noqa: E402
+from distill.data.synthetic.world import SyntheticWorld, world_config  # noqa: E402
+from distill.runtime.backend import Inference  # noqa: E402
+from distill.runtime.calibrate import CalibrationConfig, fit_scale  # noqa: E402
+from distill.runtime.costmap import (  # noqa: E402
+    LETHAL,
+    Observation,
+    RollingCostmap,
+    inflation_costs,
+    inflation_costs_wavefront,
+)
+from distill.runtime.pipeline import (  # noqa: E402
+    FusionPipeline,
+    LidarSpec,
+    RuntimeFrame,
+    named_config,
+)
+
+
+class Replay:
+    """Serves precomputed predictions so inference costs nothing here."""
+
+    def __init__(self):
+        self.pred = None
+
+    def infer(self, rgb):
+        return Inference(self.pred, "metric_depth", None, 0.0)
+
+
+def naive_step(frame: RuntimeFrame, pred: np.ndarray, cm: RollingCostmap) -> None:
+    """The same steps written plainly: the baseline of the speed ratio."""
+    tof = frame.tof
+    valid = np.where((tof > 0.05) & (tof < 5.0) & (frame.conf >= 0.5), True, False)
+    up = cv2.resize(pred, (tof.shape[1], tof.shape[0]), interpolation=cv2.INTER_LINEAR)
+    ratio = np.where(valid & (up > 1e-3), tof / np.where(up > 1e-3, up, 1.0), np.nan)
+    s = np.median(ratio[~np.isnan(ratio)])
+    learned = s * up
+    fused = np.where(valid, tof, np.where((learned > 0.05) & (learned < 10.0), learned, 0.0))
+    h, w = tof.shape
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    K = frame.K
+    xyz1 = np.stack([(u - K[0, 2]) * fused / K[0, 0], (v - K[1, 2]) * fused / K[1, 1], fused,
+                     np.ones_like(fused)], -1).reshape(-1, 4)
+    base = xyz1 @ frame.T_base_camera.T
+    keep = (fused.reshape(-1) > 0) & (base[:, 2] >= 0.05) & (base[:, 2] <= 2.0)
+    pts = base[keep, :3]
+    x, y, yaw = frame.pose
+    c, sn = np.cos(yaw), np.sin(yaw)
+    world = np.stack([x + c * pts[:, 0] - sn * pts[:, 1], y + sn * pts[:, 0] + c * pts[:, 1]], 1)
+    cam = frame.T_base_camera[:3, 3]
+    origin = np.array([x + c * cam[0] - sn * cam[1], y + sn * cam[0] + c * cam[1]])
+    L = frame.lidar
+    Tl = L.T_base_lidar
+    scan = cm.scan_observation(frame.scan, L.angle_min, L.angle_increment, L.range_min,
+                               L.range_max, (x + c * Tl[0, 3] - sn * Tl[1, 3],
+                                             y + sn * Tl[0, 3] + c * Tl[1, 3], yaw))
+    cm.update_origin(x, y)
+    for o in (Observation(origin, world, np.ones(len(world), bool)), scan):
+        # one ray per point, no de-duplication
+        for i in range(0, len(o.points_xy), 4096):
+            sl = slice(i, i + 4096)
+            cm.clear_rays(o.origin_xy, o.points_xy[sl], o.hit[sl])
+    cm.mark(world, origin)
+    cm.mark(scan.points_xy[scan.hit], scan.origin_xy)
+    cm.clear_footprint()
+    cm.costs()
+
+
+def speed(frames: list[tuple[RuntimeFrame, np.ndarray]]) -> None:
+    rep = Replay()
+    pipe = FusionPipeline(named_config("L+D"), rep)
+    fast, slow = [], []
+    cm = RollingCostmap(pipe.cfg.costmap, frames[0][0].pose[:2])
+    for frame, pred in frames * 3:
+        rep.pred = pred
+        t0 = time.perf_counter()
+        res = pipe.step(frame)
+        fast.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        naive_step(frame, pred, cm)
+        slow.append(time.perf_counter() - t0)
+    n = len(frames)
+    f, s = np.median(fast[n:]) * 1e3, np.median(slow[n:]) * 1e3
+    print(f"per frame (640x576 ToF, 240x320 prediction, 1 thread, inference excluded): "
+          f"pipeline {f:.2f} ms median, straightforward NumPy {s:.2f} ms -> {s / f:.1f}x "
+          f"(targets: <= 3 ms, >= 4x)")
+    print("  last frame's stages (ms): " + ", ".join(f"{k} {v:.2f}" for k, v in
+                                                    res.timings_ms.items()))
+    print(f"  lethal cells: pipeline {(res.costmap == LETHAL).sum()}, straightforward "
+          f"{(cm.costs() == LETHAL).sum()}")
+
+
+def inflation() -> None:
+    rng = np.random.default_rng(0)
+    lethal = rng.random((400, 400)) < 0.05
+    args = (0.05, 0.2, 0.55, 10.0)
+    t0 = time.perf_counter()
+    a = inflation_costs(lethal, *args)
+    t_edt = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    b = inflation_costs_wavefront(lethal, *args)
+    t_wave = time.perf_counter() - t0
+    print(f"inflation 400x400, 5 % obstacles: distance transform {t_edt * 1e3:.1f} ms, "
+          f"wavefront {t_wave * 1e3:.0f} ms -> {t_wave / t_edt:.0f}x (target >= 10x); "
+          f"identical costs: {bool(np.array_equal(a, b))}")
+
+
+def scale_accuracy(world: SyntheticWorld, n: int) -> None:
+    rng = np.random.default_rng(1)
+    levels = (0.40, 0.20, 0.05, 0.02, 0.01)
+    rules = ("median", "lsq", "robust")
+    errs = {(r, c): [] for r in rules for c in levels}
+    for i in range(n):
+        f = world.frame(i * 5)
+        raw = f.teacher                    # the simulated teacher: relative depth
+        gt = f.gt
+        ok = gt > 0
+        truth = float(np.median(gt[ok] / raw[ok]))
+        valid_tof = (f.tof.depth > 0.05) & (f.tof.depth < 5.0) & (f.tof.conf >= 0.5)
+        idx = np.flatnonzero(valid_tof)
+        for cov in levels:
+            want = int(cov * valid_tof.size)
+            if want > len(idx) or want < 16:
+                continue
+            m = np.zeros(valid_tof.size, bool)
+            m[rng.choice(idx, want, replace=False)] = True
+            m = m.reshape(valid_tof.shape)
+            for r in rules:
+                fit = fit_scale(f.tof.depth, raw, m, CalibrationConfig(rule=r,
+                                                                      kind="relative_depth"))
+                if fit is not None:
+                    s, t, _ = fit
+                    # compare the metric depth each rule gives at the median raw value
+                    p = float(np.median(raw[ok]))
+                    errs[(r, cov)].append(abs((s * p + t) / (truth * p) - 1))
+    print("\nscale error against valid ToF coverage (synthetic corridor, simulated teacher): "
+          "median |relative error| of the metric depth at the frame's median")
+    print(f"{'rule':<10}" + "".join(f"{int(c * 100):>8}%" for c in levels))
+    for r in rules:
+        cells = []
+        for c in levels:
+            e = errs[(r, c)]
+            cells.append(f"{np.median(e) * 100:>8.1f}%" if e else f"{'-':>9}")
+        print(f"{r:<10}" + "".join(cells))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=6)
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    cfg = compose("synth", ["scene=glass_corridor", "out=x", "rig.width=640",
+                            "rig.height=576", "rig.hfov_deg=75"])
+    world = SyntheticWorld(world_config(cfg), seed=3)
+    lid = world.lidar
+    frames = []
+    for i in range(args.frames):
+        f = world.frame(i * 3)
+        pred = cv2.resize(f.gt, (320, 240), interpolation=cv2.INTER_AREA)
+        frames.append((RuntimeFrame(f.stamp_ns * 1e-9, f.pose, world.camera.K,
+                                    world.T_base_camera, f.rgb, f.tof.depth, f.tof.conf,
+                                    f.scan, LidarSpec(lid.angle_min, lid.angle_increment,
+                                                      lid.range_min, lid.range_max,
+                                                      lid.T_base_lidar)), pred))
+    speed(frames)
+    inflation()
+    corridor = SyntheticWorld(world_config(compose("synth", ["scene=corridor", "out=x"])),
+                              seed=4)
+    scale_accuracy(corridor, 2 * args.frames)
+
+
+if __name__ == "__main__":
+    main()
