@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from dataclasses import replace
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -94,8 +95,10 @@ def naive_step(frame: RuntimeFrame, pred: np.ndarray, cm: RollingCostmap) -> Non
 
 def speed(frames: list[tuple[RuntimeFrame, np.ndarray]]) -> None:
     rep = Replay()
-    pipe = FusionPipeline(named_config("L+D"), rep)
-    fast, slow = [], []
+    cfg = named_config("L+D")
+    pipe = FusionPipeline(replace(cfg, full_resolution=False), rep)
+    full = FusionPipeline(cfg, rep)
+    fast, slow, with_image = [], [], []
     cm = RollingCostmap(pipe.cfg.costmap, frames[0][0].pose[:2])
     for frame, pred in frames * 3:
         rep.pred = pred
@@ -105,6 +108,9 @@ def speed(frames: list[tuple[RuntimeFrame, np.ndarray]]) -> None:
         t0 = time.perf_counter()
         naive_step(frame, pred, cm)
         slow.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        full.step(frame)
+        with_image.append(time.perf_counter() - t0)
     n = len(frames)
     f, s = np.median(fast[n:]) * 1e3, np.median(slow[n:]) * 1e3
     print(f"per frame (640x576 ToF, 240x320 prediction, 1 thread, inference excluded): "
@@ -112,6 +118,8 @@ def speed(frames: list[tuple[RuntimeFrame, np.ndarray]]) -> None:
           f"(targets: <= 3 ms, >= 4x)")
     print("  last frame's stages (ms): " + ", ".join(f"{k} {v:.2f}" for k, v in
                                                     res.timings_ms.items()))
+    print(f"  with the full-resolution fused image as well (full_resolution=true): "
+          f"{np.median(with_image[n:]) * 1e3:.2f} ms")
     print(f"  lethal cells: pipeline {(res.costmap == LETHAL).sum()}, straightforward "
           f"{(cm.costs() == LETHAL).sum()}")
 

@@ -347,3 +347,17 @@ def test_observation_validation():
         Observation((0.0, 0.0), np.zeros((3, 2)), [True])
     with pytest.raises(ValueError, match="origin_xy"):
         Observation((0.0, 0.0, 0.0), np.zeros((1, 2)), [True])
+
+
+def test_compact_points_give_the_same_costmap():
+    rng = np.random.default_rng(7)
+    origin = np.array([0.1, -0.05])
+    pts = origin + rng.uniform(-4.0, 4.0, (5000, 2))
+    pts[:50] = np.nan
+    full, small = RollingCostmap(), RollingCostmap()
+    kept = small.compact(origin, pts)
+    assert 0 < len(kept) < 0.5 * len(pts)
+    full.update((0.0, 0.0), [Observation(origin, pts, np.ones(len(pts), bool))])
+    small.update((0.0, 0.0), [Observation(origin, kept, np.ones(len(kept), bool))])
+    np.testing.assert_array_equal(full.layer, small.layer)
+    assert (full.layer == LETHAL).any()

@@ -2,8 +2,9 @@
 
 Optical frame (x right, y down, z forward): ``X = (u - cx) z / fx``, ``Y = (v - cy) z / fy``,
 ``Z = z``, then ``T_base_camera``. Pixels may be taken on a stride (:func:`auto_stride`
-keeps their spacing within half a costmap cell). The per-pixel rays (and their product with the rotation)
-are computed once per intrinsics, so a frame costs one multiply-add per coordinate. Points
+keeps their spacing within half a costmap cell). The per-pixel rays (and their product
+with the rotation) are computed once per intrinsics, so a frame costs one multiply-add per
+coordinate. Points
 outside the height band ``[z_min, z_max]`` of the base frame are dropped; optional voxel
 down-sampling keeps one point per occupied voxel. The cloud is also packed as ROS
 ``sensor_msgs/PointCloud2`` xyz float32 bytes (point_step 12).

@@ -511,6 +511,30 @@ class RollingCostmap:
         if r.size and c.size:
             self.layer[r[0]:r[-1] + 1, c[0]:c[-1] + 1][inside] = FREE_SPACE
 
+    def compact(self, origin_xy: npt.ArrayLike, points_xy: npt.ArrayLike) -> FloatArray:
+        """Obstacle points (all hits) reduced to those that decide the update: within the
+        ray-trace range the nearest point of each cell (it is marked iff any is, and every
+        point of a cell clears the same ray), beyond it one point per clipped end cell. The
+        costmap after :meth:`update` is the same as with every point; a depth cloud of
+        tens of thousands of points becomes a few hundred."""
+        o = np.asarray(origin_xy, np.float64).reshape(2)
+        p = np.asarray(points_xy, np.float64).reshape(-1, 2)
+        p = p[np.isfinite(p).all(1)]
+        if len(p) == 0:
+            return p
+        vec = p - o
+        d = np.hypot(vec[:, 0], vec[:, 1])
+        rmax = self.config.raytrace_max_range
+        far = d > rmax
+        ends = np.where(far[:, None], o + vec * (rmax / np.maximum(d, 1e-300))[:, None], p)
+        rows, cols, _ = self.world_to_cell(ends)
+        off = 1 << 20
+        key = (((rows.astype(np.int64) + off) << 22) | (cols.astype(np.int64) + off)) << 1 \
+            | far.astype(np.int64)
+        order = np.argsort(d, kind="stable")
+        _, first = np.unique(key[order], return_index=True)
+        return p[order[first]]
+
     def update(self, robot_xy: npt.ArrayLike, observations: list[Observation]) -> None:
         """One costmap cycle: re-centre, clear all rays, mark all points, free the footprint.
 

@@ -63,6 +63,8 @@ class PipelineConfig:
     use_learned: bool = True    # learned depth fills the ToF holes
     learned_max: float = 10.0   # learned depth beyond this is not used (m)
     depth_clearing: bool = True  # depth points also clear along their rays
+    full_resolution: bool = True  # fused / source images at the depth grid's resolution
+                                  # (the costmap always uses the cloud's working grid)
     validity: ValidityConfig = field(default_factory=ValidityConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     cloud: CloudConfig = field(default_factory=CloudConfig)
@@ -121,15 +123,24 @@ class FusionPipeline:
         self.counts = {"frames": 0, "no_tof": 0, "no_confidence": 0, "no_scan": 0,
                        "out_of_order": 0, "all_invalid_tof": 0, "no_scale": 0}
 
-    def _projector_for(self, frame: RuntimeFrame, shape: tuple[int, int]) -> BackProjector:
-        key = (shape, np.asarray(frame.K).tobytes(), np.asarray(frame.T_base_camera).tobytes())
+    def _stride(self, frame: RuntimeFrame) -> int:
+        if self.cfg.cloud.stride is not None:
+            return int(self.cfg.cloud.stride)
+        cm = self.cfg.costmap
+        return auto_stride(frame.K, cm.resolution, cm.obstacle_max_range)
+
+    def _projector_for(self, frame: RuntimeFrame, shape: tuple[int, int], k: int
+                       ) -> BackProjector:
+        """Rays of the working grid: pixel (u', v') is pixel (k u', k v') of the depth grid,
+        so its intrinsics are K with focal lengths and principal point divided by k."""
+        key = (shape, k, np.asarray(frame.K).tobytes(),
+               np.asarray(frame.T_base_camera).tobytes())
         if key != self._projector_key:
-            cloud = self.cfg.cloud
-            if cloud.stride is None:
-                cm = self.cfg.costmap
-                cloud = replace(cloud, stride=auto_stride(frame.K, cm.resolution,
-                                                          cm.obstacle_max_range))
-            self._projector = BackProjector(frame.K, shape, frame.T_base_camera, cloud)
+            K = np.asarray(frame.K, np.float64).copy()
+            K[:2, :] /= k
+            K[2, :] = (0.0, 0.0, 1.0)
+            self._projector = BackProjector(K, shape, frame.T_base_camera,
+                                            replace(self.cfg.cloud, stride=1))
             self._projector_key = key
         return self._projector
 
@@ -151,40 +162,54 @@ class FusionPipeline:
         cloud_src = None
         if want_depth:
             t0 = time.perf_counter()
-            shape = self._grid_shape(frame)
-            tof = np.zeros(shape, np.float32) if frame.tof is None else \
+            full_shape = self._grid_shape(frame)
+            k = self._stride(frame)
+            tof = np.zeros(full_shape, np.float32) if frame.tof is None else \
                 np.asarray(frame.tof, np.float32)
             if frame.tof is None:
                 self.counts["no_tof"] += 1
-            if frame.conf is None and frame.tof is not None:
+            conf = frame.conf
+            if conf is None and frame.tof is not None:
                 self.counts["no_confidence"] += 1
-            valid, _ = valid_mask(tof, frame.conf, cfg.validity)
+            # the working grid: every k-th pixel (k = 1 keeps them all)
+            tof_w = tof[::k, ::k]
+            conf_w = None if conf is None else np.asarray(conf)[::k, ::k]
+            valid, _ = valid_mask(tof_w, conf_w, cfg.validity)
+            tof_valid = valid
             if not cfg.use_tof:
-                valid = np.zeros(shape, bool)
-            coverage = float(valid.mean())
-            if frame.tof is not None and not valid.any():
+                valid = np.zeros(tof_w.shape, bool)
+            coverage = float(tof_valid.mean())
+            if frame.tof is not None and not tof_valid.any():
                 self.counts["all_invalid_tof"] += 1
             t["validity"] = (time.perf_counter() - t0) * 1e3
-            learned = None
+            learned = pred = None
             if cfg.use_learned:
                 if frame.rgb is None:
                     raise ValueError("use_learned: the frame has no rgb image")
                 inf = self.backend.infer(frame.rgb)
                 t["inference"] = inf.seconds * 1e3
                 t0 = time.perf_counter()
-                pred = resize_prediction(inf.depth, shape)
-                cal_valid, _ = valid_mask(tof, frame.conf, cfg.validity)
-                est = self.calibrator.update(tof, pred, cal_valid, frame.stamp_s)
+                pred = resize_prediction(inf.depth, tof_w.shape)
+                est = self.calibrator.update(tof_w, pred, tof_valid, frame.stamp_s)
                 if est.scale is None:
                     self.counts["no_scale"] += 1
                 learned = apply_scale(pred, est, inf.kind)
                 t["calibration"] = (time.perf_counter() - t0) * 1e3
             t0 = time.perf_counter()
-            fused, source = fuse(tof, valid, learned, cfg.validity.d_min, cfg.learned_max)
+            fused, source = fuse(tof_w, valid, learned, cfg.validity.d_min, cfg.learned_max)
             t["fusion"] = (time.perf_counter() - t0) * 1e3
             t0 = time.perf_counter()
-            cloud, cloud_src = self._projector_for(frame, shape).points(fused, source)
+            cloud, cloud_src = self._projector_for(frame, tof_w.shape, k).points(fused, source)
             t["backprojection"] = (time.perf_counter() - t0) * 1e3
+            if cfg.full_resolution and k > 1:
+                # the fused image at the depth grid's own resolution, for publishing
+                valid_full, _ = valid_mask(tof, conf, cfg.validity)
+                if not cfg.use_tof:
+                    valid_full = np.zeros(full_shape, bool)
+                learned_full = None if learned is None else apply_scale(
+                    resize_prediction(inf.depth, full_shape), est, inf.kind)
+                fused, source = fuse(tof, valid_full, learned_full, cfg.validity.d_min,
+                                     cfg.learned_max)
         t0 = time.perf_counter()
         obs = []
         c, s = math.cos(yaw), math.sin(yaw)
@@ -193,6 +218,8 @@ class FusionPipeline:
                               y + s * cloud[:, 0] + c * cloud[:, 1]], 1)
             cam = np.asarray(frame.T_base_camera)[:3, 3]
             origin = np.array([x + c * cam[0] - s * cam[1], y + s * cam[0] + c * cam[1]])
+            self.costmap.update_origin(x, y)   # compact() maps points to this window's cells
+            world = self.costmap.compact(origin, world)
             obs.append(Observation(origin, world, np.ones(len(world), bool), True,
                                    cfg.depth_clearing))
         if cfg.use_lidar:
