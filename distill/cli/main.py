@@ -81,6 +81,12 @@ COMMANDS: dict[str, dict[str, Command]] = {
             "export a checkpoint: ONNX FP32/FP16/INT8, TensorRT engine, parity, manifest",
             (), "distill export checkpoint=runs/ablation/v9/checkpoints/best.pt benchmark=true"),
     },
+    "run": {
+        "": Command(
+            "run", "distill.runtime.replay:run",
+            "replay a frame store through the fusion runtime (L, L+S, L+D, ...): costmap metrics",
+            (), "distill run store=data/glass configs=[L,L+S,L+D] backend.kind=labels"),
+    },
     "eval": {
         "": Command(
             "eval", "distill.eval.evaluate:run",
@@ -95,6 +101,7 @@ GROUP_SUMMARY = {"data": "make, convert and inspect frame stores",
                  "ablate": "the V3..V9 ablation pipeline and its report",
                  "label": "teacher labels for a frame store",
                  "export": "deployable bundles (ONNX, TensorRT) with parity checks",
+                 "run": "the fusion runtime over recorded or synthetic data",
                  "eval": "evaluation reports (metrics.json, table, error maps)"}
 
 

@@ -1,0 +1,13 @@
+# distill run: replay a frame store through the fusion runtime, one column per configuration.
+#   distill run store=data/glass configs=[L,L+S,L+D] backend.kind=labels
+#   distill run store=data/corridor backend.kind=onnx backend.path=export/v9
+store: ???            # a frame store (synthetic stores carry truth: map.yaml, dynamic.csv)
+seq: null             # a sequence of the store; null = its first
+max_frames: null
+configs: [L, L+S, L+D]
+reference: L          # IoU / detection / FPR are measured against this configuration
+backend:
+  kind: labels        # onnx (bundle, model YAML or .onnx) | torch (checkpoint) | labels
+                      # (the store's teacher labels, calibrated per frame) | none
+  path: null
+out: null             # default runs/run/<store name>: metrics.json, table.md, overlay PNG/GIF

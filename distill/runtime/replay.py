@@ -1,0 +1,303 @@
+"""``distill run``: replay a frame store through the fusion runtime, per configuration.
+
+Each configuration (``L``, ``L+S``, ``L+D``, ...) gets its own :class:`FusionPipeline` over
+the same frames. Per configuration and frame the lethal cells of the costmap are compared
+with the previous frame, with a reference configuration (``L`` by default, as the paper
+does) and, where the store has truth (``map.yaml`` + ``dynamic.csv``), with the true
+occupancy of the window. The depth model is an export bundle / foreign-model YAML
+(``backend=onnx``), a checkpoint (``backend=torch``) or the store's own teacher labels
+(``backend=labels``: the paper's DA3 path, calibrated per frame).
+
+Metrics per configuration (``metrics.json``, ``table.md``):
+occupied lethal cells (mean, std, change against the reference), normalised occupancy
+jitter between frames (symmetric difference / cells), centroid drift between frames (m),
+IoU / detection rate / false-positive rate against the reference, precision / recall / IoU
+against the truth (recall counts every true cell of the window, seen or not), the scale's
+coefficient of variation and health counts, and the mean time per stage.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from distill.data.framestore import FrameStore
+from distill.runtime.backend import Inference, build_backend
+from distill.runtime.costmap import LETHAL
+from distill.runtime.pipeline import (
+    CONFIGS,
+    FusionPipeline,
+    LidarSpec,
+    PipelineConfig,
+    RuntimeFrame,
+    named_config,
+)
+
+
+class LabelBackend:
+    """The store's teacher labels as the depth model (set ``current`` per frame)."""
+
+    name = "labels"
+
+    def __init__(self, kind: str):
+        self.kind = kind
+        self.current: np.ndarray | None = None
+
+    def infer(self, rgb: np.ndarray) -> Inference:
+        if self.current is None:
+            raise ValueError("backend=labels: the frame has no teacher label")
+        return Inference(np.asarray(self.current, np.float32), self.kind, None, 0.0)
+
+
+def _frames(store: FrameStore, seq: str, max_frames: int | None):
+    meta = store.meta
+    lid = meta.lidar
+    spec = None if lid is None else LidarSpec(lid.angle_min, lid.angle_increment,
+                                              lid.range_min, lid.range_max, lid.T_base_lidar)
+    mods = tuple(m for m in ("rgb", "tof", "conf", "scan", "teacher") if store.has(m))
+    infos = store.frame_infos(seq)[:max_frames]
+    from distill.data.framestore import FrameRef
+
+    for info in infos:
+        fr = store.read(FrameRef(seq, info.index), mods)
+        if fr.pose is None:
+            raise ValueError(f"{store.root}/{seq}: frame {info.index} has no pose; the "
+                             f"costmap needs the robot pose (frames.csv x, y, yaw)")
+        yield RuntimeFrame(fr.stamp_ns * 1e-9, fr.pose, meta.camera.K, meta.T_base_camera,
+                           fr.rgb, fr.tof, fr.conf, fr.scan, spec), fr
+
+
+def _cells(res_costmap: np.ndarray, origin_cell: tuple[int, int]) -> set[tuple[int, int]]:
+    """Lethal cells as global (row, col) lattice indices (``origin_cell`` is (x, y) cells)."""
+    r, c = np.nonzero(res_costmap == LETHAL)
+    return set(zip((r + origin_cell[1]).tolist(), (c + origin_cell[0]).tolist(), strict=True))
+
+
+def _centroid(cells: set[tuple[int, int]]) -> np.ndarray | None:
+    if not cells:
+        return None
+    return np.asarray(list(cells), np.float64).mean(0)
+
+
+def replay(store_path: str | Path, configs: list[str], backend: Any = None,
+           seq: str | None = None, max_frames: int | None = None, reference: str = "L",
+           base: PipelineConfig | None = None, out: Path | None = None) -> dict[str, Any]:
+    store = FrameStore(store_path)
+    seq = seq or store.sequences[0]
+    if seq not in store.sequences:
+        raise ValueError(f"seq={seq}: not in {store.root} (sequences {store.sequences})")
+    unknown = [c for c in configs if c not in CONFIGS]
+    if unknown:
+        raise ValueError(f"configs {unknown}: known configurations {sorted(CONFIGS)}")
+    if reference not in configs:
+        configs = [reference, *configs]
+    labels = backend if isinstance(backend, LabelBackend) else None
+    base = base or PipelineConfig()
+    if labels is not None and labels.kind != "metric_depth":
+        # a relative model's scale changes every frame: no temporal filter, no gate
+        base = replace(base, calibration=replace(base.calibration, kind=labels.kind,
+                                                 smoothing=1.0, gate_ratio=None))
+    pipes = {c: FusionPipeline(named_config(c, base),
+                               backend if CONFIGS[c]["use_learned"] else None)
+             for c in configs}
+    truth_map = None
+    has_truth = (store.root / seq / "map.yaml").is_file()
+    dynamic = {}
+    if has_truth:
+        from distill.data.true_occupancy import read_dynamic
+
+        truth_map = store.read_map(seq)
+        dyn_path = store.root / seq / "dynamic.csv"
+        dynamic = read_dynamic(dyn_path) if dyn_path.is_file() else {}
+    per: dict[str, dict[str, list[float]]] = {c: {} for c in configs}
+    prev: dict[str, set] = {}
+    prev_c: dict[str, np.ndarray | None] = {}
+    last: dict[str, Any] = {}
+    frames_done = 0
+    gif: list[np.ndarray] = []
+    for frame, fr in _frames(store, seq, max_frames):
+        if labels is not None:
+            labels.current = fr.teacher
+        results = {c: p.step(frame) for c, p in pipes.items()}
+        cells = {c: _cells(r.costmap, pipes[c].costmap.origin_cell)
+                 for c, r in results.items()}
+        ref = cells[reference]
+        truth = None
+        if truth_map is not None:
+            from distill.data.true_occupancy import Grid, true_grid
+
+            r0 = results[reference]
+            g = Grid(r0.costmap_origin, r0.costmap.shape, pipes[reference].cfg.costmap.resolution)
+            t = true_grid(truth_map, dynamic.get(fr.ref.index), g)
+            truth = _cells(np.where(t, LETHAL, 0), pipes[reference].costmap.origin_cell)
+        for c, r in results.items():
+            m = per[c]
+            a = cells[c]
+            _add(m, "occupied", len(a))
+            window = r.costmap.size
+            if c in prev:
+                _add(m, "jitter", len(a ^ prev[c]) / max(len(a), 1))
+                c0, c1 = prev_c[c], _centroid(a)
+                if c0 is not None and c1 is not None:
+                    _add(m, "centroid_drift_m", float(np.linalg.norm(c1 - c0))
+                         * pipes[c].cfg.costmap.resolution)
+            prev[c], prev_c[c] = a, _centroid(a)
+            inter = len(a & ref)
+            _add(m, "iou_ref", inter / max(len(a | ref), 1))
+            _add(m, "detection_ref", inter / len(ref) if ref else math.nan)
+            _add(m, "fpr_ref", len(a - ref) / max(window - len(ref), 1))
+            if truth is not None:
+                it = len(a & truth)
+                _add(m, "precision", it / len(a) if a else math.nan)
+                _add(m, "recall", it / len(truth) if truth else math.nan)
+                _add(m, "iou_truth", it / max(len(a | truth), 1))
+            if r.scale is not None and r.scale.scale is not None:
+                _add(m, "scale", r.scale.scale)
+            for k, v in r.timings_ms.items():
+                _add(m, f"ms_{k}", v)
+            _add(m, "coverage", r.coverage)
+            _add(m, "learned_fraction", r.learned_fraction)
+            last[c] = r
+        if out is not None:
+            gif.append(overlay(results, pipes, configs))
+        frames_done += 1
+    summary = {c: _summary(per[c], per[reference], last[c]) for c in configs}
+    result = {"store": str(store.root), "sequence": seq, "frames": frames_done,
+              "reference": reference, "truth": truth_map is not None,
+              "backend": getattr(backend, "name", None), "configs": summary}
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "metrics.json").write_text(json.dumps(result, indent=2, default=float))
+        (out / "table.md").write_text(table(result) + "\n")
+        if gif:
+            cv2.imwrite(str(out / "costmap_overlay.png"), cv2.cvtColor(gif[-1],
+                                                                       cv2.COLOR_RGB2BGR))
+            from PIL import Image
+
+            frames = [Image.fromarray(g) for g in gif[:: max(1, len(gif) // 60)]]
+            frames[0].save(out / "costmap_overlay.gif", save_all=True,
+                           append_images=frames[1:], duration=100, loop=0)
+    return result
+
+
+def _add(m: dict[str, list[float]], k: str, v: float) -> None:
+    m.setdefault(k, []).append(float(v))
+
+
+def _mean(v: list[float] | None) -> float | None:
+    if not v:
+        return None
+    a = np.asarray(v, np.float64)
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if len(a) else None
+
+
+def _summary(m: dict[str, list[float]], ref: dict[str, list[float]], last) -> dict[str, Any]:
+    occ = np.asarray(m["occupied"], np.float64)
+    ref_occ = np.asarray(ref["occupied"], np.float64)
+    scale = np.asarray(m.get("scale", []), np.float64)
+    out = {
+        "occupied_mean": float(occ.mean()), "occupied_std": float(occ.std()),
+        "occupied_delta_vs_ref": float(occ.mean() - ref_occ.mean()),
+        "occupied_delta_vs_ref_pct": float(100 * (occ.mean() / max(ref_occ.mean(), 1e-9) - 1)),
+        "jitter": _mean(m.get("jitter")), "centroid_drift_m": _mean(m.get("centroid_drift_m")),
+        "iou_ref": _mean(m.get("iou_ref")), "detection_ref": _mean(m.get("detection_ref")),
+        "fpr_ref": _mean(m.get("fpr_ref")),
+        "precision": _mean(m.get("precision")), "recall": _mean(m.get("recall")),
+        "iou_truth": _mean(m.get("iou_truth")),
+        "coverage": _mean(m.get("coverage")), "learned_fraction": _mean(m.get("learned_fraction")),
+        "scale_mean": float(scale.mean()) if len(scale) else None,
+        "scale_cv": float(scale.std() / scale.mean()) if len(scale) > 1 else None,
+        "ms": {k[3:]: _mean(v) for k, v in m.items() if k.startswith("ms_")},
+        "counts": {k: int(v) for k, v in last.counts.items()},
+    }
+    if last.scale is not None:
+        out["scale_health"] = {k: last.scale.counts.get(k, 0)
+                               for k in ("fits", "gated", "held", "lost", "low_coverage")}
+    return out
+
+
+def _f(v: Any, pct: bool = False) -> str:
+    if v is None:
+        return "-"
+    return f"{100 * v:.1f}%" if pct else f"{v:.3g}"
+
+
+def table(result: dict[str, Any]) -> str:
+    ref = result["reference"]
+    head = ["config", "occupied", f"vs {ref}", "jitter", "drift m", f"IoU {ref}",
+            f"det {ref}", f"FPR {ref}"]
+    if result["truth"]:
+        head += ["precision", "recall", "IoU truth"]
+    head += ["learned px", "scale CV", "ms"]
+    lines = [f"{result['store']} / {result['sequence']}: {result['frames']} frames",
+             "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for c, s in result["configs"].items():
+        row = [c, f"{s['occupied_mean']:.0f} +- {s['occupied_std']:.0f}",
+               f"{s['occupied_delta_vs_ref']:+.0f} ({s['occupied_delta_vs_ref_pct']:+.0f}%)",
+               _f(s["jitter"]), _f(s["centroid_drift_m"]), _f(s["iou_ref"]),
+               _f(s["detection_ref"], True), _f(s["fpr_ref"], True)]
+        if result["truth"]:
+            row += [_f(s["precision"], True), _f(s["recall"], True), _f(s["iou_truth"])]
+        total = sum(v for v in s["ms"].values() if v is not None)
+        row += [_f(s["learned_fraction"], True), _f(s["scale_cv"]), f"{total:.1f}"]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def overlay(results: dict[str, Any], pipes: dict[str, FusionPipeline], configs: list[str]
+            ) -> np.ndarray:
+    """The costmap of the richest configuration, cells coloured by the source that first
+    explains them: LiDAR (white), ToF (orange), learned depth (blue); inflation in grey."""
+    order = [c for c in ("L", "L+S", "L+D", "D", "S") if c in configs]
+    top = results[order[-1]]
+    img = np.zeros((*top.costmap.shape, 3), np.uint8)
+    infl = (top.costmap > 0) & (top.costmap < LETHAL)
+    img[infl] = (60, 60, 60)
+    colours = {"L": (255, 255, 255), "S": (255, 150, 40), "L+S": (255, 150, 40),
+               "L+D": (60, 140, 255), "D": (60, 140, 255)}
+    oc = pipes[order[-1]].costmap.origin_cell
+    painted = np.zeros(top.costmap.shape, bool)
+    for c in order:
+        r = results[c]
+        dx, dy = np.array(pipes[c].costmap.origin_cell) - np.array(oc)
+        rr, cc = np.nonzero(r.costmap == LETHAL)
+        rr, cc = rr + dy, cc + dx
+        ok = (rr >= 0) & (rr < img.shape[0]) & (cc >= 0) & (cc < img.shape[1])
+        rr, cc = rr[ok], cc[ok]
+        new = ~painted[rr, cc]
+        img[rr[new], cc[new]] = colours[c]
+        painted[rr, cc] = True
+    h, w = img.shape[:2]
+    img[h // 2 - 1:h // 2 + 2, w // 2 - 1:w // 2 + 2] = (255, 60, 60)   # the robot
+    img = img[::-1]   # rows index +y: north up
+    return cv2.resize(img, (w * 3, h * 3), interpolation=cv2.INTER_NEAREST)
+
+
+def run(cfg: Any) -> int:
+    store = FrameStore(str(cfg.store))
+    kind = str(cfg.backend.kind)
+    if kind == "labels":
+        if store.meta.teacher_kind is None:
+            raise ValueError(f"{store.root}: backend=labels needs teacher labels (distill label)")
+        backend = LabelBackend(store.meta.teacher_kind)
+    else:
+        backend = build_backend(kind, cfg.backend.get("path"))
+    configs = [str(c) for c in cfg.configs]
+    needs_model = [c for c in configs if CONFIGS.get(c, {}).get("use_learned")]
+    if needs_model and backend is None:
+        raise ValueError(f"configs {needs_model} need a depth model: backend.kind=onnx "
+                         f"backend.path=export/<name> (or backend.kind=labels)")
+    out = Path(str(cfg.out)) if cfg.get("out") else Path("runs") / "run" / store.root.name
+    result = replay(store.root, configs, backend, cfg.get("seq"), cfg.get("max_frames"),
+                    str(cfg.reference), out=out)
+    print(table(result))
+    print(f"wrote {out / 'metrics.json'}, {out / 'table.md'}, {out / 'costmap_overlay.png'}, "
+          f"{out / 'costmap_overlay.gif'}")
+    return 0
