@@ -11,3 +11,6 @@ backend:
                       # (the store's teacher labels, calibrated per frame) | none
   path: null
 out: null             # default runs/run/<store name>: metrics.json, table.md, overlay PNG/GIF
+bag: false            # also write out/replay_bag: an mcap ROS 2 bag with /<config>/fused_depth
+                      # (Image 32FC1), /<config>/obstacles (PointCloud2), /<config>/costmap
+                      # (OccupancyGrid)

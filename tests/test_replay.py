@@ -54,3 +54,35 @@ def test_run_command_and_its_errors(glass, tmp_path, capsys):
     assert "| L+S |" in capsys.readouterr().out
     assert main(["run", f"store={glass}", "configs=[L,L+D]", "backend.kind=none"]) == 2
     assert main(["run", f"store={glass}", "configs=[L,X]", f"out={tmp_path}/x"]) == 2
+
+
+def test_the_bag_opens_with_rosbags_and_holds_the_costmaps(glass, tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    from distill.runtime.costmap import to_occupancy_grid
+
+    res = replay(glass, ["L", "L+D"], LabelBackend("relative_depth"), max_frames=4,
+                 out=tmp_path, bag=True)
+    assert res["frames"] == 4
+    with AnyReader([tmp_path / "replay_bag"]) as reader:
+        topics = {c.topic: c for c in reader.connections}
+        assert set(topics) == {"/l/obstacles", "/l/costmap", "/l_d/fused_depth",
+                               "/l_d/obstacles", "/l_d/costmap"}
+        assert topics["/l_d/costmap"].msgtype == "nav_msgs/msg/OccupancyGrid"
+        grids = [reader.deserialize(raw, c.msgtype)
+                 for c, _, raw in reader.messages(connections=[topics["/l_d/costmap"]])]
+        depth = [reader.deserialize(raw, c.msgtype)
+                 for c, _, raw in reader.messages(connections=[topics["/l_d/fused_depth"]])]
+        clouds = [reader.deserialize(raw, c.msgtype)
+                  for c, _, raw in reader.messages(connections=[topics["/l_d/obstacles"]])]
+    assert len(grids) == len(depth) == len(clouds) == 4
+    g = grids[-1]
+    assert (g.info.width, g.info.height) == (120, 120)
+    assert g.info.resolution == pytest.approx(0.05)  # float32 in the message
+    data = np.asarray(g.data, np.int8)
+    assert set(np.unique(data)) <= set(range(-1, 101)) and (data == 100).any()
+    assert depth[-1].encoding == "32FC1" and depth[-1].width == 160
+    img = np.frombuffer(bytes(depth[-1].data), "<f4").reshape(120, 160)
+    assert np.isnan(img).any() and np.nanmax(img) > 0.5
+    assert clouds[-1].point_step == 12 and clouds[-1].width * 12 == len(clouds[-1].data)
+    assert to_occupancy_grid(np.array([[254, 0]], np.uint8)).tolist() == [[100, 0]]

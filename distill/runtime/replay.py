@@ -87,7 +87,8 @@ def _centroid(cells: set[tuple[int, int]]) -> np.ndarray | None:
 
 def replay(store_path: str | Path, configs: list[str], backend: Any = None,
            seq: str | None = None, max_frames: int | None = None, reference: str = "L",
-           base: PipelineConfig | None = None, out: Path | None = None) -> dict[str, Any]:
+           base: PipelineConfig | None = None, out: Path | None = None,
+           bag: bool = False) -> dict[str, Any]:
     store = FrameStore(store_path)
     seq = seq or store.sequences[0]
     if seq not in store.sequences:
@@ -121,6 +122,17 @@ def replay(store_path: str | Path, configs: list[str], backend: Any = None,
     last: dict[str, Any] = {}
     frames_done = 0
     gif: list[np.ndarray] = []
+    sink = None
+    if bag:
+        if out is None:
+            raise ValueError("bag=true needs an output folder")
+        import shutil
+
+        from distill.runtime.ros_messages import BagSink
+
+        out.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(out / "replay_bag", ignore_errors=True)   # the writer wants a new path
+        sink = BagSink(out / "replay_bag")
     for frame, fr in _frames(store, seq, max_frames):
         if labels is not None:
             labels.current = fr.teacher
@@ -166,7 +178,12 @@ def replay(store_path: str | Path, configs: list[str], backend: Any = None,
             last[c] = r
         if out is not None:
             gif.append(overlay(results, pipes, configs))
+        if sink is not None:
+            for c, r in results.items():
+                sink.write(c, r, pipes[c].cfg.costmap.resolution)
         frames_done += 1
+    if sink is not None:
+        sink.close()
     summary = {c: _summary(per[c], per[reference], last[c]) for c in configs}
     result = {"store": str(store.root), "sequence": seq, "frames": frames_done,
               "reference": reference, "truth": truth_map is not None,
@@ -296,8 +313,9 @@ def run(cfg: Any) -> int:
                          f"backend.path=export/<name> (or backend.kind=labels)")
     out = Path(str(cfg.out)) if cfg.get("out") else Path("runs") / "run" / store.root.name
     result = replay(store.root, configs, backend, cfg.get("seq"), cfg.get("max_frames"),
-                    str(cfg.reference), out=out)
+                    str(cfg.reference), out=out, bag=bool(cfg.get("bag", False)))
     print(table(result))
     print(f"wrote {out / 'metrics.json'}, {out / 'table.md'}, {out / 'costmap_overlay.png'}, "
-          f"{out / 'costmap_overlay.gif'}")
+          f"{out / 'costmap_overlay.gif'}" + (f", {out / 'replay_bag'} (mcap)"
+                                               if cfg.get("bag") else ""))
     return 0
