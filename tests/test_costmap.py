@@ -361,3 +361,41 @@ def test_compact_points_give_the_same_costmap():
     small.update((0.0, 0.0), [Observation(origin, kept, np.ones(len(kept), bool))])
     np.testing.assert_array_equal(full.layer, small.layer)
     assert (full.layer == LETHAL).any()
+
+
+def test_class_aware_inflation_uses_each_class_radius():
+    cfg = CostmapConfig(inscribed_radius=0.1, inflation_radius=0.15,
+                        class_radii={2: 0.5, 1: 0.15})
+    cm = RollingCostmap(cfg)
+    origin = np.array([0.0, 0.0])
+    person, wall = np.array([[1.0, 0.0]]), np.array([[-1.0, 0.0]])
+    cm.update((0.0, 0.0), [Observation(origin, np.vstack([person, wall]), np.ones(2, bool),
+                                       classes=np.array([2, 1], np.uint8))])
+    costs = cm.costs()
+    r, c = cm.centre_cell
+    # 0.3 m beyond each obstacle (6 cells): inflated around the person, free around the wall
+    assert costs[r, c + 20 + 6] > 0 and costs[r, c - 20 - 6] == 0
+    assert cm.classes[r, c + 20] == 2 and cm.classes[r, c - 20] == 1
+    assert cm.mean_inflation_radius() == pytest.approx((0.5 + 0.15) / 2)
+    # clearing the person cell forgets its class
+    cm.update((0.0, 0.0), [Observation(origin, np.array([[1.5, 0.0]]), np.array([False]))])
+    assert cm.classes[r, c + 20] == 255
+
+
+def test_corridor_width_inflation_follows_the_measured_width():
+    cfg = CostmapConfig(corridor_inflation=True, corridor_fraction=0.3, inscribed_radius=0.1)
+    cm = RollingCostmap(cfg)
+    ys = np.linspace(-2.0, 2.0, 81)
+    walls = np.vstack([np.stack([ys, np.full_like(ys, 0.6)], 1),
+                       np.stack([ys, np.full_like(ys, -0.6)], 1)])
+    cm.update((0.0, 0.0), [Observation((0.0, 0.0), walls, np.ones(len(walls), bool))],
+              robot_yaw=0.0)
+    # walls at +-0.6 m: the first lethal cells start 0.575-0.6 m away on either side
+    assert cm.corridor_width == pytest.approx(1.2, abs=0.06)
+    assert cm.inflation_radius() == pytest.approx(0.3 * cm.corridor_width / 2)
+    # one side open: the last width holds
+    cm.update((0.0, 0.0), [Observation((0.0, 0.0), walls[:81], np.ones(81, bool))],
+              robot_yaw=0.0)
+    assert cm.corridor_width == pytest.approx(1.2, abs=0.06)
+    with pytest.raises(ValueError, match="class_radii"):
+        CostmapConfig(class_radii={300: 0.2})

@@ -115,3 +115,24 @@ def test_degraded_input_is_defined_and_counted(world):
         FusionPipeline(named_config("L+D"))
     with pytest.raises(ValueError, match="one of"):
         named_config("L+X")
+
+
+def test_the_corridor_ablation_configurations(world):
+    from distill.runtime.pipeline import CLASS_RADII, CONFIGS, FIXED_RADIUS
+
+    base, a4, a5 = named_config("Base"), named_config("A4"), named_config("A5")
+    assert base.costmap.inflation_radius == FIXED_RADIUS and not base.use_learned
+    assert base.costmap.inscribed_radius <= FIXED_RADIUS
+    assert named_config("A1").costmap.corridor_inflation and not a4.use_tof
+    assert a5.class_aware and a5.costmap.class_radii == CLASS_RADII
+    assert CLASS_RADII[2] > CLASS_RADII[4] > CLASS_RADII[3] > CLASS_RADII[1]  # the paper's order
+    assert {"Base", "A1", "A2", "A3", "A4", "A5", "A6"} <= set(CONFIGS)
+    be = HalfTruth()
+    frame, truth = _frame(world, 0, be, labels=None)
+    frame.labels = truth.seg
+    res = FusionPipeline(a4, be).step(frame)
+    assert not (res.source == SOURCE_TOF).any() and (res.source == SOURCE_LEARNED).any()
+    pipe = FusionPipeline(a5, be)
+    pipe.step(frame)
+    cls = pipe.costmap.classes[pipe.costmap.layer == LETHAL]
+    assert (cls != 255).any()                      # depth cells carry their class

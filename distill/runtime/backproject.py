@@ -65,6 +65,12 @@ class BackProjector:
                ) -> tuple[np.ndarray, np.ndarray | None]:
         """(N, 3) float32 base-frame points of pixels with depth > 0 inside the height band,
         and their source codes (when ``source`` is given)."""
+        pts, (src,) = self.points_with(depth, source)
+        return pts, src
+
+    def points_with(self, depth: np.ndarray, *maps: np.ndarray | None
+                    ) -> tuple[np.ndarray, list[np.ndarray | None]]:
+        """Like :meth:`points`, carrying any per-pixel maps (source, class labels) along."""
         if depth.shape != self.shape:
             raise ValueError(f"depth {depth.shape} does not match the grid {self.shape}")
         z = depth[self.sel].reshape(-1)
@@ -72,14 +78,14 @@ class BackProjector:
         pts = self.dirs[keep] * z[keep, None] + self.origin
         band = (pts[:, 2] >= self.cfg.z_min) & (pts[:, 2] <= self.cfg.z_max)
         pts = pts[band]
-        src = source[self.sel].reshape(-1)[keep][band] if source is not None else None
+        out = [None if m is None else m[self.sel].reshape(-1)[keep][band] for m in maps]
         if self.cfg.voxel is not None and len(pts):
             keys = np.floor(pts / self.cfg.voxel).astype(np.int64)
             _, first = np.unique(keys, axis=0, return_index=True)
             first.sort()
             pts = pts[first]
-            src = src[first] if src is not None else None
-        return pts.astype(np.float32), src
+            out = [None if m is None else m[first] for m in out]
+        return pts.astype(np.float32), out
 
 
 def pointcloud2(points: np.ndarray, frame_id: str = "base_link") -> dict:

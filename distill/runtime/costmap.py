@@ -48,6 +48,7 @@ MAX_NON_OBSTACLE = 252
 INSCRIBED = 253
 LETHAL = 254
 NO_INFORMATION = 255
+NO_CLASS = 255        # a cell without a semantic class (class-aware inflation)
 
 _CELL_EPS = 1e-6  # cells: a coordinate on a cell edge goes to the cell it names
 _RADIUS_EPS = 1e-9  # cells: a radius that is a whole number of cells includes that ring
@@ -71,6 +72,15 @@ class CostmapConfig:
     inscribed_radius: float = 0.2
     footprint_radius: float = 0.2  # circle freed around the robot after marking
     track_unknown: bool = False  # new cells start 255 (True) or 0 free (False, Nav2 default)
+    # class-aware inflation (our own layer; Nav2 has none): class id -> inflation radius (m)
+    # for cells marked with that class; cells without a class use inflation_radius
+    class_radii: dict[int, float] | None = None
+    # corridor-width inflation: the radius follows the free width measured across the robot
+    # (radius = corridor_fraction * width / 2, within [corridor_min, corridor_max])
+    corridor_inflation: bool = False
+    corridor_fraction: float = 0.3
+    corridor_min: float = 0.05
+    corridor_max: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("width_cells", "height_cells"):
@@ -78,7 +88,8 @@ class CostmapConfig:
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
         for f in fields(self):
-            if f.name in ("width_cells", "height_cells", "track_unknown"):
+            if f.name in ("width_cells", "height_cells", "track_unknown", "class_radii",
+                          "corridor_inflation"):
                 continue
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, int | float | np.number) \
@@ -92,6 +103,19 @@ class CostmapConfig:
                              f"inscribed_radius ({self.inscribed_radius})")
         if not isinstance(self.track_unknown, bool | np.bool_):
             raise ValueError(f"track_unknown must be a bool, got {self.track_unknown!r}")
+        if not isinstance(self.corridor_inflation, bool | np.bool_):
+            raise ValueError(f"corridor_inflation must be a bool, got "
+                             f"{self.corridor_inflation!r}")
+        if self.class_radii is not None:
+            radii = dict(self.class_radii)
+            bad = {k: v for k, v in radii.items()
+                   if not (0 <= int(k) < 255) or not (math.isfinite(float(v)) and v >= 0)}
+            if bad:
+                raise ValueError(f"class_radii: class ids 0..254 to radii >= 0 m, got {bad}")
+            self.class_radii = {int(k): float(v) for k, v in radii.items()}
+        if not self.corridor_min <= self.corridor_max:
+            raise ValueError(f"corridor_min ({self.corridor_min}) must be <= corridor_max "
+                             f"({self.corridor_max})")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -328,11 +352,17 @@ class Observation:
     hit: BoolArray
     mark: bool = True
     clear: bool = True
+    classes: npt.NDArray[np.uint8] | None = None   # per point class id (255: none)
 
     def __post_init__(self) -> None:
         self.origin_xy = np.asarray(self.origin_xy, np.float64).reshape(-1)
         self.points_xy = np.asarray(self.points_xy, np.float64).reshape(-1, 2)
         self.hit = np.asarray(self.hit, bool).reshape(-1)
+        if self.classes is not None:
+            self.classes = np.asarray(self.classes, np.uint8).reshape(-1)
+            if self.classes.shape[0] != self.points_xy.shape[0]:
+                raise ValueError(f"classes has {self.classes.shape[0]} values for "
+                                 f"{self.points_xy.shape[0]} points")
         if self.origin_xy.shape != (2,):
             raise ValueError(f"origin_xy must have 2 values, got {self.origin_xy.shape}")
         if self.hit.shape[0] != self.points_xy.shape[0]:
@@ -343,7 +373,7 @@ class Observation:
 def _new_stats() -> dict[str, int]:
     return {"updates": 0, "points_marked": 0, "points_beyond_range": 0, "points_outside": 0,
             "rays_cleared": 0, "origins_outside": 0, "dropped_nonfinite": 0,
-            "beams_out_of_range": 0, "window_resets": 0}
+            "beams_out_of_range": 0, "window_resets": 0, "corridor_measured": 0}
 
 
 class RollingCostmap:
@@ -362,7 +392,11 @@ class RollingCostmap:
         self.stats: dict[str, int] = _new_stats()
         self.layer: npt.NDArray[np.uint8] = np.full((cfg.height_cells, cfg.width_cells),
                                                     self.default_value, np.uint8)
+        # the class of each lethal cell (255: none), for class-aware inflation
+        self.classes: npt.NDArray[np.uint8] = np.full(self.layer.shape, NO_CLASS, np.uint8)
+        self.corridor_width: float | None = None   # the last measured free width (m)
         self.robot_xy: tuple[float, float] = (float(robot_xy[0]), float(robot_xy[1]))
+        self.robot_yaw = 0.0
         self.origin_cell: tuple[int, int] = self._origin_for(*self.robot_xy)
 
     # -- geometry ------------------------------------------------------------------------------
@@ -420,14 +454,17 @@ class RollingCostmap:
         h, w = self.layer.shape
         self.origin_cell = new
         fresh = np.full_like(self.layer, self.default_value)
+        fresh_cls = np.full_like(self.classes, NO_CLASS)
         if abs(dx) >= w or abs(dy) >= h:
-            self.layer = fresh
+            self.layer, self.classes = fresh, fresh_cls
             self.stats["window_resets"] += 1
             return
         # new[r, c] = old[r + dy, c + dx] where both are in the window
-        fresh[max(0, -dy):h - max(0, dy), max(0, -dx):w - max(0, dx)] = \
-            self.layer[max(0, dy):h - max(0, -dy), max(0, dx):w - max(0, -dx)]
-        self.layer = fresh
+        dst = (slice(max(0, -dy), h - max(0, dy)), slice(max(0, -dx), w - max(0, dx)))
+        src = (slice(max(0, dy), h - max(0, -dy)), slice(max(0, dx), w - max(0, -dx)))
+        fresh[dst] = self.layer[src]
+        fresh_cls[dst] = self.classes[src]
+        self.layer, self.classes = fresh, fresh_cls
 
     # -- obstacle layer ------------------------------------------------------------------------
 
@@ -479,23 +516,40 @@ class RollingCostmap:
         sel = ((rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
                & ~((k == n) & keep_end[ray]))
         self.layer[rows[sel], cols[sel]] = FREE_SPACE
+        self.classes[rows[sel], cols[sel]] = NO_CLASS
         self.stats["rays_cleared"] += n_rays
 
-    def mark(self, points_xy: npt.ArrayLike, origin_xy: npt.ArrayLike) -> None:
+    def mark(self, points_xy: npt.ArrayLike, origin_xy: npt.ArrayLike,
+             classes: npt.ArrayLike | None = None) -> None:
         """Set lethal the cells of obstacle points closer than ``obstacle_max_range``.
 
         The range test is strict (``dist < obstacle_max_range``, as Nav2); points beyond it
-        and points outside the window are counted, not marked.
+        and points outside the window are counted, not marked. With ``classes`` a cell keeps
+        the class with the largest inflation radius among the points marking it.
         """
         o = np.asarray(origin_xy, np.float64).reshape(2)
-        (p,) = self._finite(np.asarray(points_xy, np.float64).reshape(-1, 2))
+        pts = np.asarray(points_xy, np.float64).reshape(-1, 2)
+        cls = None if classes is None else np.asarray(classes, np.uint8).reshape(-1)
+        (p, *rest) = self._finite(pts, *(() if cls is None else (cls,)))
         d = p - o
         near = d[:, 0] ** 2 + d[:, 1] ** 2 < self.config.obstacle_max_range ** 2
         self.stats["points_beyond_range"] += int((~near).sum())
         rows, cols, inside = self.world_to_cell(p[near])
         self.stats["points_outside"] += int((~inside).sum())
-        self.layer[rows[inside], cols[inside]] = LETHAL
+        r, c = rows[inside], cols[inside]
+        self.layer[r, c] = LETHAL
         self.stats["points_marked"] += int(inside.sum())
+        if cls is not None:
+            k = rest[0][near][inside]
+            order = np.argsort(self._class_radius(k), kind="stable")  # largest radius last
+            self.classes[r[order], c[order]] = k[order]
+
+    def _class_radius(self, k: npt.NDArray[np.uint8]) -> FloatArray:
+        radii = self.config.class_radii or {}
+        lut = np.full(256, -1.0)
+        for cid, rad in radii.items():
+            lut[int(cid)] = float(rad)
+        return lut[k]
 
     def clear_footprint(self) -> None:
         """Free every cell whose centre is within ``footprint_radius`` of the robot."""
@@ -510,8 +564,52 @@ class RollingCostmap:
         inside = cy[:, None] ** 2 + cx[None, :] ** 2 <= rad * rad
         if r.size and c.size:
             self.layer[r[0]:r[-1] + 1, c[0]:c[-1] + 1][inside] = FREE_SPACE
+            self.classes[r[0]:r[-1] + 1, c[0]:c[-1] + 1][inside] = NO_CLASS
 
-    def compact(self, origin_xy: npt.ArrayLike, points_xy: npt.ArrayLike) -> FloatArray:
+    def measure_corridor_width(self, steps_per_cell: int = 2) -> float | None:
+        """The free width across the robot (m): the distances to the first lethal cell on
+        its left and on its right, summed; None when either side is open in the window."""
+        res = self.config.resolution
+        lat = self.robot_yaw + math.pi / 2
+        ux, uy = math.cos(lat), math.sin(lat)
+        n = int(min(self.layer.shape) / 2 * steps_per_cell)
+        t = (np.arange(1, n + 1) * res / steps_per_cell)
+        sides = []
+        for sign in (1.0, -1.0):
+            xy = np.stack([self.robot_xy[0] + sign * ux * t, self.robot_xy[1] + sign * uy * t], 1)
+            rows, cols, inside = self.world_to_cell(xy)
+            hit = np.zeros(len(t), bool)
+            hit[inside] = self.layer[rows[inside], cols[inside]] == LETHAL
+            first = np.flatnonzero(hit)
+            if not len(first):
+                return None
+            sides.append(float(t[first[0]]))
+        return sides[0] + sides[1]
+
+    def mean_inflation_radius(self) -> float | None:
+        """The inflation radius averaged over the lethal cells (class radii where a cell's
+        class has one): the paper's "Infl. (m)" column; None without lethal cells."""
+        lethal = self.layer == LETHAL
+        if not lethal.any():
+            return None
+        r = np.full(int(lethal.sum()), max(self.inflation_radius(), self.config.inscribed_radius))
+        if self.config.class_radii:
+            k = self.classes[lethal]
+            cr = self._class_radius(k)
+            r = np.where(cr >= 0, np.maximum(cr, self.config.inscribed_radius), r)
+        return float(r.mean())
+
+    def inflation_radius(self) -> float:
+        """The default inflation radius in use (corridor-width inflation adapts it)."""
+        cfg = self.config
+        if cfg.corridor_inflation and self.corridor_width is not None:
+            return float(min(max(cfg.corridor_fraction * self.corridor_width / 2,
+                                 cfg.corridor_min), cfg.corridor_max))
+        return cfg.inflation_radius
+
+    def compact(self, origin_xy: npt.ArrayLike, points_xy: npt.ArrayLike,
+                classes: npt.ArrayLike | None = None
+                ) -> FloatArray | tuple[FloatArray, npt.NDArray[np.uint8]]:
         """Obstacle points (all hits) reduced to those that decide the update: within the
         ray-trace range the nearest point of each cell (it is marked iff any is, and every
         point of a cell clears the same ray), beyond it one point per clipped end cell. The
@@ -519,9 +617,11 @@ class RollingCostmap:
         tens of thousands of points becomes a few hundred."""
         o = np.asarray(origin_xy, np.float64).reshape(2)
         p = np.asarray(points_xy, np.float64).reshape(-1, 2)
-        p = p[np.isfinite(p).all(1)]
+        fin = np.isfinite(p).all(1)
+        p = p[fin]
+        cls = None if classes is None else np.asarray(classes, np.uint8).reshape(-1)[fin]
         if len(p) == 0:
-            return p
+            return p if cls is None else (p, cls)
         vec = p - o
         d = np.hypot(vec[:, 0], vec[:, 1])
         rmax = self.config.raytrace_max_range
@@ -531,27 +631,40 @@ class RollingCostmap:
         off = 1 << 20
         key = (((rows.astype(np.int64) + off) << 22) | (cols.astype(np.int64) + off)) << 1 \
             | far.astype(np.int64)
+        if cls is not None:   # one point per cell and class: mark() keeps the widest class
+            key = (key << 8) | cls.astype(np.int64)
         order = np.argsort(d, kind="stable")
         _, first = np.unique(key[order], return_index=True)
-        return p[order[first]]
+        keep = order[first]
+        return p[keep] if cls is None else (p[keep], cls[keep])
 
-    def update(self, robot_xy: npt.ArrayLike, observations: list[Observation]) -> None:
-        """One costmap cycle: re-centre, clear all rays, mark all points, free the footprint.
+    def update(self, robot_xy: npt.ArrayLike, observations: list[Observation],
+               robot_yaw: float = 0.0) -> None:
+        """One costmap cycle: re-centre, clear all rays, mark all points, free the footprint
+        (and, with corridor-width inflation, measure the free width across the robot).
 
         Clearing runs for every observation before any marking, so one sensor's free rays
         never erase another's obstacle from the same cycle.
         """
         x, y = (float(v) for v in np.asarray(robot_xy, np.float64).reshape(2))
         self.update_origin(x, y)
+        self.robot_yaw = float(robot_yaw)
         self.stats["updates"] += 1
-        clean = [(ob, *self._finite(ob.points_xy, ob.hit)) for ob in observations]
-        for ob, pts, hit in clean:
+        clean = [(ob, *self._finite(ob.points_xy, ob.hit,
+                                    *(() if ob.classes is None else (ob.classes,))))
+                 for ob in observations]
+        for ob, pts, hit, *_ in clean:
             if ob.clear:
                 self.clear_rays(ob.origin_xy, pts, hit)
-        for ob, pts, hit in clean:
+        for ob, pts, hit, *cls in clean:
             if ob.mark:
-                self.mark(pts[hit], ob.origin_xy)
+                self.mark(pts[hit], ob.origin_xy, cls[0][hit] if cls else None)
         self.clear_footprint()
+        if self.config.corridor_inflation:   # the last measured width holds while one
+            width = self.measure_corridor_width()   # side is open (a glass wall, a door)
+            if width is not None:
+                self.corridor_width = width
+                self.stats["corridor_measured"] += 1
 
     def scan_observation(self, ranges: npt.ArrayLike, angle_min: float, angle_increment: float,
                          range_min: float, range_max: float,
@@ -589,8 +702,21 @@ class RollingCostmap:
         if not inflate:
             return self.layer.copy()
         cfg = self.config
-        infl = inflation_costs(self.layer == LETHAL, cfg.resolution, cfg.inscribed_radius,
-                               cfg.inflation_radius, cfg.cost_scaling_factor)
+        lethal = self.layer == LETHAL
+        radius = max(self.inflation_radius(), cfg.inscribed_radius)
+        if not cfg.class_radii:
+            infl = inflation_costs(lethal, cfg.resolution, cfg.inscribed_radius, radius,
+                                   cfg.cost_scaling_factor)
+        else:   # each class with its own radius; cells without a listed class: the default
+            listed = np.isin(self.classes, list(cfg.class_radii))
+            infl = inflation_costs(lethal & ~listed, cfg.resolution, cfg.inscribed_radius,
+                                   radius, cfg.cost_scaling_factor)
+            for cid, rad in cfg.class_radii.items():
+                mask = lethal & (self.classes == int(cid))
+                if mask.any():
+                    infl = np.maximum(infl, inflation_costs(
+                        mask, cfg.resolution, cfg.inscribed_radius,
+                        max(float(rad), cfg.inscribed_radius), cfg.cost_scaling_factor))
         merged = np.maximum(self.layer, infl)
         unknown = self.layer == NO_INFORMATION
         return np.where(unknown & (infl > 0), infl, merged).astype(np.uint8)

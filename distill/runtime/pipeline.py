@@ -8,11 +8,14 @@
 6. the rolling costmap: LiDAR and depth observations, clearing then marking, inflation
    (:mod:`.costmap`).
 
-Which sources feed the costmap is configuration: ``L`` (LiDAR only), ``L+S`` (LiDAR + the
-ToF sensor's valid depth), ``L+D`` (LiDAR + fused depth: ToF and learned), ``D`` (fused
-depth only, no LiDAR), ``S`` (ToF only) — :data:`CONFIGS`. Every result carries the scale
-and its health, the per-pixel source map, the cloud, the costmap, per-stage timings and
-counters of degraded input.
+Which sources feed the costmap is configuration (:data:`CONFIGS`): ``L`` (LiDAR only),
+``L+S`` (LiDAR + the ToF sensor's valid depth), ``L+D`` (LiDAR + fused depth: ToF and
+learned), ``D`` (fused depth only, no LiDAR), ``S`` (ToF only), and the paper's corridor
+ablation: ``Base``/``A1`` (LiDAR + ToF with the fixed 0.09 m or corridor-width inflation),
+``A2``/``A3`` (+ learned depth, the same two), ``A4`` (LiDAR + learned depth without the
+ToF pixels, corridor-width), ``A5``/``A6`` (as A2/A4 with class-aware inflation). Every
+result carries the scale and its health, the per-pixel source map, the cloud, the costmap,
+per-stage timings and counters of degraded input.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import cv2
 import numpy as np
 
 from distill.runtime.backproject import BackProjector, CloudConfig, auto_stride
@@ -54,6 +58,9 @@ class RuntimeFrame:
     conf: np.ndarray | None = None
     scan: np.ndarray | None = None
     lidar: LidarSpec | None = None
+    labels: np.ndarray | None = None   # (H, W) uint8 class ids of the depth grid, 255 none
+                                       # (a detector or a store's labels; the model's own
+                                       # segmentation is used when it has one)
 
 
 @dataclass
@@ -65,25 +72,55 @@ class PipelineConfig:
     depth_clearing: bool = True  # depth points also clear along their rays
     full_resolution: bool = True  # fused / source images at the depth grid's resolution
                                   # (the costmap always uses the cloud's working grid)
+    class_aware: bool = False     # depth points carry their class for class-aware inflation
     validity: ValidityConfig = field(default_factory=ValidityConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     cloud: CloudConfig = field(default_factory=CloudConfig)
     costmap: CostmapConfig = field(default_factory=CostmapConfig)
 
 
-CONFIGS: dict[str, dict[str, bool]] = {
-    "L": {"use_lidar": True, "use_tof": False, "use_learned": False},
+# class ids: floor 0, wall 1, person 2, furniture 3, glass 4, other 5 (distill.data.classes);
+# the paper's order of radii: person > glass > furniture > wall
+CLASS_RADII = {1: 0.15, 2: 0.35, 3: 0.20, 4: 0.25, 5: 0.15}
+FIXED_RADIUS = 0.09   # the paper's fixed inflation of the corridor ablation (m)
+
+_L = {"use_lidar": True, "use_tof": False, "use_learned": False}
+_LS = {"use_lidar": True, "use_tof": True, "use_learned": False}
+_LD = {"use_lidar": True, "use_tof": True, "use_learned": True}
+_LLEARNED = {"use_lidar": True, "use_tof": False, "use_learned": True}   # no hardware depth
+_FIXED = {"inflation_radius": FIXED_RADIUS}
+_CORRIDOR = {"corridor_inflation": True}
+_CLASS = {"class_radii": CLASS_RADII, "inflation_radius": CLASS_RADII[1]}  # unlabelled: wall
+CONFIGS: dict[str, dict[str, Any]] = {
+    "L": _L,
     "S": {"use_lidar": False, "use_tof": True, "use_learned": False},
-    "L+S": {"use_lidar": True, "use_tof": True, "use_learned": False},
-    "L+D": {"use_lidar": True, "use_tof": True, "use_learned": True},
+    "L+S": _LS,
+    "L+D": _LD,
     "D": {"use_lidar": False, "use_tof": True, "use_learned": True},
+    # the corridor costmap ablation (paper, Table "Offline corridor costmap ablation")
+    "Base": {**_LS, "costmap": _FIXED},
+    "A1": {**_LS, "costmap": _CORRIDOR},
+    "A2": {**_LD, "costmap": _FIXED},
+    "A3": {**_LD, "costmap": _CORRIDOR},
+    "A4": {**_LLEARNED, "costmap": _CORRIDOR},
+    "A5": {**_LD, "class_aware": True, "costmap": _CLASS},
+    "A6": {**_LLEARNED, "class_aware": True, "costmap": _CLASS},
 }
 
 
 def named_config(name: str, base: PipelineConfig | None = None) -> PipelineConfig:
     if name not in CONFIGS:
-        raise ValueError(f"runtime configuration {name!r}: one of {sorted(CONFIGS)}")
-    return replace(base or PipelineConfig(), **CONFIGS[name])
+        raise ValueError(f"runtime configuration {name!r}: one of {list(CONFIGS)}")
+    spec = dict(CONFIGS[name])
+    base = base or PipelineConfig()
+    cm = spec.pop("costmap", None)
+    cfg = replace(base, **spec)
+    if cm:
+        if "inflation_radius" in cm:   # a smaller radius also bounds the inscribed one
+            cm = {**cm, "inscribed_radius": min(base.costmap.inscribed_radius,
+                                                cm["inflation_radius"])}
+        cfg = replace(cfg, costmap=replace(base.costmap, **cm))
+    return cfg
 
 
 @dataclass
@@ -159,7 +196,7 @@ class FusionPipeline:
         est = None
         coverage = 0.0
         cloud = np.zeros((0, 3), np.float32)
-        cloud_src = None
+        cloud_src = cloud_cls = None
         if want_depth:
             t0 = time.perf_counter()
             full_shape = self._grid_shape(frame)
@@ -182,11 +219,12 @@ class FusionPipeline:
             if frame.tof is not None and not tof_valid.any():
                 self.counts["all_invalid_tof"] += 1
             t["validity"] = (time.perf_counter() - t0) * 1e3
-            learned = pred = None
+            learned = pred = inf_labels = None
             if cfg.use_learned:
                 if frame.rgb is None:
                     raise ValueError("use_learned: the frame has no rgb image")
                 inf = self.backend.infer(frame.rgb)
+                inf_labels = inf.labels
                 t["inference"] = inf.seconds * 1e3
                 t0 = time.perf_counter()
                 pred = resize_prediction(inf.depth, tof_w.shape)
@@ -199,7 +237,10 @@ class FusionPipeline:
             fused, source = fuse(tof_w, valid, learned, cfg.validity.d_min, cfg.learned_max)
             t["fusion"] = (time.perf_counter() - t0) * 1e3
             t0 = time.perf_counter()
-            cloud, cloud_src = self._projector_for(frame, tof_w.shape, k).points(fused, source)
+            labels_w = self._labels(frame, inf_labels, tof_w.shape) if cfg.class_aware \
+                else None
+            cloud, (cloud_src, cloud_cls) = self._projector_for(
+                frame, tof_w.shape, k).points_with(fused, source, labels_w)
             t["backprojection"] = (time.perf_counter() - t0) * 1e3
             if cfg.full_resolution and k > 1:
                 # the fused image at the depth grid's own resolution, for publishing
@@ -219,9 +260,12 @@ class FusionPipeline:
             cam = np.asarray(frame.T_base_camera)[:3, 3]
             origin = np.array([x + c * cam[0] - s * cam[1], y + s * cam[0] + c * cam[1]])
             self.costmap.update_origin(x, y)   # compact() maps points to this window's cells
-            world = self.costmap.compact(origin, world)
+            if cloud_cls is not None:
+                world, cls = self.costmap.compact(origin, world, cloud_cls)
+            else:
+                world, cls = self.costmap.compact(origin, world), None
             obs.append(Observation(origin, world, np.ones(len(world), bool), True,
-                                   cfg.depth_clearing))
+                                   cfg.depth_clearing, cls))
         if cfg.use_lidar:
             if frame.scan is None or frame.lidar is None:
                 self.counts["no_scan"] += 1
@@ -233,12 +277,22 @@ class FusionPipeline:
                 obs.append(self.costmap.scan_observation(
                     np.asarray(frame.scan, np.float32), L.angle_min, L.angle_increment,
                     L.range_min, L.range_max, pose))
-        self.costmap.update((x, y), obs)
+        self.costmap.update((x, y), obs, yaw)
         costs = self.costmap.costs()
         t["costmap"] = (time.perf_counter() - t0) * 1e3
         return StepResult(frame.stamp_s, est, fused, source, cloud, cloud_src, costs,
                           tuple(self.costmap.origin_xy), t, coverage,
                           {**self.counts, **self.costmap.stats})
+
+    def _labels(self, frame: RuntimeFrame, model_labels: np.ndarray | None,
+                shape: tuple[int, int]) -> np.ndarray | None:
+        """Class ids on the working grid: the model's segmentation, else the frame's."""
+        lab = model_labels if model_labels is not None else frame.labels
+        if lab is None:
+            self.counts["no_labels"] = self.counts.get("no_labels", 0) + 1
+            return None
+        return cv2.resize(np.asarray(lab, np.uint8), (shape[1], shape[0]),
+                          interpolation=cv2.INTER_NEAREST)
 
     @staticmethod
     def _grid_shape(frame: RuntimeFrame) -> tuple[int, int]:

@@ -60,7 +60,7 @@ def _frames(store: FrameStore, seq: str, max_frames: int | None):
     lid = meta.lidar
     spec = None if lid is None else LidarSpec(lid.angle_min, lid.angle_increment,
                                               lid.range_min, lid.range_max, lid.T_base_lidar)
-    mods = tuple(m for m in ("rgb", "tof", "conf", "scan", "teacher") if store.has(m))
+    mods = tuple(m for m in ("rgb", "tof", "conf", "scan", "teacher", "seg") if store.has(m))
     infos = store.frame_infos(seq)[:max_frames]
     from distill.data.framestore import FrameRef
 
@@ -70,7 +70,7 @@ def _frames(store: FrameStore, seq: str, max_frames: int | None):
             raise ValueError(f"{store.root}/{seq}: frame {info.index} has no pose; the "
                              f"costmap needs the robot pose (frames.csv x, y, yaw)")
         yield RuntimeFrame(fr.stamp_ns * 1e-9, fr.pose, meta.camera.K, meta.T_base_camera,
-                           fr.rgb, fr.tof, fr.conf, fr.scan, spec), fr
+                           fr.rgb, fr.tof, fr.conf, fr.scan, spec, fr.seg), fr
 
 
 def _cells(res_costmap: np.ndarray, origin_cell: tuple[int, int]) -> set[tuple[int, int]]:
@@ -173,6 +173,9 @@ def replay(store_path: str | Path, configs: list[str], backend: Any = None,
                 _add(m, "scale", r.scale.scale)
             for k, v in r.timings_ms.items():
                 _add(m, f"ms_{k}", v)
+            infl = pipes[c].costmap.mean_inflation_radius()
+            if infl is not None:
+                _add(m, "inflation_m", infl)
             _add(m, "coverage", r.coverage)
             _add(m, "learned_fraction", r.learned_fraction)
             last[c] = r
@@ -229,6 +232,7 @@ def _summary(m: dict[str, list[float]], ref: dict[str, list[float]], last) -> di
         "precision": _mean(m.get("precision")), "recall": _mean(m.get("recall")),
         "iou_truth": _mean(m.get("iou_truth")),
         "coverage": _mean(m.get("coverage")), "learned_fraction": _mean(m.get("learned_fraction")),
+        "inflation_m": _mean(m.get("inflation_m")),
         "scale_mean": float(scale.mean()) if len(scale) else None,
         "scale_cv": float(scale.std() / scale.mean()) if len(scale) > 1 else None,
         "ms": {k[3:]: _mean(v) for k, v in m.items() if k.startswith("ms_")},
@@ -252,7 +256,7 @@ def table(result: dict[str, Any]) -> str:
             f"det {ref}", f"FPR {ref}"]
     if result["truth"]:
         head += ["precision", "recall", "IoU truth"]
-    head += ["learned px", "scale CV", "ms"]
+    head += ["learned px", "infl. m", "scale CV", "ms"]
     lines = [f"{result['store']} / {result['sequence']}: {result['frames']} frames",
              "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for c, s in result["configs"].items():
@@ -263,7 +267,8 @@ def table(result: dict[str, Any]) -> str:
         if result["truth"]:
             row += [_f(s["precision"], True), _f(s["recall"], True), _f(s["iou_truth"])]
         total = sum(v for v in s["ms"].values() if v is not None)
-        row += [_f(s["learned_fraction"], True), _f(s["scale_cv"]), f"{total:.1f}"]
+        row += [_f(s["learned_fraction"], True), _f(s["inflation_m"]), _f(s["scale_cv"]),
+                f"{total:.1f}"]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
@@ -272,13 +277,16 @@ def overlay(results: dict[str, Any], pipes: dict[str, FusionPipeline], configs: 
             ) -> np.ndarray:
     """The costmap of the richest configuration, cells coloured by the source that first
     explains them: LiDAR (white), ToF (orange), learned depth (blue); inflation in grey."""
-    order = [c for c in ("L", "L+S", "L+D", "D", "S") if c in configs]
+    def rank(c: str) -> int:   # LiDAR only, then with the ToF, then with learned depth
+        f = CONFIGS[c]
+        return 2 if f["use_learned"] else (1 if f["use_tof"] else 0)
+
+    order = sorted(configs, key=rank)
     top = results[order[-1]]
     img = np.zeros((*top.costmap.shape, 3), np.uint8)
     infl = (top.costmap > 0) & (top.costmap < LETHAL)
     img[infl] = (60, 60, 60)
-    colours = {"L": (255, 255, 255), "S": (255, 150, 40), "L+S": (255, 150, 40),
-               "L+D": (60, 140, 255), "D": (60, 140, 255)}
+    colours = {0: (255, 255, 255), 1: (255, 150, 40), 2: (60, 140, 255)}
     oc = pipes[order[-1]].costmap.origin_cell
     painted = np.zeros(top.costmap.shape, bool)
     for c in order:
@@ -289,7 +297,7 @@ def overlay(results: dict[str, Any], pipes: dict[str, FusionPipeline], configs: 
         ok = (rr >= 0) & (rr < img.shape[0]) & (cc >= 0) & (cc < img.shape[1])
         rr, cc = rr[ok], cc[ok]
         new = ~painted[rr, cc]
-        img[rr[new], cc[new]] = colours[c]
+        img[rr[new], cc[new]] = colours[rank(c)]
         painted[rr, cc] = True
     h, w = img.shape[:2]
     img[h // 2 - 1:h // 2 + 2, w // 2 - 1:w // 2 + 2] = (255, 60, 60)   # the robot
