@@ -17,6 +17,23 @@ from distill.runtime.backproject import pointcloud2
 from distill.runtime.costmap import to_occupancy_grid
 
 
+def image_fields(depth: np.ndarray) -> dict[str, Any]:
+    """sensor_msgs/Image fields of fused depth: 32FC1 metres, NaN where there is none."""
+    d = np.where(depth > 0, depth, np.nan).astype("<f4")
+    h, w = d.shape
+    return {"height": h, "width": w, "encoding": "32FC1", "is_bigendian": 0, "step": 4 * w,
+            "data": d.view(np.uint8).reshape(-1)}
+
+
+def grid_fields(costs: np.ndarray, origin_xy: tuple[float, float], resolution: float
+                ) -> dict[str, Any]:
+    """nav_msgs/OccupancyGrid fields (info flattened: resolution, width, height, origin)."""
+    h, w = costs.shape
+    return {"resolution": float(resolution), "width": w, "height": h,
+            "origin_x": float(origin_xy[0]), "origin_y": float(origin_xy[1]),
+            "data": to_occupancy_grid(costs).reshape(-1)}
+
+
 class RosMessages:
     def __init__(self, typestore: Any = None):
         if typestore is None:
@@ -33,11 +50,8 @@ class RosMessages:
             frame_id=frame_id)
 
     def depth_image(self, depth: np.ndarray, stamp_s: float, frame_id: str = "camera"):
-        d = np.where(depth > 0, depth, np.nan).astype("<f4")
-        h, w = d.shape
-        return self.T["sensor_msgs/msg/Image"](
-            header=self.header(stamp_s, frame_id), height=h, width=w, encoding="32FC1",
-            is_bigendian=0, step=4 * w, data=d.view(np.uint8).reshape(-1))
+        return self.T["sensor_msgs/msg/Image"](header=self.header(stamp_s, frame_id),
+                                               **image_fields(depth))
 
     def cloud(self, points: np.ndarray, stamp_s: float, frame_id: str = "base_link"):
         c = pointcloud2(points, frame_id)
@@ -51,18 +65,17 @@ class RosMessages:
 
     def occupancy_grid(self, costs: np.ndarray, origin_xy: tuple[float, float],
                        resolution: float, stamp_s: float, frame_id: str = "map"):
-        h, w = costs.shape
+        g = grid_fields(costs, origin_xy, resolution)
         G = "geometry_msgs/msg/"
         origin = self.T[G + "Pose"](
-            position=self.T[G + "Point"](x=float(origin_xy[0]), y=float(origin_xy[1]), z=0.0),
+            position=self.T[G + "Point"](x=g["origin_x"], y=g["origin_y"], z=0.0),
             orientation=self.T[G + "Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0))
         sec, nsec = divmod(int(round(stamp_s * 1e9)), 1_000_000_000)
         info = self.T["nav_msgs/msg/MapMetaData"](
             map_load_time=self.T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec),
-            resolution=float(resolution), width=w, height=h, origin=origin)
+            resolution=g["resolution"], width=g["width"], height=g["height"], origin=origin)
         return self.T["nav_msgs/msg/OccupancyGrid"](
-            header=self.header(stamp_s, frame_id), info=info,
-            data=to_occupancy_grid(costs).reshape(-1))
+            header=self.header(stamp_s, frame_id), info=info, data=g["data"])
 
 
 class BagSink:

@@ -1,0 +1,177 @@
+"""A ROS 2 node around :class:`~distill.runtime.pipeline.FusionPipeline` (needs ``rclpy``,
+``message_filters`` and ``tf2_ros`` from a ROS 2 install; nothing here imports them until
+the node starts).
+
+Subscribes to an RGB image, a depth image (16UC1 millimetres or 32FC1 metres), an optional
+confidence image, the depth camera's CameraInfo and a LaserScan; the robot pose comes from
+TF (``odom_frame`` -> ``base_frame``), the camera and LiDAR mountings from TF at the first
+frame. Publishes the obstacle cloud (PointCloud2, base frame) and the costmap
+(OccupancyGrid, odom frame). Message fields are built by :mod:`.ros_messages`, the same
+functions the bag sink uses (tested through it); incoming images are decoded by the bag
+converter's functions.
+
+Run: ``python -m distill.runtime.ros_node --ros-args -p bundle:=export/v9 -p config:=L+D``
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from typing import Any
+
+import numpy as np
+
+PARAMS = {
+    "bundle": "", "config": "L+D", "rgb_topic": "/camera/color/image_raw",
+    "depth_topic": "/camera/depth/image_raw", "confidence_topic": "",
+    "camera_info_topic": "/camera/depth/camera_info", "scan_topic": "/scan",
+    "base_frame": "base_link", "odom_frame": "odom", "depth_scale": 0.001,
+    "sync_slop": 0.02, "cloud_topic": "~/obstacles", "costmap_topic": "~/costmap",
+}
+
+
+def _matrix(tf: Any) -> np.ndarray:
+    t, q = tf.transform.translation, tf.transform.rotation
+    x, y, z, w = q.x, q.y, q.z, q.w
+    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, (t.x, t.y, t.z)
+    return T
+
+
+def build_node():
+    """The node class (defined here so that importing this module needs no ROS)."""
+    import message_filters
+    import rclpy.time
+    from nav_msgs.msg import OccupancyGrid
+    from rclpy.node import Node
+    from sensor_msgs.msg import CameraInfo, Image, LaserScan, PointCloud2, PointField
+    from tf2_ros import Buffer, TransformListener
+
+    from distill.data.convert.rosbag import _raw_image, to_confidence, to_depth, to_rgb
+    from distill.runtime.backend import build_backend
+    from distill.runtime.backproject import pointcloud2
+    from distill.runtime.pipeline import FusionPipeline, LidarSpec, RuntimeFrame, named_config
+    from distill.runtime.ros_messages import grid_fields
+
+    class FusionNode(Node):
+        def __init__(self) -> None:
+            super().__init__("distill_fusion")
+            for k, v in PARAMS.items():
+                self.declare_parameter(k, v)
+            p = {k: self.get_parameter(k).value for k in PARAMS}
+            self.p = p
+            cfg = named_config(str(p["config"]))
+            backend = build_backend("onnx", p["bundle"]) if cfg.use_learned else None
+            self.pipe = FusionPipeline(cfg, backend)
+            self.tf = Buffer()
+            self.tf_listener = TransformListener(self.tf, self)
+            self.K = self.scan = self.lidar = self.T_base_camera = None
+            self.create_subscription(CameraInfo, p["camera_info_topic"], self._info, 1)
+            self.create_subscription(LaserScan, p["scan_topic"], self._scan, 5)
+            subs = [message_filters.Subscriber(self, Image, p["rgb_topic"]),
+                    message_filters.Subscriber(self, Image, p["depth_topic"])]
+            if p["confidence_topic"]:
+                subs.append(message_filters.Subscriber(self, Image, p["confidence_topic"]))
+            self.sync = message_filters.ApproximateTimeSynchronizer(subs, 5, p["sync_slop"])
+            self.sync.registerCallback(self._frame)
+            self.pub_cloud = self.create_publisher(PointCloud2, p["cloud_topic"], 2)
+            self.pub_grid = self.create_publisher(OccupancyGrid, p["costmap_topic"], 2)
+            self.PointCloud2, self.PointField, self.OccupancyGrid = \
+                PointCloud2, PointField, OccupancyGrid
+            self.decode = (_raw_image, to_rgb, to_depth, to_confidence)
+            self.pointcloud2, self.grid_fields = pointcloud2, grid_fields
+            self.RuntimeFrame, self.LidarSpec = RuntimeFrame, LidarSpec
+
+        def _info(self, msg) -> None:
+            self.K = np.asarray(msg.k, np.float64).reshape(3, 3)
+
+        def _scan(self, msg) -> None:
+            self.scan = msg
+
+        def _lookup(self, target: str, source: str, stamp) -> np.ndarray | None:
+            try:
+                return _matrix(self.tf.lookup_transform(target, source, stamp))
+            except Exception as e:  # noqa: BLE001 - tf2 raises several exception types
+                self.get_logger().warn(f"no transform {target} <- {source}: {e}",
+                                       throttle_duration_sec=5.0)
+                return None
+
+        def _frame(self, rgb_msg, depth_msg, conf_msg=None) -> None:
+            if self.K is None:
+                return
+            raw, to_rgb_, to_depth_, to_conf_ = self.decode
+            stamp = rclpy.time.Time.from_msg(depth_msg.header.stamp)
+            pose = self._lookup(self.p["odom_frame"], self.p["base_frame"], stamp)
+            if self.T_base_camera is None:
+                self.T_base_camera = self._lookup(self.p["base_frame"],
+                                                  depth_msg.header.frame_id, stamp)
+            if pose is None or self.T_base_camera is None:
+                return
+            rgb = to_rgb_(*raw(rgb_msg, "sensor_msgs/msg/Image", "rgb"), "rgb")
+            depth = to_depth_(*raw(depth_msg, "sensor_msgs/msg/Image", "depth"),
+                              float(self.p["depth_scale"]), "depth")
+            conf = None if conf_msg is None else to_conf_(
+                *raw(conf_msg, "sensor_msgs/msg/Image", "confidence"), None, "confidence")
+            scan = lidar = None
+            if self.scan is not None:
+                T_bl = self._lookup(self.p["base_frame"], self.scan.header.frame_id, stamp)
+                if T_bl is not None:
+                    s = self.scan
+                    scan = np.asarray(s.ranges, np.float32)
+                    lidar = self.LidarSpec(s.angle_min, s.angle_increment, s.range_min,
+                                           s.range_max, T_bl)
+            yaw = math.atan2(pose[1, 0], pose[0, 0])
+            frame = self.RuntimeFrame(stamp.nanoseconds * 1e-9, (pose[0, 3], pose[1, 3], yaw),
+                                      self.K, self.T_base_camera, rgb, depth, conf, scan, lidar)
+            res = self.pipe.step(frame)
+            self._publish(res, depth_msg.header.stamp)
+
+        def _publish(self, res, stamp) -> None:
+            c = self.pointcloud2(res.cloud, self.p["base_frame"])
+            cloud = self.PointCloud2()
+            cloud.header.stamp, cloud.header.frame_id = stamp, self.p["base_frame"]
+            cloud.height, cloud.width = 1, c["width"]
+            cloud.fields = [self.PointField(name=f["name"], offset=f["offset"],
+                                            datatype=f["datatype"], count=1)
+                            for f in c["fields"]]
+            cloud.is_bigendian, cloud.point_step, cloud.row_step = False, 12, c["row_step"]
+            cloud.data, cloud.is_dense = c["data"], True
+            self.pub_cloud.publish(cloud)
+            g = self.grid_fields(res.costmap, res.costmap_origin,
+                                 self.pipe.cfg.costmap.resolution)
+            grid = self.OccupancyGrid()
+            grid.header.stamp, grid.header.frame_id = stamp, self.p["odom_frame"]
+            grid.info.resolution, grid.info.width, grid.info.height = \
+                g["resolution"], g["width"], g["height"]
+            grid.info.origin.position.x, grid.info.origin.position.y = \
+                g["origin_x"], g["origin_y"]
+            grid.info.origin.orientation.w = 1.0
+            grid.data = g["data"].tolist()
+            self.pub_grid.publish(grid)
+
+    return FusionNode
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        import rclpy
+    except ImportError:
+        print("distill.runtime.ros_node needs a ROS 2 install (rclpy, message_filters, "
+              "tf2_ros): source /opt/ros/<distro>/setup.bash first. Without ROS, replay "
+              "recordings with `distill run` (it writes an mcap bag).", file=sys.stderr)
+        return 2
+    rclpy.init(args=argv)
+    node = build_node()()
+    try:
+        rclpy.spin(node)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

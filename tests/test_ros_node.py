@@ -1,0 +1,44 @@
+"""The ROS 2 node's pieces that run without ROS: TF to matrix, message fields, the entry."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace as NS
+
+import numpy as np
+import pytest
+
+from distill.runtime import ros_node
+from distill.runtime.ros_messages import grid_fields, image_fields
+
+
+def test_tf_transform_to_matrix():
+    yaw = 0.7
+    tf = NS(transform=NS(translation=NS(x=1.0, y=2.0, z=0.3),
+                         rotation=NS(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))))
+    T = ros_node._matrix(tf)
+    np.testing.assert_allclose(T[:3, 3], [1.0, 2.0, 0.3])
+    np.testing.assert_allclose(T[:2, :2], [[math.cos(yaw), -math.sin(yaw)],
+                                           [math.sin(yaw), math.cos(yaw)]], atol=1e-12)
+    np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12)
+
+
+def test_message_fields_shared_with_the_bag_sink():
+    d = np.array([[1.5, 0.0]], np.float32)
+    f = image_fields(d)
+    assert (f["encoding"], f["step"], f["height"], f["width"]) == ("32FC1", 8, 1, 2)
+    back = np.frombuffer(f["data"].tobytes(), "<f4")
+    assert back[0] == 1.5 and np.isnan(back[1])      # 0 (no depth) is NaN in 32FC1
+    g = grid_fields(np.array([[0, 254], [253, 255]], np.uint8), (1.0, -2.0), 0.05)
+    assert g["data"].tolist() == [0, 100, 99, -1] and (g["width"], g["height"]) == (2, 2)
+    assert (g["origin_x"], g["origin_y"]) == (1.0, -2.0)
+
+
+def test_the_node_explains_itself_without_ros(capsys):
+    try:
+        import rclpy  # noqa: F401
+        pytest.skip("a ROS 2 install is present")
+    except ImportError:
+        pass
+    assert ros_node.main([]) == 2
+    assert "needs a ROS 2 install" in capsys.readouterr().err
