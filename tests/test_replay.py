@@ -10,7 +10,7 @@ import pytest
 from distill.cli.main import main
 from distill.config import compose
 from distill.data.synthetic.generate import generate, job_from_config
-from distill.runtime.replay import LabelBackend, replay
+from distill.runtime.replay import LabelBackend, StoreSource, replay
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +24,8 @@ def glass(tmp_path_factory):
 
 def test_learned_depth_adds_coverage_over_lidar_and_truth_says_how_much_is_real(glass,
                                                                                tmp_path):
-    res = replay(glass, ["L", "L+S", "L+D"], LabelBackend("relative_depth"), out=tmp_path)
+    res = replay(StoreSource(glass), ["L", "L+S", "L+D"], LabelBackend("relative_depth"),
+                 out=tmp_path)
     c = res["configs"]
     assert res["frames"] == 30 and res["truth"] is True
     assert c["L"]["iou_ref"] == 1.0 and c["L"]["detection_ref"] == 1.0
@@ -61,8 +62,8 @@ def test_the_bag_opens_with_rosbags_and_holds_the_costmaps(glass, tmp_path):
 
     from distill.runtime.costmap import to_occupancy_grid
 
-    res = replay(glass, ["L", "L+D"], LabelBackend("relative_depth"), max_frames=4,
-                 out=tmp_path, bag=True)
+    res = replay(StoreSource(glass, max_frames=4), ["L", "L+D"],
+                 LabelBackend("relative_depth"), out=tmp_path, bag=True)
     assert res["frames"] == 4
     with AnyReader([tmp_path / "replay_bag"]) as reader:
         topics = {c.topic: c for c in reader.connections}
@@ -86,3 +87,13 @@ def test_the_bag_opens_with_rosbags_and_holds_the_costmaps(glass, tmp_path):
     assert np.isnan(img).any() and np.nanmax(img) > 0.5
     assert clouds[-1].point_step == 12 and clouds[-1].width * 12 == len(clouds[-1].data)
     assert to_occupancy_grid(np.array([[254, 0]], np.uint8)).tolist() == [[100, 0]]
+
+
+def test_the_live_synthetic_world_side_by_side(tmp_path, capsys):
+    assert main(["run", "synthetic.scenes=[corridor,lobby]", "synthetic.frames=6",
+                 "synthetic.size=[96,128]", f"out={tmp_path}"]) == 0
+    text = (tmp_path / "side_by_side.md").read_text()
+    assert "corridor: occupied" in text and "lobby: precision" in text and "| L+D |" in text
+    m = json.loads((tmp_path / "lobby" / "metrics.json").read_text())
+    assert m["frames"] == 6 and m["truth"] and m["source"].startswith("synthetic lobby")
+    assert main(["run"]) == 2    # neither a store nor scenes

@@ -55,22 +55,79 @@ class LabelBackend:
         return Inference(np.asarray(self.current, np.float32), self.kind, None, 0.0)
 
 
-def _frames(store: FrameStore, seq: str, max_frames: int | None):
-    meta = store.meta
-    lid = meta.lidar
-    spec = None if lid is None else LidarSpec(lid.angle_min, lid.angle_increment,
-                                              lid.range_min, lid.range_max, lid.T_base_lidar)
-    mods = tuple(m for m in ("rgb", "tof", "conf", "scan", "teacher", "seg") if store.has(m))
-    infos = store.frame_infos(seq)[:max_frames]
-    from distill.data.framestore import FrameRef
+class StoreSource:
+    """Frames of one sequence of a frame store (truth: its map.yaml and dynamic.csv)."""
 
-    for info in infos:
-        fr = store.read(FrameRef(seq, info.index), mods)
-        if fr.pose is None:
-            raise ValueError(f"{store.root}/{seq}: frame {info.index} has no pose; the "
-                             f"costmap needs the robot pose (frames.csv x, y, yaw)")
-        yield RuntimeFrame(fr.stamp_ns * 1e-9, fr.pose, meta.camera.K, meta.T_base_camera,
-                           fr.rgb, fr.tof, fr.conf, fr.scan, spec, fr.seg), fr
+    def __init__(self, path: str | Path, seq: str | None = None,
+                 max_frames: int | None = None):
+        self.store = FrameStore(path)
+        self.seq = seq or self.store.sequences[0]
+        if self.seq not in self.store.sequences:
+            raise ValueError(f"seq={self.seq}: not in {self.store.root} (sequences "
+                             f"{self.store.sequences})")
+        self.max_frames = max_frames
+        self.name = f"{self.store.root} / {self.seq}"
+        self.teacher_kind = self.store.meta.teacher_kind
+        self.truth_map = None
+        self.dynamic: dict[int, np.ndarray] = {}
+        if (self.store.root / self.seq / "map.yaml").is_file():
+            from distill.data.true_occupancy import read_dynamic
+
+            self.truth_map = self.store.read_map(self.seq)
+            dyn = self.store.root / self.seq / "dynamic.csv"
+            self.dynamic = read_dynamic(dyn) if dyn.is_file() else {}
+
+    def frames(self):
+        """(RuntimeFrame, teacher raw or None, moving objects (N, 7) or None) per frame."""
+        from distill.data.framestore import FrameRef
+
+        store, meta = self.store, self.store.meta
+        lid = meta.lidar
+        spec = None if lid is None else LidarSpec(lid.angle_min, lid.angle_increment,
+                                                  lid.range_min, lid.range_max,
+                                                  lid.T_base_lidar)
+        mods = tuple(m for m in ("rgb", "tof", "conf", "scan", "teacher", "seg")
+                     if store.has(m))
+        for info in store.frame_infos(self.seq)[:self.max_frames]:
+            fr = store.read(FrameRef(self.seq, info.index), mods)
+            if fr.pose is None:
+                raise ValueError(f"{store.root}/{self.seq}: frame {info.index} has no pose; "
+                                 f"the costmap needs the robot pose (frames.csv x, y, yaw)")
+            yield (RuntimeFrame(fr.stamp_ns * 1e-9, fr.pose, meta.camera.K,
+                                meta.T_base_camera, fr.rgb, fr.tof, fr.conf, fr.scan, spec,
+                                fr.seg), fr.teacher, self.dynamic.get(info.index))
+
+
+class SyntheticSource:
+    """The synthetic world rendered live, frame by frame (truth: the scene itself)."""
+
+    def __init__(self, scene: str, frames: int = 90, seed: int = 0,
+                 size: tuple[int, int] | None = None):
+        from distill.config import compose
+        from distill.data.synthetic.occupancy import static_map
+        from distill.data.synthetic.world import SyntheticWorld, world_config
+
+        over = [f"scene={scene}", "out=live"]
+        if size is not None:
+            over += [f"rig.height={int(size[0])}", f"rig.width={int(size[1])}"]
+        wc = world_config(compose("synth", over))
+        self.world = SyntheticWorld(wc, seed=seed)
+        self.n = int(frames)
+        self.name = f"synthetic {scene} (seed {seed})"
+        self.teacher_kind = wc.teacher.kind
+        self.truth_map = static_map(self.world.scene, band=wc.band)
+
+    def frames(self):
+        w, lid = self.world, self.world.lidar
+        spec = LidarSpec(lid.angle_min, lid.angle_increment, lid.range_min, lid.range_max,
+                         lid.T_base_lidar)
+        for i in range(self.n):
+            f = w.frame(i)
+            moving = np.array([[obj, cls, *c] for obj, cls, c in f.moving], np.float64) \
+                if f.moving else None
+            yield (RuntimeFrame(f.stamp_ns * 1e-9, f.pose, w.camera.K, w.T_base_camera,
+                                f.rgb, f.tof.depth, f.tof.conf, f.scan, spec, f.seg),
+                   f.teacher, moving)
 
 
 def _cells(res_costmap: np.ndarray, origin_cell: tuple[int, int]) -> set[tuple[int, int]]:
@@ -85,17 +142,16 @@ def _centroid(cells: set[tuple[int, int]]) -> np.ndarray | None:
     return np.asarray(list(cells), np.float64).mean(0)
 
 
-def replay(store_path: str | Path, configs: list[str], backend: Any = None,
-           seq: str | None = None, max_frames: int | None = None, reference: str = "L",
-           base: PipelineConfig | None = None, out: Path | None = None,
+def replay(source: Any, configs: list[str], backend: Any = None,
+           reference: str = "L", base: PipelineConfig | None = None, out: Path | None = None,
            bag: bool = False) -> dict[str, Any]:
-    store = FrameStore(store_path)
-    seq = seq or store.sequences[0]
-    if seq not in store.sequences:
-        raise ValueError(f"seq={seq}: not in {store.root} (sequences {store.sequences})")
+    """Replay ``source`` (a :class:`StoreSource`, a :class:`SyntheticSource` or a frame
+    store path) through one pipeline per configuration; returns the metrics."""
+    if isinstance(source, str | Path):
+        source = StoreSource(source)
     unknown = [c for c in configs if c not in CONFIGS]
     if unknown:
-        raise ValueError(f"configs {unknown}: known configurations {sorted(CONFIGS)}")
+        raise ValueError(f"configs {unknown}: known configurations {list(CONFIGS)}")
     if reference not in configs:
         configs = [reference, *configs]
     labels = backend if isinstance(backend, LabelBackend) else None
@@ -107,15 +163,7 @@ def replay(store_path: str | Path, configs: list[str], backend: Any = None,
     pipes = {c: FusionPipeline(named_config(c, base),
                                backend if CONFIGS[c]["use_learned"] else None)
              for c in configs}
-    truth_map = None
-    has_truth = (store.root / seq / "map.yaml").is_file()
-    dynamic = {}
-    if has_truth:
-        from distill.data.true_occupancy import read_dynamic
-
-        truth_map = store.read_map(seq)
-        dyn_path = store.root / seq / "dynamic.csv"
-        dynamic = read_dynamic(dyn_path) if dyn_path.is_file() else {}
+    truth_map = source.truth_map
     per: dict[str, dict[str, list[float]]] = {c: {} for c in configs}
     prev: dict[str, set] = {}
     prev_c: dict[str, np.ndarray | None] = {}
@@ -133,9 +181,9 @@ def replay(store_path: str | Path, configs: list[str], backend: Any = None,
         out.mkdir(parents=True, exist_ok=True)
         shutil.rmtree(out / "replay_bag", ignore_errors=True)   # the writer wants a new path
         sink = BagSink(out / "replay_bag")
-    for frame, fr in _frames(store, seq, max_frames):
+    for frame, teacher, moving in source.frames():
         if labels is not None:
-            labels.current = fr.teacher
+            labels.current = teacher
         results = {c: p.step(frame) for c, p in pipes.items()}
         cells = {c: _cells(r.costmap, pipes[c].costmap.origin_cell)
                  for c, r in results.items()}
@@ -146,7 +194,7 @@ def replay(store_path: str | Path, configs: list[str], backend: Any = None,
 
             r0 = results[reference]
             g = Grid(r0.costmap_origin, r0.costmap.shape, pipes[reference].cfg.costmap.resolution)
-            t = true_grid(truth_map, dynamic.get(fr.ref.index), g)
+            t = true_grid(truth_map, moving, g)
             truth = _cells(np.where(t, LETHAL, 0), pipes[reference].costmap.origin_cell)
         for c, r in results.items():
             m = per[c]
@@ -188,7 +236,7 @@ def replay(store_path: str | Path, configs: list[str], backend: Any = None,
     if sink is not None:
         sink.close()
     summary = {c: _summary(per[c], per[reference], last[c]) for c in configs}
-    result = {"store": str(store.root), "sequence": seq, "frames": frames_done,
+    result = {"source": source.name, "frames": frames_done,
               "reference": reference, "truth": truth_map is not None,
               "backend": getattr(backend, "name", None), "configs": summary}
     if out is not None:
@@ -257,7 +305,7 @@ def table(result: dict[str, Any]) -> str:
     if result["truth"]:
         head += ["precision", "recall", "IoU truth"]
     head += ["learned px", "infl. m", "scale CV", "ms"]
-    lines = [f"{result['store']} / {result['sequence']}: {result['frames']} frames",
+    lines = [f"{result['source']}: {result['frames']} frames",
              "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for c, s in result["configs"].items():
         row = [c, f"{s['occupied_mean']:.0f} +- {s['occupied_std']:.0f}",
@@ -305,25 +353,65 @@ def overlay(results: dict[str, Any], pipes: dict[str, FusionPipeline], configs: 
     return cv2.resize(img, (w * 3, h * 3), interpolation=cv2.INTER_NEAREST)
 
 
-def run(cfg: Any) -> int:
-    store = FrameStore(str(cfg.store))
-    kind = str(cfg.backend.kind)
+def side_by_side(results: dict[str, dict[str, Any]]) -> str:
+    """The live-replay table of several sequences, one block of columns per sequence."""
+    names = list(results)
+    configs = list(next(iter(results.values()))["configs"])
+    truth = all(r["truth"] for r in results.values())
+    per = ["occupied", "vs ref"] + (["precision", "recall"] if truth else [])
+    head = ["config"] + [f"{n}: {h}" for n in names for h in per]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for c in configs:
+        row = [c]
+        for n in names:
+            s = results[n]["configs"][c]
+            row += [f"{s['occupied_mean']:.0f}", f"{s['occupied_delta_vs_ref_pct']:+.0f}%"]
+            if truth:
+                row += [_f(s["precision"], True), _f(s["recall"], True)]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def _backend(kind: str, path: str | None, teacher_kind: str | None):
     if kind == "labels":
-        if store.meta.teacher_kind is None:
-            raise ValueError(f"{store.root}: backend=labels needs teacher labels (distill label)")
-        backend = LabelBackend(store.meta.teacher_kind)
-    else:
-        backend = build_backend(kind, cfg.backend.get("path"))
+        if teacher_kind is None:
+            raise ValueError("backend=labels needs teacher labels in the source (distill label)")
+        return LabelBackend(teacher_kind)
+    return build_backend(kind, path)
+
+
+def run(cfg: Any) -> int:
     configs = [str(c) for c in cfg.configs]
-    needs_model = [c for c in configs if CONFIGS.get(c, {}).get("use_learned")]
-    if needs_model and backend is None:
-        raise ValueError(f"configs {needs_model} need a depth model: backend.kind=onnx "
-                         f"backend.path=export/<name> (or backend.kind=labels)")
-    out = Path(str(cfg.out)) if cfg.get("out") else Path("runs") / "run" / store.root.name
-    result = replay(store.root, configs, backend, cfg.get("seq"), cfg.get("max_frames"),
-                    str(cfg.reference), out=out, bag=bool(cfg.get("bag", False)))
-    print(table(result))
-    print(f"wrote {out / 'metrics.json'}, {out / 'table.md'}, {out / 'costmap_overlay.png'}, "
-          f"{out / 'costmap_overlay.gif'}" + (f", {out / 'replay_bag'} (mcap)"
-                                               if cfg.get("bag") else ""))
+    kind = str(cfg.backend.kind)
+    if cfg.get("store"):
+        sources = {Path(str(cfg.store)).name: StoreSource(str(cfg.store), cfg.get("seq"),
+                                                          cfg.get("max_frames"))}
+    elif cfg.synthetic.get("scenes"):
+        syn = cfg.synthetic
+        sources = {str(sc): SyntheticSource(str(sc), int(syn.frames), int(syn.seed),
+                                            tuple(syn.size) if syn.get("size") else None)
+                   for sc in syn.scenes}
+    else:
+        raise ValueError("give store=<frame store> or synthetic.scenes=[corridor,lobby]")
+    results = {}
+    root = Path(str(cfg.out)) if cfg.get("out") else Path("runs") / "run"
+    for name, src in sources.items():
+        backend = _backend(kind, cfg.backend.get("path"), src.teacher_kind)
+        needs_model = [c for c in configs if CONFIGS.get(c, {}).get("use_learned")]
+        if needs_model and backend is None:
+            raise ValueError(f"configs {needs_model} need a depth model: backend.kind=onnx "
+                             f"backend.path=export/<name> (or backend.kind=labels)")
+        out = root if (cfg.get("out") and len(sources) == 1) else root / name
+        results[name] = replay(src, configs, backend, str(cfg.reference), out=out,
+                               bag=bool(cfg.get("bag", False)))
+        print(table(results[name]))
+        print(f"wrote {out / 'metrics.json'}, {out / 'table.md'}, "
+              f"{out / 'costmap_overlay.png'}, {out / 'costmap_overlay.gif'}"
+              + (f", {out / 'replay_bag'} (mcap)" if cfg.get("bag") else "") + "\n")
+    if len(results) > 1:
+        text = side_by_side(results)
+        root.mkdir(parents=True, exist_ok=True)
+        (root / "side_by_side.md").write_text(text + "\n")
+        print(text)
+        print(f"wrote {root / 'side_by_side.md'}")
     return 0
