@@ -94,6 +94,12 @@ def test_degraded_input_is_defined_and_counted(world):
     res = pipe.step(dead)
     assert res.scale.health == "held" and res.counts["all_invalid_tof"] == 1
     assert (res.source == SOURCE_LEARNED).any()
+    # 1 % valid pixels: below the 5 % coverage floor, the scale is held as well
+    sparse = np.zeros_like(frame.tof)
+    keep = np.flatnonzero(frame.tof > 0)[::10][: int(0.01 * frame.tof.size)]
+    sparse.flat[keep] = frame.tof.flat[keep]
+    res = pipe.step(_frame(world, 1, be, tof=sparse)[0])
+    assert res.coverage <= 0.011 and res.scale.health == "held"
     # NaN / inf / negative depth and a missing confidence image
     bad = frame.tof.copy()
     bad[:10] = np.nan
