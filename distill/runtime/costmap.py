@@ -611,7 +611,8 @@ class RollingCostmap:
                 classes: npt.ArrayLike | None = None
                 ) -> FloatArray | tuple[FloatArray, npt.NDArray[np.uint8]]:
         """Obstacle points (all hits) reduced to those that decide the update: within the
-        ray-trace range the nearest point of each cell (it is marked iff any is, and every
+        ray-trace range the nearest point (to the millimetre) of each cell (it is marked iff
+        any is, and every
         point of a cell clears the same ray), beyond it one point per clipped end cell. The
         costmap after :meth:`update` is the same as with every point; a depth cloud of
         tens of thousands of points becomes a few hundred."""
@@ -628,13 +629,19 @@ class RollingCostmap:
         far = d > rmax
         ends = np.where(far[:, None], o + vec * (rmax / np.maximum(d, 1e-300))[:, None], p)
         rows, cols, _ = self.world_to_cell(ends)
-        off = 1 << 20
-        key = (((rows.astype(np.int64) + off) << 22) | (cols.astype(np.int64) + off)) << 1 \
+        # one int64 sort key: cell (16 + 16 bits), far flag, class (8 bits) and, lowest,
+        # the distance in millimetres (20 bits), so the first point of each group after a
+        # single sort is its nearest
+        off = 1 << 15
+        group = (((np.clip(rows, -off, off - 1).astype(np.int64) + off) << 16)
+                 | (np.clip(cols, -off, off - 1).astype(np.int64) + off)) << 1 \
             | far.astype(np.int64)
         if cls is not None:   # one point per cell and class: mark() keeps the widest class
-            key = (key << 8) | cls.astype(np.int64)
-        order = np.argsort(d, kind="stable")
-        _, first = np.unique(key[order], return_index=True)
+            group = (group << 8) | cls.astype(np.int64)
+        mm = np.minimum(np.rint(d * 1000.0), (1 << 20) - 1).astype(np.int64)
+        order = np.argsort((group << 20) | mm)
+        g = group[order]
+        first = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
         keep = order[first]
         return p[keep] if cls is None else (p[keep], cls[keep])
 
