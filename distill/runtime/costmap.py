@@ -610,12 +610,13 @@ class RollingCostmap:
     def compact(self, origin_xy: npt.ArrayLike, points_xy: npt.ArrayLike,
                 classes: npt.ArrayLike | None = None
                 ) -> FloatArray | tuple[FloatArray, npt.NDArray[np.uint8]]:
-        """Obstacle points (all hits) reduced to those that decide the update: within the
-        ray-trace range the nearest point (to the millimetre) of each cell (it is marked iff
-        any is, and every
-        point of a cell clears the same ray), beyond it one point per clipped end cell. The
-        costmap after :meth:`update` is the same as with every point; a depth cloud of
-        tens of thousands of points becomes a few hundred."""
+        """Obstacle points (all hits) reduced to those that decide the update.
+
+        Within the ray-trace range it keeps the nearest point (to the millimetre) of each
+        cell: the cell is marked iff any of its points is, and every point of a cell clears
+        the same ray. Beyond that range it keeps one point per clipped end cell. The costmap
+        after :meth:`update` is the same as with every point, and a depth cloud of tens of
+        thousands of points becomes a few hundred."""
         o = np.asarray(origin_xy, np.float64).reshape(2)
         p = np.asarray(points_xy, np.float64).reshape(-1, 2)
         fin = np.isfinite(p).all(1)
