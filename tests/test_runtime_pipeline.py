@@ -132,7 +132,10 @@ def test_the_corridor_ablation_configurations(world):
     assert named_config("A1").costmap.corridor_inflation and not a4.use_tof
     assert a5.class_aware and a5.costmap.class_radii == CLASS_RADII
     assert CLASS_RADII[2] > CLASS_RADII[4] > CLASS_RADII[3] > CLASS_RADII[1]  # the paper's order
-    assert {"Base", "A1", "A2", "A3", "A4", "A5", "A6"} <= set(CONFIGS)
+    assert {"Base", "A1", "A2", "A3", "A4", "A5", "A6", "L+D+dyn"} <= set(CONFIGS)
+    dyn = named_config("L+D+dyn")
+    assert dyn.class_aware and dyn.use_learned and dyn.costmap.class_radii[2] > \
+        dyn.costmap.inflation_radius                 # people inflated wider than the rest
     be = HalfTruth()
     frame, truth = _frame(world, 0, be, labels=None)
     frame.labels = truth.seg

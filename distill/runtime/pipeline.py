@@ -13,8 +13,9 @@ Which sources feed the costmap is configuration (:data:`CONFIGS`): ``L`` (LiDAR 
 learned), ``D`` (fused depth only, no LiDAR), ``S`` (ToF only), and the paper's corridor
 ablation: ``Base``/``A1`` (LiDAR + ToF with the fixed 0.09 m or corridor-width inflation),
 ``A2``/``A3`` (+ learned depth, the same two), ``A4`` (LiDAR + learned depth without the
-ToF pixels, corridor-width), ``A5``/``A6`` (as A2/A4 with class-aware inflation). Every
-result carries the scale and its health, the per-pixel source map, the cloud, the costmap,
+ToF pixels, corridor-width), ``A5``/``A6`` (as A2/A4 with class-aware inflation), and
+``L+D+dyn`` (L+D with dynamic inflation: people get a wider radius). Every result
+carries the scale and its health, the per-pixel source map, the cloud, the costmap,
 per-stage timings and counters of degraded input.
 """
 
@@ -83,6 +84,7 @@ class PipelineConfig:
 # the paper's order of radii: person > glass > furniture > wall
 CLASS_RADII = {1: 0.15, 2: 0.35, 3: 0.20, 4: 0.25, 5: 0.15}
 FIXED_RADIUS = 0.09   # the paper's fixed inflation of the corridor ablation (m)
+DYNAMIC_RADIUS = 0.8  # people in L+D+dyn (m): room for a walking person's next second
 
 _L = {"use_lidar": True, "use_tof": False, "use_learned": False}
 _LS = {"use_lidar": True, "use_tof": True, "use_learned": False}
@@ -97,6 +99,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "L+S": _LS,
     "L+D": _LD,
     "D": {"use_lidar": False, "use_tof": True, "use_learned": True},
+    # dynamic inflation: people (the moving obstacles) get a wider radius, the rest keeps
+    # the default (the paper's L+D+dyn; its exact rule is not given: this is ours)
+    "L+D+dyn": {**_LD, "class_aware": True, "costmap": {"class_radii": {2: DYNAMIC_RADIUS}}},
     # the corridor costmap ablation (paper, Table "Offline corridor costmap ablation")
     "Base": {**_LS, "costmap": _FIXED},
     "A1": {**_LS, "costmap": _CORRIDOR},

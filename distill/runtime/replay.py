@@ -200,6 +200,7 @@ def replay(source: Any, configs: list[str], backend: Any = None,
             m = per[c]
             a = cells[c]
             _add(m, "occupied", len(a))
+            _add(m, "inflated", int((r.costmap > 0).sum()))   # lethal + inflation cells
             window = r.costmap.size
             if c in prev:
                 _add(m, "jitter", len(a ^ prev[c]) / max(len(a), 1))
@@ -272,6 +273,7 @@ def _summary(m: dict[str, list[float]], ref: dict[str, list[float]], last) -> di
     scale = np.asarray(m.get("scale", []), np.float64)
     out = {
         "occupied_mean": float(occ.mean()), "occupied_std": float(occ.std()),
+        "inflated_mean": _mean(m.get("inflated")),
         "occupied_delta_vs_ref": float(occ.mean() - ref_occ.mean()),
         "occupied_delta_vs_ref_pct": float(100 * (occ.mean() / max(ref_occ.mean(), 1e-9) - 1)),
         "jitter": _mean(m.get("jitter")), "centroid_drift_m": _mean(m.get("centroid_drift_m")),
