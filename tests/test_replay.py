@@ -38,6 +38,15 @@ def test_learned_depth_adds_coverage_over_lidar_and_truth_says_how_much_is_real(
     assert c["L"]["precision"] > 0.7                  # LiDAR hits land on true obstacles
     assert c["L+D"]["recall"] > c["L"]["recall"]      # depth sees more of the true obstacles
     assert c["L+D"]["scale_health"]["fits"] > 0 and c["L+D"]["ms"]["costmap"] > 0
+    # where false obstacles come from: LiDAR alone has no learned ones; with learned depth
+    # the false cells split into sensor, fill and hallucination and add up to the false
+    # lethal cells (occupied x (1 - precision), both averaged per frame)
+    fl, fd = c["L"]["false_positives"], c["L+D"]["false_positives"]
+    assert fl["fp_fill"] == fl["fp_hallucination"] == 0 and fl["fp_sensor"] > 0
+    assert fd["fp_fill"] + fd["fp_hallucination"] > 0
+    total = fd["fp_sensor"] + fd["fp_fill"] + fd["fp_hallucination"]
+    assert total == pytest.approx(c["L+D"]["occupied_mean"] * (1 - c["L+D"]["precision"]),
+                                  rel=0.25)
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert set(m["configs"]) == {"L", "L+S", "L+D"}
     assert "| L+D |" in (tmp_path / "table.md").read_text()

@@ -29,7 +29,7 @@ import numpy as np
 
 from distill.data.framestore import FrameStore
 from distill.runtime.backend import Inference, build_backend
-from distill.runtime.costmap import LETHAL
+from distill.runtime.costmap import INSCRIBED, LETHAL
 from distill.runtime.pipeline import (
     CONFIGS,
     FusionPipeline,
@@ -196,6 +196,11 @@ def replay(source: Any, configs: list[str], backend: Any = None,
             g = Grid(r0.costmap_origin, r0.costmap.shape, pipes[reference].cfg.costmap.resolution)
             t = true_grid(truth_map, moving, g)
             truth = _cells(np.where(t, LETHAL, 0), pipes[reference].costmap.origin_cell)
+            # distance (m) of every window cell to the nearest true obstacle
+            res_m = pipes[reference].cfg.costmap.resolution
+            truth_dist = cv2.distanceTransform((~t).astype(np.uint8), cv2.DIST_L2,
+                                               cv2.DIST_MASK_PRECISE) * res_m if t.any() \
+                else np.full(t.shape, np.inf, np.float32)
         for c, r in results.items():
             m = per[c]
             a = cells[c]
@@ -218,6 +223,9 @@ def replay(source: Any, configs: list[str], backend: Any = None,
                 _add(m, "precision", it / len(a) if a else math.nan)
                 _add(m, "recall", it / len(truth) if truth else math.nan)
                 _add(m, "iou_truth", it / max(len(a | truth), 1))
+                for k, v in false_positives(r, pipes[c], cells.get(_counterpart(c)), a, truth,
+                                            truth_dist).items():
+                    _add(m, k, v)
             if r.scale is not None and r.scale.scale is not None:
                 _add(m, "scale", r.scale.scale)
             for k, v in r.timings_ms.items():
@@ -255,6 +263,46 @@ def replay(source: Any, configs: list[str], backend: Any = None,
     return result
 
 
+NEAR_M = 0.3   # a false obstacle this close to a true one is a misplaced fill, not invented
+
+
+def _counterpart(config: str) -> str | None:
+    """The same sources without learned depth (to attribute cells to learned depth)."""
+    return {"L+D": "L+S", "D": "S", "L+D+dyn": "L+S", "A2": "Base", "A3": "A1",
+            "A5": "Base"}.get(config)
+
+
+def false_positives(res: Any, pipe: FusionPipeline, without_learned: set | None,
+                    lethal: set, truth: set, truth_dist: np.ndarray) -> dict[str, float]:
+    """Where the false obstacles come from, per frame (cells):
+
+    - ``fp_sensor``: false lethal cells that the same sources without learned depth mark
+      too (LiDAR / ToF artefacts such as multipath);
+    - ``fp_fill``: false lethal cells added by learned depth within ``NEAR_M`` of a true
+      obstacle (sensor-invalid regions filled, but misplaced);
+    - ``fp_hallucination``: false lethal cells added by learned depth farther than that
+      (obstacles invented in free space);
+    - ``fp_inflation``: cells the inflation makes untraversable (inscribed cost) although
+      they are farther than the inscribed radius plus one cell from any true obstacle.
+    Configurations without learned depth put every false lethal cell in ``fp_sensor``.
+    """
+    oc = pipe.costmap.origin_cell
+    fp = lethal - truth
+    learned = pipe.cfg.use_learned
+    base = without_learned if (learned and without_learned is not None) else None
+    out = {"fp_sensor": 0.0, "fp_fill": 0.0, "fp_hallucination": 0.0}
+    for r, c in fp:
+        if not learned or (base is not None and (r, c) in base):
+            out["fp_sensor"] += 1
+            continue
+        d = truth_dist[r - oc[1], c - oc[0]]
+        out["fp_fill" if d <= NEAR_M else "fp_hallucination"] += 1
+    cm = pipe.cfg.costmap
+    blocked = (res.costmap == INSCRIBED) & (truth_dist > cm.inscribed_radius + cm.resolution)
+    out["fp_inflation"] = float(blocked.sum())
+    return out
+
+
 def _add(m: dict[str, list[float]], k: str, v: float) -> None:
     m.setdefault(k, []).append(float(v))
 
@@ -281,6 +329,8 @@ def _summary(m: dict[str, list[float]], ref: dict[str, list[float]], last) -> di
         "fpr_ref": _mean(m.get("fpr_ref")),
         "precision": _mean(m.get("precision")), "recall": _mean(m.get("recall")),
         "iou_truth": _mean(m.get("iou_truth")),
+        "false_positives": {k: _mean(m.get(k)) for k in ("fp_sensor", "fp_fill",
+                                                         "fp_hallucination", "fp_inflation")},
         "coverage": _mean(m.get("coverage")), "learned_fraction": _mean(m.get("learned_fraction")),
         "inflation_m": _mean(m.get("inflation_m")),
         "scale_mean": float(scale.mean()) if len(scale) else None,
