@@ -79,6 +79,14 @@ def normalize_image(rgb: torch.Tensor) -> torch.Tensor:
     return (rgb.float() / 255.0 - mean) / std
 
 
+def denormalize_image(image: torch.Tensor) -> np.ndarray:
+    """The inverse of :func:`normalize_image` for viewing: (3, H, W) -> (H, W, 3) uint8."""
+    mean = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
+    std = torch.tensor(IMAGENET_STD).view(3, 1, 1)
+    x = ((image.detach().float().cpu() * std + mean).clamp(0, 1) * 255).round().byte()
+    return x.permute(1, 2, 0).numpy()
+
+
 def _seed(key: Sequence[int]) -> int:
     return int(np.random.SeedSequence([int(k) for k in key]).generate_state(1, np.uint64)[0])
 

@@ -36,7 +36,7 @@ from tqdm import tqdm
 
 from distill.config import ConfigError, to_dataclass
 from distill.data.colorize import colorize_depth
-from distill.data.dataset import IMAGENET_MEAN, IMAGENET_STD, DatasetConfig, FrameDataset
+from distill.data.dataset import DatasetConfig, FrameDataset, denormalize_image
 from distill.data.hybrid import HybridConfig, tof_valid_mask
 from distill.eval.metrics import (
     ALIGNMENTS,
@@ -129,13 +129,6 @@ def _truth(batch: dict[str, Any], i: int, cfg: EvalConfig, hyb: HybridConfig
     return np.zeros_like(gt), "none"
 
 
-def _rgb(image: torch.Tensor) -> np.ndarray:
-    mean = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
-    std = torch.tensor(IMAGENET_STD).view(3, 1, 1)
-    x = ((image.float() * std + mean).clamp(0, 1) * 255).round().byte()
-    return x.permute(1, 2, 0).numpy()
-
-
 def worst_frames_png(path: Path, worst: list[dict[str, Any]], max_depth: float) -> None:
     """Rows of RGB | truth | prediction | |error| (0..1 m turbo) for the worst frames."""
     rows = []
@@ -197,7 +190,8 @@ def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = No
                 fid = str(batch["id"][i])
                 per_frame.append({"id": fid, "rmse": r["rmse"], "abs_rel": r["abs_rel"]})
                 if cfg.worst_k > 0:
-                    worst.append({"id": fid, "rmse": r["rmse"], "rgb": _rgb(batch["image"][i]),
+                    worst.append({"id": fid, "rmse": r["rmse"],
+                                  "rgb": denormalize_image(batch["image"][i]),
                                   "truth": np.where(valid, truth, 0.0), "pred": p_al.copy()})
                     worst = sorted(worst, key=lambda w: -w["rmse"])[:cfg.worst_k]
         if pred.seg is not None:

@@ -20,7 +20,6 @@ an export's fixed input), or None when any size goes.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -119,20 +118,24 @@ class OnnxPredictor:
     def __init__(self, path: str | Path, providers: list[str] | None = None):
         import onnxruntime as ort
 
+        from distill.runtime.backend import read_spec  # the runtime's manifest reader
+
         path = Path(path)
-        manifest: dict[str, Any] = {}
-        if path.is_dir():
-            model = path / "model.onnx"
-            if (path / "manifest.json").is_file():
-                try:
-                    manifest = json.loads((path / "manifest.json").read_text())
-                except json.JSONDecodeError as e:
-                    raise ConfigError(f"{path / 'manifest.json'}: not valid JSON ({e})") from e
-        else:
-            model = path
+        if path.is_dir() and not (path / "model.onnx").is_file():
+            raise ConfigError(f"{path / 'model.onnx'}: ONNX model file is missing (expected "
+                              f"an export bundle folder with model.onnx, or an .onnx file)")
+        try:
+            spec = read_spec(path)
+        except ValueError as e:
+            raise ConfigError(str(e)) from e
+        model = spec.model
         if not model.is_file():
             raise ConfigError(f"{model}: ONNX model file is missing (expected an export "
                               f"bundle folder with model.onnx, or an .onnx file)")
+        if spec.kind != "metric_depth":
+            raise ConfigError(f"{model}: depth output kind {spec.kind!r}; distill eval "
+                              f"measures metric depth exports (use the runtime for relative "
+                              f"models)")
         self.path = model
         try:
             self.session = ort.InferenceSession(str(model), providers=providers or [
@@ -142,21 +145,16 @@ class OnnxPredictor:
         inp = self.session.get_inputs()[0]
         self.input_name = inp.name
         self.fixed_batch = inp.shape[0] if isinstance(inp.shape[0], int) else None
-        spec = manifest.get("input", {})
-        size = spec.get("size")
+        size = spec.input.size if spec.input.size != (0, 0) else None
         if size is None and all(isinstance(d, int) for d in inp.shape[2:4]):
             size = inp.shape[2:4]
         self.input_size = _as_size(size, f"{model}: input size")
-        self.mean = np.asarray(spec.get("mean", IMAGENET_MEAN), np.float32).reshape(1, 3, 1, 1)
-        self.std = np.asarray(spec.get("std", IMAGENET_STD), np.float32).reshape(1, 3, 1, 1)
+        self.mean = np.asarray(spec.input.mean, np.float32).reshape(1, 3, 1, 1)
+        self.std = np.asarray(spec.input.std, np.float32).reshape(1, 3, 1, 1)
         names = [o.name for o in self.session.get_outputs()]
-        outputs = manifest.get("outputs", {})
         self.depth_name = "depth" if "depth" in names else names[0]
         self.seg_name = "seg_logits" if "seg_logits" in names else None
-        kind = (outputs.get("depth") or {}).get("kind", "metric_depth")
-        if kind != "metric_depth":
-            raise ConfigError(f"{model}: depth output kind {kind!r}; distill eval measures "
-                              f"metric depth exports (use the runtime for relative models)")
+        manifest = spec.extra if spec.source.endswith("manifest.json") else {}
         self.name = path.name
         self.manifest = manifest
 

@@ -25,6 +25,8 @@ import cv2
 import numpy as np
 import yaml
 
+# the same statistics as distill.data.dataset, repeated so that the runtime does not import
+# the training data stack (torch)
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 KINDS = ("metric_depth", "relative_depth", "relative_disparity")
@@ -76,14 +78,19 @@ def read_spec(path: str | Path) -> ModelSpec:
     if p.is_dir():
         mf = p / "manifest.json"
         if not mf.is_file():
-            raise ValueError(f"{p}: not an export bundle (no manifest.json)")
-        m = json.loads(mf.read_text())
-        inp = m["input"]
-        return ModelSpec(p / "model.onnx", InputSpec(tuple(inp["size"]), tuple(inp["mean"]),
-                                                     tuple(inp["std"])),
-                         "depth", "seg_logits", m["outputs"]["depth"].get("kind",
-                                                                          "metric_depth"),
-                         str(mf), m)
+            if (p / "model.onnx").is_file():   # a folder with the model only: as a bare .onnx
+                return ModelSpec(p / "model.onnx", InputSpec((0, 0)), source=str(p))
+            raise ValueError(f"{p}: not an export bundle (no manifest.json and no model.onnx)")
+        try:
+            m = json.loads(mf.read_text())
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{mf}: not valid JSON ({e})") from e
+        inp = m.get("input") or {}
+        size = tuple(inp["size"]) if inp.get("size") else (0, 0)
+        kind = ((m.get("outputs") or {}).get("depth") or {}).get("kind", "metric_depth")
+        return ModelSpec(p / "model.onnx", InputSpec(size, tuple(inp.get("mean", IMAGENET_MEAN)),
+                                                     tuple(inp.get("std", IMAGENET_STD))),
+                         "depth", "seg_logits", kind, str(mf), m)
     if p.suffix in (".yaml", ".yml"):
         y = yaml.safe_load(p.read_text()) or {}
         for key in ("model", "input"):

@@ -31,13 +31,12 @@ PARAMS = {
 
 
 def _matrix(tf: Any) -> np.ndarray:
+    """A geometry_msgs/TransformStamped as a 4x4 matrix (the bag converter's helper)."""
+    from distill.data.convert import quaternion_matrix
+
     t, q = tf.transform.translation, tf.transform.rotation
-    x, y, z, w = q.x, q.y, q.z, q.w
-    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
     T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, (t.x, t.y, t.z)
+    T[:3, :3], T[:3, 3] = quaternion_matrix(q.x, q.y, q.z, q.w), (t.x, t.y, t.z)
     return T
 
 

@@ -281,13 +281,11 @@ def image_grid(batch: dict[str, Any], out, n: int = 4) -> np.ndarray:
     """(3, H, 4W * rows) uint8: RGB | target (ToF blue-ish, teacher by colour map) | prediction
     | segmentation, for the first ``n`` images."""
     from distill.data.colorize import colorize_depth, colorize_labels, colorize_source
+    from distill.data.dataset import denormalize_image
 
-    mean = torch.tensor([0.485, 0.456, 0.406]).view(3, 1, 1)
-    std = torch.tensor([0.229, 0.224, 0.225]).view(3, 1, 1)
     rows = []
     for i in range(min(n, batch["image"].shape[0])):
-        rgb = ((batch["image"][i].detach().float().cpu() * std + mean).clamp(0, 1) * 255)
-        rgb = rgb.byte().permute(1, 2, 0).numpy()
+        rgb = denormalize_image(batch["image"][i])
         tgt = colorize_depth(batch["target"][i, 0].cpu().numpy())
         src = colorize_source(batch["source"][i, 0].cpu().numpy())
         target = (0.7 * tgt + 0.3 * src).astype(np.uint8)
