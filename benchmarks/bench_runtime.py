@@ -2,9 +2,9 @@
 
 1. Per frame at 640x576 ToF with a 240x320 prediction (synthetic glass corridor): validity,
    calibration, fusion, back-projection, costmap update and inflation, network inference
-   excluded, against a straightforward NumPy version of the same steps (median over every
-   valid pixel, rays rebuilt each frame with full-array temporaries, one ray traced per
-   point) — the same inputs, the same costmap.
+   excluded, against a straightforward NumPy version of the same steps on the same working
+   grid of every k-th pixel (median over every valid pixel, rays rebuilt each frame with
+   full-array temporaries, every point's ray rasterised) — the same inputs, the same costmap.
 2. Inflation on a 400 x 400 grid with 5 % obstacles: the exact distance transform against
    the wavefront reference; the costs must be identical.
 3. Scale accuracy against valid ToF coverage (40, 20, 5, 2, 1 %) for each calibration rule,
@@ -28,11 +28,13 @@ import numpy as np  # noqa: E402
 from distill.config import compose  # noqa: E402
 from distill.data.synthetic.world import SyntheticWorld, world_config  # noqa: E402
 from distill.runtime.backend import Inference  # noqa: E402
+from distill.runtime.backproject import auto_stride  # noqa: E402
 from distill.runtime.calibrate import CalibrationConfig, fit_scale  # noqa: E402
 from distill.runtime.costmap import (  # noqa: E402
     LETHAL,
     Observation,
     RollingCostmap,
+    bresenham_rays,
     inflation_costs,
     inflation_costs_wavefront,
 )
@@ -54,10 +56,35 @@ class Replay:
         return Inference(self.pred, "metric_depth", None, 0.0)
 
 
+def naive_clear(cm: RollingCostmap, o: Observation) -> None:
+    """Clearing written plainly: every point's ray rasterised, no de-duplication, no table."""
+    rmax = cm.config.raytrace_max_range
+    vec = o.points_xy - o.origin_xy
+    length = np.hypot(vec[:, 0], vec[:, 1])
+    clipped = length > rmax
+    ends = o.origin_xy + vec * np.where(clipped, rmax / np.maximum(length, 1e-9), 1.0)[:, None]
+    orow, ocol, inside = cm.world_to_cell(o.origin_xy[None])
+    if not inside[0]:
+        return
+    erow, ecol, _ = cm.world_to_cell(ends)
+    keep_end = o.hit & ~clipped
+    h, w = cm.layer.shape
+    for i in range(0, len(ends), 4096):
+        sl = slice(i, i + 4096)
+        n = len(erow[sl])
+        ray, rows, cols = bresenham_rays(np.full(n, orow[0]), np.full(n, ocol[0]), erow[sl],
+                                         ecol[sl])
+        last = np.r_[ray[1:] != ray[:-1], True]
+        sel = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w) & ~(last & keep_end[sl][ray])
+        cm.layer[rows[sel], cols[sel]] = 0
+
+
 def naive_step(frame: RuntimeFrame, pred: np.ndarray, cm: RollingCostmap) -> None:
     """The same steps written plainly: the baseline of the speed ratio."""
-    tof = frame.tof
-    valid = np.where((tof > 0.05) & (tof < 5.0) & (frame.conf >= 0.5), True, False)
+    # the same working grid as the pipeline: every k-th pixel
+    k = auto_stride(frame.K, cm.config.resolution, cm.config.obstacle_max_range)
+    tof = frame.tof[::k, ::k]
+    valid = np.where((tof > 0.05) & (tof < 5.0) & (frame.conf[::k, ::k] >= 0.5), True, False)
     up = cv2.resize(pred, (tof.shape[1], tof.shape[0]), interpolation=cv2.INTER_LINEAR)
     ratio = np.where(valid & (up > 1e-3), tof / np.where(up > 1e-3, up, 1.0), np.nan)
     s = np.median(ratio[~np.isnan(ratio)])
@@ -65,7 +92,8 @@ def naive_step(frame: RuntimeFrame, pred: np.ndarray, cm: RollingCostmap) -> Non
     fused = np.where(valid, tof, np.where((learned > 0.05) & (learned < 10.0), learned, 0.0))
     h, w = tof.shape
     u, v = np.meshgrid(np.arange(w), np.arange(h))
-    K = frame.K
+    K = np.array(frame.K, np.float64)
+    K[:2, :] /= k
     xyz1 = np.stack([(u - K[0, 2]) * fused / K[0, 0], (v - K[1, 2]) * fused / K[1, 1], fused,
                      np.ones_like(fused)], -1).reshape(-1, 4)
     base = xyz1 @ frame.T_base_camera.T
@@ -83,10 +111,7 @@ def naive_step(frame: RuntimeFrame, pred: np.ndarray, cm: RollingCostmap) -> Non
                                              y + sn * Tl[0, 3] + c * Tl[1, 3], yaw))
     cm.update_origin(x, y)
     for o in (Observation(origin, world, np.ones(len(world), bool)), scan):
-        # one ray per point, no de-duplication
-        for i in range(0, len(o.points_xy), 4096):
-            sl = slice(i, i + 4096)
-            cm.clear_rays(o.origin_xy, o.points_xy[sl], o.hit[sl])
+        naive_clear(cm, o)
     cm.mark(world, origin)
     cm.mark(scan.points_xy[scan.hit], scan.origin_xy)
     cm.clear_footprint()

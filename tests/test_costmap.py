@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from distill.runtime import costmap as costmap_mod
 from distill.runtime.costmap import (
     INSCRIBED,
     LETHAL,
@@ -361,6 +362,61 @@ def test_compact_points_give_the_same_costmap():
     small.update((0.0, 0.0), [Observation(origin, kept, np.ones(len(kept), bool))])
     np.testing.assert_array_equal(full.layer, small.layer)
     assert (full.layer == LETHAL).any()
+
+
+def _clear_both_ways(cfg, origin, ends, hit, monkeypatch):
+    """The same rays through the precomputed table and through per-frame rasterisation."""
+    tab, ras = RollingCostmap(cfg, (RX, RY)), RollingCostmap(cfg, (RX, RY))
+    tab.clear_rays(origin, ends, hit)
+    assert tab._table is not None
+    monkeypatch.setattr(costmap_mod, "_RAY_TABLE_MAX_CELLS", 0)
+    ras.clear_rays(origin, ends, hit)
+    assert ras._table is None
+    return tab, ras
+
+
+def test_ray_table_clears_exactly_the_rasterised_cells(monkeypatch):
+    rng = np.random.default_rng(11)
+    cfg = CostmapConfig(width_cells=90, height_cells=70, track_unknown=True)
+    for trial in range(4):
+        origin = np.array([RX, RY]) + rng.uniform(-1.2, 1.2, 2)
+        ends = origin + rng.uniform(-4.5, 4.5, (600, 2))   # many clipped, some outside
+        ends[:20] = origin + rng.uniform(-0.05, 0.05, (20, 2))   # rays inside one cell
+        hit = rng.random(600) < 0.6
+        tab, ras = _clear_both_ways(cfg, origin, ends, hit, monkeypatch)
+        monkeypatch.undo()
+        np.testing.assert_array_equal(tab.layer, ras.layer)
+        assert (tab.layer == 0).any() and (tab.layer == NO_INFORMATION).any(), trial
+    # and against the loop reference, one ray at a time: a hit keeps its end cell
+    cm = RollingCostmap(CostmapConfig(track_unknown=True), (RX, RY))
+    end = (RX - 1.3, RY + 0.45)
+    cm.clear_rays((RX, RY), [end], [True])
+    line = bresenham(*cm.centre_cell, *cell_of(cm, *end))
+    assert {(int(r), int(c)) for r, c in np.argwhere(cm.layer == 0)} == \
+        {(int(r), int(c)) for r, c in line[:-1]}
+
+
+@pytest.mark.parametrize("obstacle_max_range", [2.5, 3.5])
+def test_compact_with_classes_and_long_marking_range(obstacle_max_range):
+    rng = np.random.default_rng(5)
+    cfg = CostmapConfig(obstacle_max_range=obstacle_max_range, class_radii={1: 0.3, 2: 0.6})
+    origin = np.array([0.12, 0.03])
+    pts = origin + rng.uniform(-4.0, 4.0, (6000, 2))
+    cls = rng.integers(0, 3, 6000).astype(np.uint8)
+    full, small = RollingCostmap(cfg), RollingCostmap(cfg)
+    kept, kcls = small.compact(origin, pts, cls)
+    assert 0 < len(kept) < len(pts)
+    full.update((0.0, 0.0), [Observation(origin, pts, np.ones(len(pts), bool), classes=cls)])
+    small.update((0.0, 0.0), [Observation(origin, kept, np.ones(len(kept), bool),
+                                          classes=kcls)])
+    np.testing.assert_array_equal(full.layer, small.layer)
+    np.testing.assert_array_equal(full.classes, small.classes)
+    np.testing.assert_array_equal(full.costs(), small.costs())
+    # marks beyond the ray-trace clip (3 m) exist only with the longer marking range
+    r, c = np.nonzero(full.layer == LETHAL)
+    far = np.hypot((c + 0.5) * 0.05 + full.origin_xy[0] - origin[0],
+                   (r + 0.5) * 0.05 + full.origin_xy[1] - origin[1]) > 3.05
+    assert far.any() == (obstacle_max_range > 3.0)
 
 
 def test_class_aware_inflation_uses_each_class_radius():

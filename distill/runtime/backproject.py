@@ -58,6 +58,7 @@ class BackProjector:
         # base-frame point = z * (R @ ray) + t
         self.dirs = (rays @ T[:3, :3].T).astype(np.float32)      # (N, 3)
         self.origin = T[:3, 3].astype(np.float32)
+        self.dirs_z = np.ascontiguousarray(self.dirs[:, 2])   # the height test reads only z
         self.shape = (h, w)
         self.sel = (slice(0, h, s), slice(0, w, s))
 
@@ -74,11 +75,13 @@ class BackProjector:
         if depth.shape != self.shape:
             raise ValueError(f"depth {depth.shape} does not match the grid {self.shape}")
         z = depth[self.sel].reshape(-1)
-        keep = np.flatnonzero(np.isfinite(z) & (z > 0))
-        pts = self.dirs[keep] * z[keep, None] + self.origin
-        band = (pts[:, 2] >= self.cfg.z_min) & (pts[:, 2] <= self.cfg.z_max)
-        pts = pts[band]
-        out = [None if m is None else m[self.sel].reshape(-1)[keep][band] for m in maps]
+        keep = np.flatnonzero((z > 0) & (z < np.inf))   # NaN fails both tests
+        zk = z[keep]
+        height = self.dirs_z[keep] * zk + self.origin[2]
+        band = (height >= self.cfg.z_min) & (height <= self.cfg.z_max)
+        idx, zk = keep[band], zk[band]
+        pts = self.dirs[idx] * zk[:, None] + self.origin
+        out = [None if m is None else m[self.sel].reshape(-1)[idx] for m in maps]
         if self.cfg.voxel is not None and len(pts):
             keys = np.floor(pts / self.cfg.voxel).astype(np.int64)
             _, first = np.unique(keys, axis=0, return_index=True)

@@ -334,6 +334,53 @@ def bresenham_rays(r0: npt.ArrayLike, c0: npt.ArrayLike, r1: npt.ArrayLike,
     return ray, rows, cols
 
 
+def _first_per_key(key: IntArray) -> IntArray:
+    """Indices of one element per distinct non-negative key: the first in (key, index) order.
+
+    One plain sort of the key packed with the index (numpy's vectorised integer sort) instead
+    of a stable argsort; keys too wide to pack fall back to the stable argsort.
+    """
+    n = key.size
+    if n == 0:
+        return np.zeros(0, np.int64)
+    bits = max(1, int(n - 1).bit_length())
+    if int(key.max()) < (1 << (62 - bits)):
+        s = np.sort((key.astype(np.int64) << bits) | np.arange(n, dtype=np.int64))
+        g = s >> bits
+        return s[np.r_[True, g[1:] != g[:-1]]] & ((1 << bits) - 1)
+    order = np.argsort(key, kind="stable")
+    k = key[order]
+    return order[np.r_[True, k[1:] != k[:-1]]]
+
+
+class _RayTable:
+    """The Bresenham cells of every ray from a cell to a cell at most ``reach`` away, once.
+
+    Row ``(dr + reach) * (2 reach + 1) + dc + reach`` holds the cells of the ray (0, 0) ->
+    (dr, dc) as flat offsets into a grid ``stride`` cells wide, so a ray from any origin is the
+    origin's flat index plus a slice of :attr:`flat`. Built with :func:`_ray_cells`, so the
+    cells are Nav2's.
+    """
+
+    def __init__(self, reach: int, stride: int) -> None:
+        d = np.arange(-reach, reach + 1, dtype=np.int64)
+        dr, dc = (a.ravel() for a in np.meshgrid(d, d, indexing="ij"))
+        zero = np.zeros_like(dr)
+        _, _, n, rows, cols = _ray_cells(zero, zero, dr, dc)
+        self.reach, self.side = reach, 2 * reach + 1
+        self.flat = (rows * stride + cols).astype(np.int32)
+        self.length = np.maximum(np.abs(dr), np.abs(dc)) + 1
+        self.start = np.cumsum(self.length) - self.length
+
+    @staticmethod
+    def size(reach: int) -> int:
+        """Cells the table holds for ``reach`` (at most (2 reach + 1)^2 (reach + 1))."""
+        return (2 * reach + 1) ** 2 * (reach + 1)
+
+
+_RAY_TABLE_MAX_CELLS = 8_000_000   # 32 MB of int32: reach ~100 cells (5 m at 5 cm)
+
+
 # ---------------------------------------------------------------------------------------------
 # The rolling costmap
 
@@ -398,6 +445,7 @@ class RollingCostmap:
         self.robot_xy: tuple[float, float] = (float(robot_xy[0]), float(robot_xy[1]))
         self.robot_yaw = 0.0
         self.origin_cell: tuple[int, int] = self._origin_for(*self.robot_xy)
+        self._table: _RayTable | None = None
 
     # -- geometry ------------------------------------------------------------------------------
 
@@ -419,8 +467,11 @@ class RollingCostmap:
 
     def _lattice(self, v: FloatArray) -> IntArray:
         """World coordinates -> world lattice indices (non-finite -> a far-away index)."""
-        q = np.asarray(v, np.float64) / self.config.resolution + _CELL_EPS
-        q = np.clip(np.nan_to_num(q, nan=-1e15, posinf=1e15, neginf=-1e15), -1e15, 1e15)
+        q = np.clip(np.asarray(v, np.float64) / self.config.resolution + _CELL_EPS,
+                    -1e15, 1e15)   # +-inf -> +-1e15
+        nan = np.isnan(q)
+        if nan.any():
+            q[nan] = -1e15
         return np.floor(q).astype(np.int64)
 
     def _origin_for(self, x: float, y: float) -> tuple[int, int]:
@@ -473,6 +524,38 @@ class RollingCostmap:
         self.stats["dropped_nonfinite"] += int((~keep).sum())
         return (points[keep], *(o[keep] for o in others))
 
+    @property
+    def _reach(self) -> int:
+        """Cells a clipped ray can span from its origin's cell, rounding included."""
+        return int(math.ceil(self.config.raytrace_max_range / self.config.resolution)) + 2
+
+    def _ray_table(self) -> _RayTable | None:
+        """The precomputed rays for this window (None when the reach makes them too big)."""
+        reach = self._reach
+        if _RayTable.size(reach) > _RAY_TABLE_MAX_CELLS:
+            return None
+        if self._table is None or self._table.reach != reach:
+            self._table = _RayTable(reach, self.layer.shape[1] + 2 * reach)
+        return self._table
+
+    def _ray_ends(self, o: FloatArray, x: FloatArray, y: FloatArray
+                  ) -> tuple[IntArray, IntArray, BoolArray, FloatArray]:
+        """Rays from ``o`` by finite offsets ``x, y`` (m; clipped in place): each end's cell
+        relative to the origin's cell (row, col deltas within the reach), whether the ray was
+        clipped to ``raytrace_max_range``, and its squared length before clipping."""
+        d2 = x * x + y * y
+        rmax = self.config.raytrace_max_range
+        clipped = d2 > rmax * rmax
+        if clipped.any():
+            f = rmax / np.sqrt(d2[clipped])
+            x[clipped] *= f
+            y[clipped] *= f
+        res, reach = self.config.resolution, self._reach
+        ocx, ocy = self._lattice(o)
+        dc = np.floor((x + o[0]) / res + _CELL_EPS).astype(np.int64) - ocx
+        dr = np.floor((y + o[1]) / res + _CELL_EPS).astype(np.int64) - ocy
+        return np.clip(dr, -reach, reach), np.clip(dc, -reach, reach), clipped, d2
+
     def clear_rays(self, origin_xy: npt.ArrayLike, end_xy: npt.ArrayLike,
                    hit: npt.ArrayLike) -> None:
         """Free the cells on the rays from the sensor origin to each end point.
@@ -480,6 +563,8 @@ class RollingCostmap:
         Rays are clipped to ``raytrace_max_range``. A hit's own end cell is kept (the obstacle
         is there); a no-return ray, or a hit beyond the range clip, is cleared to its end.
         An origin outside the window skips the rays (``stats['origins_outside']``), as Nav2.
+        Rays come from a table of every ray within the reach, built on first use (about 3 MB
+        and 90 ms at the defaults); a reach too long for it rasterises each frame's rays.
         """
         o = np.asarray(origin_xy, np.float64).reshape(2)
         ends = np.asarray(end_xy, np.float64).reshape(-1, 2)
@@ -493,31 +578,37 @@ class RollingCostmap:
         if not oin[0]:
             self.stats["origins_outside"] += 1
             return
-        vec = ends - o
-        length = np.hypot(vec[:, 0], vec[:, 1])
-        rmax = self.config.raytrace_max_range
-        clipped = length > rmax
-        scale = np.where(clipped, rmax / np.maximum(length, 1e-300), 1.0)
-        ends = o + vec * scale[:, None]
-        erow, ecol, _ = self.world_to_cell(ends)
-        n_rays = ends.shape[0]
+        orow, ocol = int(orow[0]), int(ocol[0])
+        dr, dc, clipped, _ = self._ray_ends(o, ends[:, 0] - o[0], ends[:, 1] - o[1])
         keep_end = hit_a & ~clipped
         # rays that end in the same cell (and treat it alike) free the same cells: trace one
         # of each (a depth cloud has many points per cell)
-        off = 1 << 20
-        key = (((erow.astype(np.int64) + off) << 22) | (ecol.astype(np.int64) + off)) << 1 \
-            | keep_end.astype(np.int64)
-        _, first = np.unique(key, return_index=True)
-        erow, ecol, keep_end = erow[first], ecol[first], keep_end[first]
-        m = len(first)
-        ray, k, n, rows, cols = _ray_cells(np.full(m, orow[0]), np.full(m, ocol[0]),
-                                           erow, ecol)
+        reach = self._reach
+        side = 2 * reach + 1
+        ids = (dr + reach) * side + dc + reach
+        first = _first_per_key(ids * 2 + keep_end)
+        ids, dr, dc, keep_end = ids[first], dr[first], dc[first], keep_end[first]
         h, w = self.layer.shape
-        sel = ((rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-               & ~((k == n) & keep_end[ray]))
-        self.layer[rows[sel], cols[sel]] = FREE_SPACE
-        self.classes[rows[sel], cols[sel]] = NO_CLASS
-        self.stats["rays_cleared"] += n_rays
+        table = self._ray_table()
+        if table is not None:
+            # each ray's cells are a slice of the table; a kept end cell is its last one
+            lens = table.length[ids] - keep_end
+            idx = np.repeat(table.start[ids] - (np.cumsum(lens) - lens), lens) \
+                + np.arange(int(lens.sum()))
+            hp, wp = h + 2 * reach, w + 2 * reach
+            grid = np.zeros(hp * wp, bool)
+            grid[(orow + reach) * wp + ocol + reach + table.flat[idx]] = True
+            freed = grid.reshape(hp, wp)[reach:reach + h, reach:reach + w]
+        else:
+            m = len(ids)
+            ray, k, n, rows, cols = _ray_cells(np.full(m, orow), np.full(m, ocol),
+                                               orow + dr, ocol + dc)
+            sel = ((rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+                   & ~((k == n) & keep_end[ray]))
+            freed = (rows[sel], cols[sel])
+        self.layer[freed] = FREE_SPACE
+        self.classes[freed] = NO_CLASS
+        self.stats["rays_cleared"] += int(ends.shape[0])
 
     def mark(self, points_xy: npt.ArrayLike, origin_xy: npt.ArrayLike,
              classes: npt.ArrayLike | None = None) -> None:
@@ -612,38 +703,34 @@ class RollingCostmap:
                 ) -> FloatArray | tuple[FloatArray, npt.NDArray[np.uint8]]:
         """Obstacle points (all hits) reduced to those that decide the update.
 
-        Within the ray-trace range it keeps the nearest point (to the millimetre) of each
-        cell: the cell is marked iff any of its points is, and every point of a cell clears
-        the same ray. Beyond that range it keeps one point per clipped end cell. The costmap
-        after :meth:`update` is the same as with every point, and a depth cloud of tens of
-        thousands of points becomes a few hundred."""
+        Keeps one point per clearing-ray end cell (and clip flag, and class): one that
+        :meth:`mark` marks (closer than ``obstacle_max_range``) wherever the cell has one.
+        The cell is marked iff any of its points is, and every point of a cell clears the same
+        ray; a point that is both marked and clipped (only when ``obstacle_max_range`` exceeds
+        ``raytrace_max_range``) is always kept. The costmap after :meth:`update` is the same
+        as with every point, and a depth cloud of tens of thousands of points becomes a few
+        hundred. Points are taken relative to this window (call :meth:`update_origin` first).
+        """
         o = np.asarray(origin_xy, np.float64).reshape(2)
         p = np.asarray(points_xy, np.float64).reshape(-1, 2)
-        fin = np.isfinite(p).all(1)
-        p = p[fin]
-        cls = None if classes is None else np.asarray(classes, np.uint8).reshape(-1)[fin]
-        if len(p) == 0:
+        cls = None if classes is None else np.asarray(classes, np.uint8).reshape(-1)
+        x, y = p[:, 0] - o[0], p[:, 1] - o[1]
+        fin = np.isfinite(x * x + y * y)
+        if not fin.all():
+            p, x, y = p[fin], x[fin], y[fin]
+            cls = None if cls is None else cls[fin]
+        if len(p) == 0 or not (np.isfinite(o).all() and np.abs(o).max() < 1e9):
             return p if cls is None else (p, cls)
-        vec = p - o
-        d = np.hypot(vec[:, 0], vec[:, 1])
-        rmax = self.config.raytrace_max_range
-        far = d > rmax
-        ends = np.where(far[:, None], o + vec * (rmax / np.maximum(d, 1e-300))[:, None], p)
-        rows, cols, _ = self.world_to_cell(ends)
-        # one int64 sort key: cell (16 + 16 bits), far flag, class (8 bits) and, lowest,
-        # the distance in millimetres (20 bits), so the first point of each group after a
-        # single sort is its nearest
-        off = 1 << 15
-        group = (((np.clip(rows, -off, off - 1).astype(np.int64) + off) << 16)
-                 | (np.clip(cols, -off, off - 1).astype(np.int64) + off)) << 1 \
-            | far.astype(np.int64)
-        if cls is not None:   # one point per cell and class: mark() keeps the widest class
-            group = (group << 8) | cls.astype(np.int64)
-        mm = np.minimum(np.rint(d * 1000.0), (1 << 20) - 1).astype(np.int64)
-        order = np.argsort((group << 20) | mm)
-        g = group[order]
-        first = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
-        keep = order[first]
+        dr, dc, clipped, d2 = self._ray_ends(o, x, y)
+        near = d2 < self.config.obstacle_max_range ** 2
+        reach = self._reach
+        key = (((dr + reach) * (2 * reach + 1) + dc + reach) << 1) | clipped
+        if cls is not None:
+            key = (key << 8) | cls
+        keep = _first_per_key((key << 1) | ~near)   # a marking point first in its group
+        both = clipped & near
+        if both.any():
+            keep = np.union1d(keep, np.flatnonzero(both))
         return p[keep] if cls is None else (p[keep], cls[keep])
 
     def update(self, robot_xy: npt.ArrayLike, observations: list[Observation],
@@ -727,6 +814,8 @@ class RollingCostmap:
                         max(float(rad), cfg.inscribed_radius), cfg.cost_scaling_factor))
         merged = np.maximum(self.layer, infl)
         unknown = self.layer == NO_INFORMATION
+        if not unknown.any():   # always so without track_unknown
+            return merged
         return np.where(unknown & (infl > 0), infl, merged).astype(np.uint8)
 
     def occupancy_grid(self, inflate: bool = True) -> dict:
