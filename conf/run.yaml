@@ -3,12 +3,21 @@
 #   distill run store=data/glass configs=[L,L+S,L+D] backend.kind=labels
 #   distill run store=data/corridor backend.kind=onnx backend.path=export/v9 bag=true
 #   distill run synthetic.scenes=[corridor,lobby]        (the world live, side by side)
+#   distill run rosbag.bag=my_bag rosbag.topics.rgb=/cam/color rosbag.topics.depth=/tof/depth \
+#       rosbag.topics.camera_info=/cam/info rosbag.topics.scan=/scan rosbag.topics.odom=/odom \
+#       configs=[L,L+S] backend.kind=none               (a ROS bag read directly)
+defaults:
+  - convert_rosbag@rosbag   # the converter's topic mapping and options, under rosbag.*
+  - _self_
 store: null           # a frame store (synthetic stores carry truth: map.yaml, dynamic.csv)
 synthetic:            # or the synthetic world rendered live (when store is null)
   scenes: []
   frames: 90
   seed: 0
   size: null          # [H, W] camera size; null = conf/synth.yaml's rig
+rosbag:               # or a ROS bag read directly (when store is null): the keys of
+  bag: null           #   distill data convert-rosbag (topics.*, tf_chain, max_skew_ms,
+  out: null           #   T_base_camera, T_base_lidar, ...); out is not used here
 seq: null             # a sequence of the store; null = its first
 max_frames: null
 configs: [L, L+S, L+D]

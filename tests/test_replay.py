@@ -106,3 +106,58 @@ def test_the_live_synthetic_world_side_by_side(tmp_path, capsys):
     m = json.loads((tmp_path / "lobby" / "metrics.json").read_text())
     assert m["frames"] == 6 and m["truth"] and m["source"].startswith("synthetic lobby")
     assert main(["run"]) == 2    # neither a store nor scenes
+
+
+def _store_as_bag(store_root, bag_path):
+    """The store's first sequence as a ROS 2 mcap bag: rgb8, depth and confidence 32FC1,
+    camera_info, LaserScan and Odometry, every message stamped with the frame's stamp."""
+    from test_convert_rosbag import Msgs, write_bag
+
+    from distill.data.framestore import FrameRef, FrameStore
+
+    store = FrameStore(store_root)
+    meta, seq = store.meta, store.sequences[0]
+    m, lid = Msgs(), meta.lidar
+    entries = []
+    for info in store.frame_infos(seq):
+        fr = store.read(FrameRef(seq, info.index), ("rgb", "tof", "conf", "scan"))
+        t = fr.stamp_ns * 1e-9
+        h, w = fr.tof.shape
+        info_msg = m.camera_info(t, w, h)
+        info_msg.k[:] = np.asarray(meta.camera.K, np.float64).reshape(-1)
+        scan = m.scan(t, fr.scan)
+        scan.angle_min, scan.angle_max = lid.angle_min, lid.angle_max
+        scan.angle_increment, scan.range_min, scan.range_max = (
+            lid.angle_increment, lid.range_min, lid.range_max)
+        entries += [("/rgb", m.image(t, fr.rgb, "rgb8")),
+                    ("/tof/depth", m.image(t, fr.tof.astype(np.float32), "32FC1")),
+                    ("/tof/conf", m.image(t, fr.conf.astype(np.float32), "32FC1")),
+                    ("/rgb/camera_info", info_msg), ("/scan", scan),
+                    ("/odom", m.odom(t, *fr.pose))]
+    write_bag(bag_path, m, entries, storage="mcap")
+    return meta
+
+
+def test_a_ros_bag_replays_directly_like_its_frame_store(glass, tmp_path, capsys):
+    meta = _store_as_bag(glass, tmp_path / "glass_bag")
+    rig = [f"rosbag.T_base_camera={np.asarray(meta.T_base_camera).tolist()}",
+           f"rosbag.T_base_lidar={np.asarray(meta.lidar.T_base_lidar).tolist()}"]
+    topics = ["rosbag.topics.rgb=/rgb", "rosbag.topics.depth=/tof/depth",
+              "rosbag.topics.confidence=/tof/conf", "rosbag.topics.camera_info=/rgb/camera_info",
+              "rosbag.topics.scan=/scan", "rosbag.topics.odom=/odom"]
+    common = ["configs=[L,L+S]", "backend.kind=none", "max_frames=12"]
+    assert main(["run", f"rosbag.bag={tmp_path / 'glass_bag'}", *topics, *rig, *common,
+                 f"out={tmp_path}/bag"]) == 0
+    assert main(["run", f"store={glass}", *common, f"out={tmp_path}/store"]) == 0
+    from_bag = json.loads((tmp_path / "bag" / "metrics.json").read_text())
+    from_store = json.loads((tmp_path / "store" / "metrics.json").read_text())
+    assert from_bag["frames"] == from_store["frames"] == 12
+    assert from_bag["truth"] is False                 # a bag carries no truth
+    for c in ("L", "L+S"):
+        a, b = from_bag["configs"][c], from_store["configs"][c]
+        for k in ("occupied_mean", "occupied_std", "jitter", "iou_ref"):
+            assert a[k] == pytest.approx(b[k], rel=1e-6, abs=1e-9), (c, k)
+    assert from_bag["configs"]["L+S"]["occupied_mean"] > from_bag["configs"]["L"]["occupied_mean"]
+    # the topic mapping is required, and named
+    assert main(["run", f"rosbag.bag={tmp_path / 'glass_bag'}", *common]) == 2
+    assert "rosbag.topics.rgb" in capsys.readouterr().err

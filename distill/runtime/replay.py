@@ -1,4 +1,5 @@
-"""``distill run``: replay a frame store through the fusion runtime, per configuration.
+"""``distill run``: replay a frame store, a ROS bag or the synthetic world through the fusion
+runtime, per configuration.
 
 Each configuration (``L``, ``L+S``, ``L+D``, ...) gets its own :class:`FusionPipeline` over
 the same frames. Per configuration and frame the lethal cells of the costmap are compared
@@ -82,10 +83,7 @@ class StoreSource:
         from distill.data.framestore import FrameRef
 
         store, meta = self.store, self.store.meta
-        lid = meta.lidar
-        spec = None if lid is None else LidarSpec(lid.angle_min, lid.angle_increment,
-                                                  lid.range_min, lid.range_max,
-                                                  lid.T_base_lidar)
+        spec = _lidar_spec(meta.lidar)
         mods = tuple(m for m in ("rgb", "tof", "conf", "scan", "teacher", "seg")
                      if store.has(m))
         for info in store.frame_infos(self.seq)[:self.max_frames]:
@@ -96,6 +94,43 @@ class StoreSource:
             yield (RuntimeFrame(fr.stamp_ns * 1e-9, fr.pose, meta.camera.K,
                                 meta.T_base_camera, fr.rgb, fr.tof, fr.conf, fr.scan, spec,
                                 fr.seg), fr.teacher, self.dynamic.get(info.index))
+
+
+def _lidar_spec(lid: Any) -> LidarSpec | None:
+    """The runtime's LiDAR description from a store's ``Lidar`` (None: no LiDAR)."""
+    return None if lid is None else LidarSpec(lid.angle_min, lid.angle_increment,
+                                              lid.range_min, lid.range_max, lid.T_base_lidar)
+
+
+class BagSource:
+    """A ROS bag replayed directly, with the converters' topic mapping and synchronisation
+    (:class:`distill.data.convert.rosbag.BagFrames`); a bag has no truth and no teacher."""
+
+    def __init__(self, bag: Any, options: Any, max_frames: int | None = None):
+        from distill.data.convert.rosbag import BagFrames
+
+        self.bag = BagFrames(bag, options)
+        self.max_frames = max_frames
+        self.name = f"rosbag {self.bag.paths[0]}"
+        self.teacher_kind = None
+        self.truth_map = None
+        self.dynamic: dict[int, np.ndarray] = {}
+
+    def frames(self):
+        meta = self.bag.meta
+        spec = _lidar_spec(meta.lidar)
+        try:
+            for n, (fi, frame, arr) in enumerate(self.bag.frames()):
+                if self.max_frames is not None and n >= self.max_frames:
+                    break
+                if frame["pose"] is None:
+                    raise ValueError(f"{self.name}: frame {fi} has no pose; the costmap needs "
+                                     f"the robot pose (rosbag.topics.odom or rosbag.tf_chain)")
+                yield (RuntimeFrame(frame["stamp"] * 1e-9, frame["pose"], meta.camera.K,
+                                    meta.T_base_camera, arr["rgb"], arr["tof"], arr["conf"],
+                                    arr.get("scan"), spec), None, None)
+        finally:
+            self.bag.close()
 
 
 class SyntheticSource:
@@ -427,7 +462,10 @@ def side_by_side(results: dict[str, dict[str, Any]]) -> str:
 def _backend(kind: str, path: str | None, teacher_kind: str | None):
     if kind == "labels":
         if teacher_kind is None:
-            raise ValueError("backend=labels needs teacher labels in the source (distill label)")
+            raise ValueError("backend.kind=labels needs teacher labels in the source (a frame "
+                         "store labelled with distill label); for a bag or an unlabelled store "
+                         "use backend.kind=onnx backend.path=<bundle>, or configs without "
+                         "learned depth with backend.kind=none")
         return LabelBackend(teacher_kind)
     return build_backend(kind, path)
 
@@ -435,16 +473,31 @@ def _backend(kind: str, path: str | None, teacher_kind: str | None):
 def run(cfg: Any) -> int:
     configs = [str(c) for c in cfg.configs]
     kind = str(cfg.backend.kind)
+    if cfg.get("store") and cfg.rosbag.get("bag"):
+        raise ValueError("give store=<frame store> or rosbag.bag=<bag>, not both")
     if cfg.get("store"):
         sources = {Path(str(cfg.store)).name: StoreSource(str(cfg.store), cfg.get("seq"),
                                                           cfg.get("max_frames"))}
+    elif cfg.rosbag.get("bag"):
+        from distill.config import to_dataclass
+        from distill.data.convert import check_required, options_dict
+        from distill.data.convert.rosbag import RosbagOptions
+
+        check_required(cfg, ("rosbag.topics.rgb", "rosbag.topics.depth"), "run")
+        bag = cfg.rosbag.bag
+        bag = str(bag) if isinstance(bag, str) else [str(b) for b in bag]
+        opts = to_dataclass(RosbagOptions, options_dict(cfg.rosbag, ("bag", "out")),
+                            "run.rosbag")
+        name = Path(bag if isinstance(bag, str) else bag[0]).stem
+        sources = {name: BagSource(bag, opts, cfg.get("max_frames"))}
     elif cfg.synthetic.get("scenes"):
         syn = cfg.synthetic
         sources = {str(sc): SyntheticSource(str(sc), int(syn.frames), int(syn.seed),
                                             tuple(syn.size) if syn.get("size") else None)
                    for sc in syn.scenes}
     else:
-        raise ValueError("give store=<frame store> or synthetic.scenes=[corridor,lobby]")
+        raise ValueError("give store=<frame store>, rosbag.bag=<bag> (with rosbag.topics.*) "
+                         "or synthetic.scenes=[corridor,lobby]")
     results = {}
     root = Path(str(cfg.out)) if cfg.get("out") else Path("runs") / "run"
     for name, src in sources.items():

@@ -4,8 +4,9 @@ Two passes over the bag. The first deserialises every configured message to lear
 (header stamp by default) and keeps the small ones (camera_info, LaserScan ranges, poses,
 transforms); it then synchronises every stream to the rgb stream by nearest stamp within a
 per-stream maximum skew (:mod:`distill.data.convert.sync`). The second pass decodes only
-the images the chosen frames need and writes each frame as soon as its parts are in, so a
-long bag never sits in memory.
+the images the chosen frames need and hands each frame on as soon as its parts are in, so a
+long bag never sits in memory. :class:`BagFrames` is that reader; :func:`convert_rosbag`
+writes its frames to a store and ``distill run rosbag.bag=...`` replays them directly.
 
 Mapping: rgb (Image rgb8/bgr8/rgba8/bgra8/mono8 or CompressedImage) -> rgb; depth (Image
 16UC1/mono16 millimetres times ``depth_scale``, or 32FC1 metres; NaN, inf and <= 0 invalid;
@@ -228,57 +229,107 @@ def _pose_of(m: np.ndarray) -> tuple[float, float, float]:
 # --------------------------------------------------------------------------- conversion
 
 
-def convert_rosbag(bag: str | Path | list[str | Path], out: str | Path,
-                   options: RosbagOptions | None = None) -> ConvertReport:
-    """Convert a ROS1 bag (or several split .bag files) or a ROS2 bag folder; see module doc."""
-    opt = options or RosbagOptions()
-    paths = [Path(p) for p in (bag if isinstance(bag, list | tuple) else [bag])]
-    out = Path(out)
-    _check_options(opt)
-    topics = opt.topics
-    for p in paths:
-        if not p.exists():
-            raise FrameStoreError(f"{p}: bag not found (a ROS1 .bag file or a ROS2 bag folder)")
-    report = ConvertReport("rosbag", ", ".join(str(p) for p in paths), str(out))
-    seq = opt.sequence or paths[0].stem
-    reader = _open_reader(paths, opt.typestore)
-    with reader:
-        conns = _connections(reader, topics, opt.tf_chain is not None, paths[0])
-        index = _first_pass(reader, conns, opt, report)
+class BagFrames:
+    """A bag's synchronised frames without a frame store: what the converter writes and what
+    ``distill run`` replays directly.
 
-        rgb = index["rgb"]
-        if not rgb.stamps:
-            raise FrameStoreError(f"{paths[0]}: topic {topics.rgb} has no messages")
-        if not index["depth"].stamps:
-            raise FrameStoreError(f"{paths[0]}: topic {topics.depth} has no messages")
-        order = np.argsort(rgb.array(), kind="stable")
-        ref = rgb.array()[order]
-        matches = _synchronise(ref, index, opt, report)
-        frames = _select_frames(order, ref, matches, index, opt, report)
+    Opening runs the first pass (index, synchronise, select) and builds :attr:`meta`, the
+    store description of the frames; :meth:`frames` runs the second pass and yields
+    ``(index, frame, arrays)`` in index (= stamp) order, where ``frame`` has ``stamp`` (ns) and
+    ``pose`` and ``arrays`` holds rgb, tof, conf and, with a scan topic, scan. Drops and
+    decode errors are counted in :attr:`report`. Use as a context manager.
+    """
 
-        hw = target_size(opt.resize_to, index["rgb_hw"], index["depth_hw"],
-                         f"{paths[0]}: {topics.depth}")
-        camera = _camera(index, opt, hw, paths[0], report)
-        lidar = _lidar(index, opt, report) if topics.scan else None
+    def __init__(self, bag: str | Path | list[str | Path], options: RosbagOptions | None = None,
+                 out: str | Path = ""):
+        opt = options or RosbagOptions()
+        self.paths = [Path(p) for p in (bag if isinstance(bag, list | tuple) else [bag])]
+        self.opt = opt
+        _check_options(opt)
+        topics = opt.topics
+        for p in self.paths:
+            if not p.exists():
+                raise FrameStoreError(f"{p}: bag not found (a ROS1 .bag file or a ROS2 bag "
+                                      f"folder)")
+        self.report = report = ConvertReport("rosbag", ", ".join(str(p) for p in self.paths),
+                                             str(out))
+        self.seq = seq = opt.sequence or self.paths[0].stem
+        self.reader = _open_reader(self.paths, opt.typestore)
+        self.reader.open()
+        try:
+            self.conns = _connections(self.reader, topics, opt.tf_chain is not None,
+                                      self.paths[0])
+            index = _first_pass(self.reader, self.conns, opt, report)
+            rgb = index["rgb"]
+            if not rgb.stamps:
+                raise FrameStoreError(f"{self.paths[0]}: topic {topics.rgb} has no messages")
+            if not index["depth"].stamps:
+                raise FrameStoreError(f"{self.paths[0]}: topic {topics.depth} has no messages")
+            order = np.argsort(rgb.array(), kind="stable")
+            ref = rgb.array()[order]
+            matches = _synchronise(ref, index, opt, report)
+            self.selected = _select_frames(order, ref, matches, index, opt, report)
+            self.hw = target_size(opt.resize_to, index["rgb_hw"], index["depth_hw"],
+                                  f"{self.paths[0]}: {topics.depth}")
+            camera = _camera(index, opt, self.hw, self.paths[0], report)
+            lidar = _lidar(index, opt, report) if topics.scan else None
+        except BaseException:
+            self.reader.close()
+            raise
         mods = ("rgb", "tof", "conf") + (("scan",) if topics.scan else ())
         T_base_camera = as_matrix(opt.T_base_camera, "convert_rosbag.T_base_camera")
         if opt.T_base_camera is None:
             report.notes.append("T_base_camera not configured: identity written")
-        meta = StoreMeta(
+        self.meta = StoreMeta(
             name=opt.name or seq, camera=camera, T_base_camera=T_base_camera, lidar=lidar,
             modalities=mods, rgb_ext=opt.rgb_ext, splits={opt.split: [seq]}, sequences=[seq],
             source=f"rosbag: {report.source}",
-            extra={"rosbag": {"bags": [str(p) for p in paths],
+            extra={"rosbag": {"bags": [str(p) for p in self.paths],
                               "topics": {k: v for k, v in vars(topics).items() if v},
                               "stamp": opt.stamp, "max_skew_ms": dict(opt.max_skew_ms),
                               "pose": index["pose_source"],
                               "confidence": _conf_doc(opt)}},
         )
-        with FrameStoreWriter(out, meta, overwrite=opt.overwrite) as writer:
-            written = _second_pass(reader, conns, frames, hw, opt, writer, seq, report)
+
+    def frames(self):
+        """The second pass: ``(index, frame, arrays)`` in index order (see the class doc)."""
+        done: dict[int, tuple[dict[str, Any], dict[str, np.ndarray]]] = {}
+        nxt, total = 0, len(self.selected)
+        for fi, arrays in _second_pass(self.reader, self.conns, self.selected, self.hw,
+                                       self.opt, self.seq, self.report):
+            done[fi] = (self.selected[fi], arrays)
+            while nxt < total and (nxt in done or self.selected[nxt].get("failed")):
+                if nxt in done:
+                    frame, arr = done.pop(nxt)
+                    yield nxt, frame, arr
+                nxt += 1
+        for fi in sorted(done):
+            yield fi, *done.pop(fi)
+
+    def close(self) -> None:
+        self.reader.close()
+
+    def __enter__(self) -> BagFrames:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def convert_rosbag(bag: str | Path | list[str | Path], out: str | Path,
+                   options: RosbagOptions | None = None) -> ConvertReport:
+    """Convert a ROS1 bag (or several split .bag files) or a ROS2 bag folder; see module doc."""
+    out = Path(out)
+    with BagFrames(bag, options, out) as bf:
+        report, seq, topics = bf.report, bf.seq, bf.opt.topics
+        written = 0
+        with FrameStoreWriter(out, bf.meta, overwrite=bf.opt.overwrite) as writer:
+            for fi, frame, arrays in bf.frames():
+                writer.write(seq, fi, frame["stamp"], frame["pose"], **arrays)
+                written += 1
         report.sequences[seq] = written
         report.stream(topics.rgb)["written"] = written
-        if topics.camera_info and opt.intrinsics is None:
+        if topics.camera_info and bf.opt.intrinsics is None:
             report.stream(topics.camera_info)["used"] = 1
     report.write_json(out / REPORT_FILE)
     return report
@@ -560,9 +611,9 @@ def _conf_doc(opt: RosbagOptions) -> str:
 
 
 def _second_pass(reader, conns: dict[str, list], frames: list[dict[str, Any]],
-                 hw: tuple[int, int], opt: RosbagOptions, writer: FrameStoreWriter, seq: str,
-                 report: ConvertReport) -> int:
-    """Decode the needed images in bag order and write each frame once it is complete."""
+                 hw: tuple[int, int], opt: RosbagOptions, seq: str, report: ConvertReport):
+    """Decode the needed images in bag order; yield ``(index, arrays)`` of each frame once it
+    is complete (a frame dropped for a decode error gets ``failed`` set)."""
     roles = [r for r in ("rgb", "depth", "confidence") if r in conns]
     needed: dict[tuple[int, int], list[tuple[int, str]]] = defaultdict(list)
     for fi, fr in enumerate(frames):
@@ -572,7 +623,6 @@ def _second_pass(reader, conns: dict[str, list], frames: list[dict[str, Any]],
     parts: list[dict[str, np.ndarray]] = [{} for _ in frames]
     failed = [False] * len(frames)
     todo = len(frames)
-    written = 0
     ordinal: Counter[int] = Counter()
     image_conns = [c for r in roles for c in conns[r]]
     bar = tqdm(total=len(frames), desc=f"write {seq}", disable=None)
@@ -599,6 +649,7 @@ def _second_pass(reader, conns: dict[str, list], frames: list[dict[str, Any]],
                 report.notes.append(f"skipped: {e}")
             for fi, _ in users:
                 failed[fi] = True
+                frames[fi]["failed"] = True
                 parts[fi] = {}
                 report.dropped[f"decode_error:{role}"] += 1
                 todo -= 1
@@ -607,16 +658,15 @@ def _second_pass(reader, conns: dict[str, list], frames: list[dict[str, Any]],
             parts[fi][r] = arr
             missing[fi] -= 1
             if missing[fi] == 0:
-                _write_frame(writer, seq, fi, frames[fi], parts[fi], opt)
+                arrays = _frame_arrays(seq, fi, frames[fi], parts[fi])
                 parts[fi] = {}
-                written += 1
                 todo -= 1
                 bar.update(1)
+                yield fi, arrays
     bar.close()
     if todo:
         raise FrameStoreError(f"{report.source}: {todo} frames were still incomplete after the "
                               f"second pass over the bag (bag changed while reading?)")
-    return written
 
 
 def _decode_role(msg: Any, msgtype: str, role: str, hw: tuple[int, int], opt: RosbagOptions,
@@ -642,8 +692,9 @@ def _decode_role(msg: Any, msgtype: str, role: str, hw: tuple[int, int], opt: Ro
     return resize_nearest(c, hw)
 
 
-def _write_frame(writer: FrameStoreWriter, seq: str, index: int, frame: dict[str, Any],
-                 parts: dict[str, np.ndarray], opt: RosbagOptions) -> None:
+def _frame_arrays(seq: str, index: int, frame: dict[str, Any],
+                  parts: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """A frame's store arrays: rgb, tof, conf (0 where the depth is invalid) and scan."""
     rgb, depth = parts["rgb"], parts["depth"]
     if rgb.shape[:2] != depth.shape:
         raise FrameStoreError(f"{seq}/{index:06d}: rgb {rgb.shape[:2]} and depth {depth.shape} "
@@ -656,7 +707,7 @@ def _write_frame(writer: FrameStoreWriter, seq: str, index: int, frame: dict[str
     arrays = {"rgb": rgb, "tof": depth, "conf": conf}
     if "scan" in frame:
         arrays["scan"] = frame["scan"]
-    writer.write(seq, index, frame["stamp"], frame["pose"], **arrays)
+    return arrays
 
 
 # --------------------------------------------------------------------------- CLI
