@@ -62,3 +62,24 @@ def test_foreign_model_yaml(bundle, tmp_path):
     assert build_backend("none") is None
     with pytest.raises(ValueError, match="backend must be"):
         build_backend("magic", "x")
+
+
+def test_a_relative_disparity_model_is_calibrated_in_disparity(bundle, tmp_path):
+    from distill.runtime.pipeline import FusionPipeline, RuntimeFrame, named_config
+
+    spec = tmp_path / "da3.yaml"
+    spec.write_text(yaml.safe_dump({"model": str(bundle / "model.onnx"),
+                                    "input": {"size": [8, 12]},
+                                    "output": {"name": "depth", "kind": "relative_disparity"}}))
+    pipe = FusionPipeline(named_config("D"), OnnxBackend(spec))
+    cal = pipe.cfg.calibration
+    assert cal.kind == "relative_disparity" and cal.smoothing == 1.0 and cal.gate_ratio is None
+    # a white image: the model's "disparity" is 2 everywhere; the ToF sees 2 m on the left
+    # half, so the holes on the right must be filled with 2 m (scale = median(tof * disp))
+    tof = np.zeros((16, 24), np.float32)
+    tof[:, :12] = 2.0
+    K = np.array([[20.0, 0, 12], [0, 20.0, 8], [0, 0, 1]])
+    res = pipe.step(RuntimeFrame(0.0, (0.0, 0.0, 0.0), K, np.eye(4),
+                                 np.full((16, 24, 3), 255, np.uint8), tof,
+                                 np.ones((16, 24), np.float32)))
+    np.testing.assert_allclose(res.fused[:, 12:], 2.0, rtol=1e-5)

@@ -117,6 +117,11 @@ def read_spec(path: str | Path) -> ModelSpec:
 class OnnxBackend:
     name = "onnxruntime"
 
+    @property
+    def kind(self) -> str:
+        """The model's output kind (the pipeline calibrates accordingly)."""
+        return self.spec.kind
+
     def __init__(self, path: str | Path, providers: list[str] | None = None,
                  threads: int | None = None):
         import onnxruntime as ort
@@ -153,6 +158,7 @@ class TorchBackend:
     """A training checkpoint run with PyTorch (optional: needs torch and the models)."""
 
     name = "pytorch"
+    kind = "metric_depth"   # our students predict metres
 
     def __init__(self, checkpoint: str | Path, device: str = "cpu"):
         try:
@@ -181,6 +187,10 @@ class TensorRTBackend:
     """A TensorRT engine built from a bundle (optional: needs tensorrt and a GPU)."""
 
     name = "tensorrt"
+
+    @property
+    def kind(self) -> str:
+        return self.spec.kind
 
     def __init__(self, bundle: str | Path):
         from distill.export.tensorrt_engine import EngineRunner

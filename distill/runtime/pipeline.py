@@ -151,9 +151,27 @@ def _yaw_of(T: np.ndarray) -> float:
     return math.atan2(T[1, 0], T[0, 0])
 
 
+def for_model_kind(cfg: PipelineConfig, kind: str) -> PipelineConfig:
+    """``cfg`` with the calibration fitted for a depth model of output ``kind``. A relative
+    model's own scale changes every frame (Depth Anything), so it gets no temporal filter and
+    no gate."""
+    if cfg.calibration.kind == kind:
+        return cfg
+    cal = replace(cfg.calibration, kind=kind)
+    if kind != "metric_depth":
+        cal = replace(cal, smoothing=1.0, gate_ratio=None)
+    return replace(cfg, calibration=cal)
+
+
 class FusionPipeline:
+    """One configuration of the runtime; ``backend`` is the depth model (its ``kind``, when
+    it declares one, sets the calibration's: see :func:`for_model_kind`)."""
+
     def __init__(self, cfg: PipelineConfig | None = None, backend: Any = None):
         self.cfg = cfg or PipelineConfig()
+        kind = getattr(backend, "kind", None)
+        if kind is not None:
+            self.cfg = for_model_kind(self.cfg, kind)
         self.backend = backend
         if self.cfg.use_learned and backend is None:
             raise ValueError("use_learned needs a depth backend (or use L, S or L+S)")

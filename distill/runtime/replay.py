@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -191,10 +190,6 @@ def replay(source: Any, configs: list[str], backend: Any = None,
         configs = [reference, *configs]
     labels = backend if isinstance(backend, LabelBackend) else None
     base = base or PipelineConfig()
-    if labels is not None and labels.kind != "metric_depth":
-        # a relative model's scale changes every frame: no temporal filter, no gate
-        base = replace(base, calibration=replace(base.calibration, kind=labels.kind,
-                                                 smoothing=1.0, gate_ratio=None))
     pipes = {c: FusionPipeline(named_config(c, base),
                                backend if CONFIGS[c]["use_learned"] else None)
              for c in configs}
