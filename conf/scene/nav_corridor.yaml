@@ -5,3 +5,4 @@ width: 1.2
 height: 2.5
 end_margin: 0.6
 floor: floor_tile_matte
+pillars: []             # [x, side +1|-1, depth, length]: pillars out of the walls (none here)

@@ -87,6 +87,12 @@ COMMANDS: dict[str, dict[str, Command]] = {
             "replay a frame store through the fusion runtime (L, L+S, L+D, ...): costmap metrics",
             (), "distill run store=data/glass configs=[L,L+S,L+D] backend.kind=labels"),
     },
+    "sim": {
+        "": Command(
+            "sim", "distill.sim.closed_loop:run",
+            "closed-loop corridor navigation with MPPI, one row per depth source",
+            (), "distill sim sources=[gt,student] bundle=export/v9 seeds=10"),
+    },
     "eval": {
         "": Command(
             "eval", "distill.eval.evaluate:run",
@@ -102,6 +108,7 @@ GROUP_SUMMARY = {"data": "make, convert and inspect frame stores",
                  "label": "teacher labels for a frame store",
                  "export": "deployable bundles (ONNX, TensorRT) with parity checks",
                  "run": "the fusion runtime over recorded or synthetic data",
+                 "sim": "closed-loop navigation in the synthetic world",
                  "eval": "evaluation reports (metrics.json, table, error maps)"}
 
 

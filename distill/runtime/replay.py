@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 
 from distill.data.framestore import FrameStore
+from distill.runtime.animation import save_gif
 from distill.runtime.backend import Inference, build_backend
 from distill.runtime.costmap import INSCRIBED, LETHAL
 from distill.runtime.pipeline import (
@@ -285,11 +286,7 @@ def replay(source: Any, configs: list[str], backend: Any = None,
         if gif:
             cv2.imwrite(str(out / "costmap_overlay.png"), cv2.cvtColor(gif[-1],
                                                                        cv2.COLOR_RGB2BGR))
-            from PIL import Image
-
-            frames = [Image.fromarray(g) for g in gif[:: max(1, len(gif) // 60)]]
-            frames[0].save(out / "costmap_overlay.gif", save_all=True,
-                           append_images=frames[1:], duration=100, loop=0)
+            save_gif(gif, out / "costmap_overlay.gif")
     return result
 
 

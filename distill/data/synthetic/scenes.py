@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from distill.data.classes import FURNITURE, GLASS, OTHER
+from distill.data.classes import FURNITURE, GLASS, OTHER, WALL
 from distill.data.synthetic.scene import Pedestrian, Scene, SceneBuilder
 
 _CLOTHES = ("clothes_light", "clothes_dark", "clothes_colour")
@@ -283,6 +283,9 @@ class NavCorridorConfig:
     height: float = 2.5
     end_margin: float = 0.6
     floor: str = "floor_tile_matte"
+    # pillars standing out of the walls: [x, side (+1 left / -1 right), depth into the
+    # corridor, length along it] in metres; none in the paper's corridor
+    pillars: tuple = ()
 
 
 def nav_corridor(cfg: NavCorridorConfig, rng: np.random.Generator) -> Scene:
@@ -293,6 +296,14 @@ def nav_corridor(cfg: NavCorridorConfig, rng: np.random.Generator) -> Scene:
     b.wall(-m, hw + t / 2, L + m, hw + t / 2, "wall_paint_white", t)
     b.wall(-m - t / 2, -hw - t, -m - t / 2, hw + t, "wall_paint_grey", t)
     b.wall(L + m + t / 2, -hw - t, L + m + t / 2, hw + t, "wall_paint_grey", t)
+    for i, p in enumerate(cfg.pillars):
+        if len(p) != 4 or p[1] not in (1, -1) or not 0 < p[2] < cfg.width or p[3] <= 0:
+            raise ValueError(f"scene.pillars[{i}]: [x, side +1|-1, depth (0, width), length "
+                             f"> 0] expected, got {list(p)}")
+        x, side, depth, length = (float(v) for v in p)
+        inner = side * (hw - depth)
+        b.box((x - length / 2, min(inner, side * hw), 0.0),
+              (x + length / 2, max(inner, side * hw), cfg.height), "wall_paint_grey", WALL)
     for xl in np.arange(1.0, L, 2.0):
         b.light(float(xl), 0.0, float(rng.uniform(0.8, 1.1)))
     return b.build([(0.0, 0.0), (L, 0.0)], loop=False,

@@ -126,8 +126,14 @@ class SyntheticWorld:
         return np.random.default_rng([self.seed, self.seq_index, index, stream])
 
     def frame(self, index: int) -> SynthFrame:
-        t = index / self.cfg.fps
-        x, y, yaw = self.pose(index)
+        """Frame ``index`` of the trajectory, at ``index / fps`` seconds."""
+        return self.render(index, index / self.cfg.fps, self.pose(index))
+
+    def render(self, index: int, t: float, pose: tuple[float, float, float]) -> SynthFrame:
+        """Every sensor with the robot at ``pose`` (x, y, yaw) at time ``t``: what the
+        closed-loop simulation needs, where the robot goes where its controller takes it.
+        ``index`` seeds the sensor noise."""
+        x, y, yaw = (float(v) for v in pose)
         T_wb = rig_mod.T_world_base(x, y, yaw)
         prims = self.scene.primitives(t, (x, y), self.cfg.person_clearance)
         t0 = time.perf_counter()

@@ -1,0 +1,61 @@
+# distill sim: closed-loop corridor navigation in the synthetic world (distill/sim/).
+#   distill sim                                           # ground truth and the teacher
+#   distill sim sources=[gt,student] bundle=export/v9     # the student through ONNX Runtime
+#   distill sim seeds=3 scene.length=6 gif=false          # shorter and faster
+#   distill sim scene.pillars=[]                          # the paper's empty corridor
+#   distill sim runtime=L+D                               # any named runtime configuration
+defaults:
+  - scene: nav_corridor     # conf/scene/*.yaml; nav_corridor: 12 m long, 1.2 m passable
+  - _self_
+
+# our addition to the paper's corridor: pillars standing 0.45 m out of the walls, so that the
+# depth source decides whether the robot gets through ([x, side +1 left / -1 right, depth,
+# length] in metres); scene.pillars=[] is the paper's empty corridor
+scene:
+  pillars: [[3.0, 1, 0.45, 0.4], [6.0, -1, 0.45, 0.4], [9.0, 1, 0.45, 0.4]]
+
+sources: [gt, teacher]      # gt | student | teacher | blind
+bundle: null                # export bundle for the student (distill export ...)
+runtime: source             # source: the depth source alone builds the costmap (no LiDAR,
+                            # no ToF pixels; as the paper) | a named configuration (L+D, D, ...)
+seeds: 10                   # episodes per source, seeds seed_offset .. seed_offset + seeds - 1
+seed_offset: 0
+rig:                        # camera / LiDAR of conf/synth.yaml's rig, overridden here
+  width: 160
+  height: 120
+costmap: {}                 # CostmapConfig overrides (distill/runtime/costmap.py)
+robot:                      # distill/sim/robot.py: RobotConfig
+  radius: 0.2
+  v_max: 0.6
+  v_min: -0.2
+  w_max: 1.5
+  a_max: 1.0
+  alpha_max: 3.0
+mppi:                       # distill/sim/controller.py: MppiConfig
+  samples: 256
+  horizon: 20
+  temperature: 0.5
+  noise_v: 0.3
+  noise_w: 0.8
+  w_obstacle: 4.0
+  collision_cost: 1000.0
+  w_path: 1.0
+  w_goal: 2.0
+  w_terminal: 20.0
+  w_reverse: 2.0
+episode:                    # distill/sim/episode.py: EpisodeConfig
+  dt: 0.1
+  timeout_s: 60.0
+  goal_tolerance: 0.25
+  start: [0.0, 0.0]
+  goal: null                # null: the end of the scene's path
+  pose_noise: [0.1, 0.1, 0.15]
+  stuck_window_s: 4.0
+  stuck_progress: 0.1
+  recovery_s: 1.0
+  max_recoveries: 2
+  robot_height: 0.5
+gif: true                   # animate one episode (top view: costmap, footprint, rollouts)
+gif_source: null            # which source's episode; null: the first
+gif_seed: null              # which seed; null: the first
+out: null                   # default runs/sim: table.md, sim.json, episode.gif

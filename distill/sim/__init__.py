@@ -1,0 +1,1 @@
+"""Closed-loop corridor navigation in the synthetic world (``distill sim``)."""

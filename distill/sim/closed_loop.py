@@ -1,0 +1,153 @@
+"""``distill sim``: N seeded episodes per depth source, the paper's closed-loop table.
+
+For every source and seed one episode runs from the same noisy start (the seed sets it); the
+summary per source is the success count, time to goal and path length (mean +- std over the
+successful episodes, as the paper's table), collisions, and the failures by kind. Outputs:
+``table.md``, ``sim.json`` (every episode and the summary) and ``episode.gif`` with
+``episode.png`` (the top view of one episode).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import OmegaConf
+from tqdm import tqdm
+
+from distill.config import compose, to_dataclass
+from distill.data.synthetic.world import SyntheticWorld, world_config
+from distill.runtime.costmap import CostmapConfig
+from distill.runtime.pipeline import FusionPipeline, PipelineConfig, named_config
+from distill.sim.controller import MppiConfig
+from distill.sim.episode import OUTCOMES, EpisodeConfig, EpisodeResult, run_episode
+from distill.sim.robot import RobotConfig
+from distill.sim.sources import DepthSource
+from distill.sim.topview import TopView
+
+SOURCE_NAMES = {"gt": "Ground truth", "student": "Student (ONNX Runtime)",
+                "teacher": "Simulated teacher", "blind": "Blind (no depth)"}
+
+
+def pipeline_config(runtime: str, costmap: dict[str, Any] | None = None) -> PipelineConfig:
+    """``source``: the depth source alone feeds the costmap (no LiDAR, no ToF pixels; the ToF
+    still calibrates the scale); else a named runtime configuration."""
+    if runtime == "source":
+        cfg = PipelineConfig(use_lidar=False, use_tof=False, use_learned=True,
+                             full_resolution=False)
+    else:
+        cfg = replace(named_config(runtime), full_resolution=False)
+    if costmap:
+        cm = to_dataclass(CostmapConfig, {**vars(cfg.costmap), **costmap}, "sim.costmap")
+        cfg = replace(cfg, costmap=cm)
+    return cfg
+
+
+def summarise(episodes: list[EpisodeResult]) -> dict[str, Any]:
+    ok = [e for e in episodes if e.success]
+
+    def stat(v: list[float]) -> dict[str, float] | None:
+        return {"mean": float(np.mean(v)), "std": float(np.std(v))} if v else None
+
+    return {"episodes": len(episodes), "success": len(ok),
+            "ttg_s": stat([e.time_s for e in ok]), "path_m": stat([e.path_m for e in ok]),
+            "collisions": int(sum(e.collisions for e in episodes)),
+            "recoveries": int(sum(e.recoveries for e in episodes)),
+            "failures": {k: sum(e.outcome == k for e in episodes) for k in OUTCOMES
+                         if k != "success" and any(e.outcome == k for e in episodes)},
+            "min_clearance_m": float(min(e.min_clearance_m for e in episodes)),
+            "ms_per_step": {k: float(np.mean([e.ms[k] for e in episodes]))
+                            for k in episodes[0].ms}}
+
+
+def table(summary: dict[str, dict[str, Any]]) -> str:
+    def pm(s: dict[str, float] | None, fmt: str) -> str:
+        return "-" if s is None else f"{s['mean']:{fmt}} +- {s['std']:{fmt}}"
+
+    lines = ["| Depth source | Success | TTG (s) | Collisions | Path (m) | Failures |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for name, s in summary.items():
+        fails = ", ".join(f"{k} {v}" for k, v in s["failures"].items()) or "-"
+        lines.append(f"| {SOURCE_NAMES.get(name, name)} | {s['success']}/{s['episodes']} | "
+                     f"{pm(s['ttg_s'], '.1f')} | {s['collisions']} | {pm(s['path_m'], '.2f')} | "
+                     f"{fails} |")
+    return "\n".join(lines)
+
+
+def build_world(cfg: Any, seed: int) -> SyntheticWorld:
+    """The scene of ``cfg.scene`` with the rig of conf/synth.yaml plus ``cfg.rig``."""
+    synth = compose("synth", [f"scene={cfg.scene.name}", "out=sim"])
+    OmegaConf.set_struct(synth, False)   # world_config checks the fields and names bad ones
+    merged = OmegaConf.merge(synth, {"scene": cfg.scene, "rig": cfg.get("rig") or {}})
+    return SyntheticWorld(world_config(merged), seed=seed)
+
+
+def run_all(cfg: Any, progress: bool = True) -> dict[str, Any]:
+    """Every episode of every source; returns sim.json's content (and writes the outputs)."""
+    robot = to_dataclass(RobotConfig, OmegaConf.to_container(cfg.robot), "sim.robot")
+    mppi = to_dataclass(MppiConfig, OmegaConf.to_container(cfg.mppi), "sim.mppi")
+    ep = to_dataclass(EpisodeConfig, OmegaConf.to_container(cfg.episode), "sim.episode")
+    sources = [str(s) for s in cfg.sources]
+    if not sources:
+        raise ValueError("sim.sources is empty: give e.g. sources=[gt,student]")
+    costmap = OmegaConf.to_container(cfg.costmap) if cfg.get("costmap") else None
+    pcfg = pipeline_config(str(cfg.runtime), costmap)
+    seeds = [int(cfg.seed_offset) + i for i in range(int(cfg.seeds))]
+    if not seeds:
+        raise ValueError(f"sim.seeds must be >= 1, got {cfg.seeds}")
+    out = Path(str(cfg.out)) if cfg.get("out") else Path("runs") / "sim"
+    gif_source = str(cfg.gif_source) if cfg.get("gif_source") else sources[0]
+    gif_seed = int(cfg.gif_seed) if cfg.get("gif_seed") is not None else seeds[0]
+    if cfg.get("gif") and (gif_source not in sources or gif_seed not in seeds):
+        raise ValueError(f"gif_source={gif_source} / gif_seed={gif_seed}: not among the "
+                         f"sources {sources} and seeds {seeds}")
+    depth = {s: DepthSource(s, cfg.get("bundle")) for s in sources}
+    episodes: dict[str, list[EpisodeResult]] = {s: [] for s in sources}
+    frames: list[np.ndarray] = []
+    bar = tqdm(total=len(sources) * len(seeds), desc="episodes", disable=not progress or None)
+    for seed in seeds:
+        world = build_world(cfg, seed)
+        for s in sources:
+            src = depth[s]
+            record = TopView(robot.radius, pcfg.costmap.resolution, robot_height=ep.robot_height) \
+                if cfg.get("gif") and s == gif_source and seed == gif_seed else None
+            res = run_episode(world, src, FusionPipeline(pcfg, src.backend), robot, mppi, ep,
+                              seed, record)
+            if record is not None:
+                frames = res.frames
+                res.frames = []
+            episodes[s].append(res)
+            bar.update(1)
+            bar.set_postfix_str(f"{s} seed {seed}: {res.outcome} in {res.time_s:.1f} s")
+    bar.close()
+    summary = {s: summarise(e) for s, e in episodes.items()}
+    result = {"scene": OmegaConf.to_container(cfg.scene), "runtime": str(cfg.runtime),
+              "seeds": seeds, "summary": summary,
+              "episodes": [e.summary() for es in episodes.values() for e in es]}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "sim.json").write_text(json.dumps(result, indent=2))
+    (out / "table.md").write_text(table(summary) + "\n")
+    if frames:
+        import cv2
+
+        from distill.runtime.animation import save_gif
+
+        save_gif(frames, out / "episode.gif", max_frames=120, duration_ms=int(ep.dt * 2000))
+        cv2.imwrite(str(out / "episode.png"), cv2.cvtColor(frames[len(frames) // 2],
+                                                           cv2.COLOR_RGB2BGR))
+    result["out"] = str(out)
+    return result
+
+
+def run(cfg: Any) -> int:
+    result = run_all(cfg)
+    print(table(result["summary"]))
+    first = next(iter(result["summary"].values()))["ms_per_step"]
+    print("time per control step (ms): " + ", ".join(f"{k} {v:.1f}" for k, v in first.items()))
+    out = Path(result["out"])
+    extra = f", {out / 'episode.gif'}" if (out / "episode.gif").is_file() else ""
+    print(f"wrote {out / 'table.md'}, {out / 'sim.json'}{extra}")
+    return 0
