@@ -1,0 +1,111 @@
+"""Closed-loop corridor navigation: the robot model, the MPPI costs and whole episodes."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from distill.cli.main import main
+from distill.config import compose
+from distill.runtime.costmap import INSCRIBED, LETHAL
+from distill.sim.closed_loop import run_all
+from distill.sim.controller import Controller, MppiConfig
+from distill.sim.robot import RobotConfig, step
+from distill.sim.sources import DepthSource
+
+# a 4 m corridor with one pillar leaving a 0.75 m gap off the centre line: the centre line
+# collides, the gap is passable for the 0.4 m footprint
+SHORT = ["scene.length=4.0", "scene.pillars=[[2.0,1,0.45,0.4]]", "episode.timeout_s=20",
+         "rig.width=128", "rig.height=96"]
+
+
+def test_robot_respects_velocity_and_acceleration_limits():
+    cfg = RobotConfig(v_max=0.6, w_max=1.0, a_max=1.0, alpha_max=2.0)
+    s = np.zeros(5)
+    s1 = step(s, np.array([5.0, -5.0]), 0.1, cfg)
+    assert s1[3] == pytest.approx(0.1) and s1[4] == pytest.approx(-0.2)   # accel-limited
+    for _ in range(30):
+        s = step(s, np.array([5.0, 5.0]), 0.1, cfg)
+    assert s[3] == pytest.approx(0.6) and s[4] == pytest.approx(1.0)      # velocity-limited
+    assert -np.pi <= s[2] <= np.pi
+    # the controller's batched torch rollouts use the same model
+    t = step(torch.zeros(3, 5, dtype=torch.float64), torch.tensor([[5.0, -5.0]] * 3,
+                                                                   dtype=torch.float64), 0.1, cfg)
+    np.testing.assert_allclose(t[0].numpy(), s1)
+
+
+def test_mppi_costs_read_the_costmap_and_the_path():
+    ctrl = Controller(RobotConfig(), MppiConfig(samples=8, horizon=3), 0.1, (4.0, 0.0),
+                      np.array([[0.0, 0.0], [4.0, 0.0]]))
+    costs = np.zeros((20, 20), np.uint8)
+    costs[10, 12], costs[10, 13], costs[10, 14] = LETHAL, INSCRIBED, 126
+    ctrl.set_costmap(costs, (-0.5, -0.5), 0.05)                # cell (r, c) centre at
+    xy = torch.tensor([[0.125, 0.025], [0.175, 0.025], [0.225, 0.025], [0.0, 0.0],
+                       [5.0, 5.0]])                            # -0.475 + 0.05 (c, r)
+    c = ctrl.obstacle_cost(xy)
+    cfg = ctrl.cfg
+    assert c[0] == c[1] == cfg.collision_cost                  # lethal and inscribed
+    assert c[2] == pytest.approx(cfg.w_obstacle * 126 / 252)   # inflated
+    assert c[3] == 0 and c[4] == 0                             # free; outside the window
+    d = ctrl.path_distance(torch.tensor([[1.0, 0.3], [-1.0, 0.0], [5.0, -0.4]]))
+    np.testing.assert_allclose(d.numpy(), [0.3, 1.0, np.hypot(1.0, 0.4)], rtol=1e-6)
+
+
+def test_ground_truth_reaches_the_goal_and_a_blind_robot_collides(tmp_path):
+    cfg = compose("sim", [*SHORT, "sources=[gt,blind]", "seeds=2", f"out={tmp_path}"])
+    res = run_all(cfg, progress=False)
+    gt, blind = res["summary"]["gt"], res["summary"]["blind"]
+    assert gt["success"] == 2 and gt["collisions"] == 0 and gt["min_clearance_m"] > 0
+    assert 3.3 < gt["path_m"]["mean"] < 4.5 and gt["ttg_s"]["mean"] > 3.7 / 0.6
+    assert blind["success"] == 0 and blind["collisions"] == 2
+    assert blind["failures"] == {"collision": 2} and blind["min_clearance_m"] < 0
+    saved = json.loads((tmp_path / "sim.json").read_text())
+    assert [e["outcome"] for e in saved["episodes"]] == ["success", "success",
+                                                         "collision", "collision"]
+    # the same start for every source: the seed sets it
+    assert saved["episodes"][0]["start_pose"] == saved["episodes"][2]["start_pose"]
+    assert "| Ground truth | 2/2 |" in (tmp_path / "table.md").read_text()
+    from PIL import Image
+
+    gif = Image.open(tmp_path / "episode.gif")
+    assert gif.n_frames > 10 and gif.size == (480, 480)   # the 120-cell window, 4 px a cell
+
+
+def test_a_blocked_corridor_ends_stuck_after_the_recoveries(tmp_path):
+    cfg = compose("sim", [*SHORT, "scene.pillars=[[2.0,1,1.15,0.4]]", "sources=[gt]",
+                          "seeds=1", "gif=false", "episode.stuck_window_s=2.0",
+                          "episode.max_recoveries=1", f"out={tmp_path}"])
+    e = run_all(cfg, progress=False)["episodes"][0]
+    assert e["outcome"] == "stuck" and e["recoveries"] == 1 and e["collisions"] == 0
+
+
+def test_the_student_source_runs_its_bundle(tmp_path, capsys):
+    with pytest.raises(ValueError, match="bundle=export"):
+        DepthSource("student")
+    with pytest.raises(ValueError, match="not one of"):
+        DepthSource("lidar")
+    # a "student" that sees nothing (constant 20 m, beyond learned_max): it must collide
+    # like the blind source, and its inference time is counted
+    b = tmp_path / "bundle"
+    b.mkdir()
+
+    class Far(torch.nn.Module):
+        def forward(self, x):
+            return x[:, :1] * 0 + 20.0, torch.cat([x[:, :1] * 0] * 6, 1)
+
+    torch.onnx.export(Far(), (torch.zeros(1, 3, 24, 32),), str(b / "model.onnx"),
+                      input_names=["image"], output_names=["depth", "seg_logits"],
+                      opset_version=17, dynamo=False)
+    (b / "manifest.json").write_text(json.dumps({
+        "input": {"size": [24, 32], "mean": [0.0] * 3, "std": [1.0] * 3},
+        "outputs": {"depth": {"kind": "metric_depth"}}}))
+    assert main(["sim", *SHORT, "sources=[student]", f"bundle={b}", "seeds=1", "gif=false",
+                 f"out={tmp_path}/o"]) == 0
+    out = capsys.readouterr().out
+    assert "| Student (ONNX Runtime) | 0/1 |" in out and "collision 1" in out
+    e = json.loads((tmp_path / "o" / "sim.json").read_text())["episodes"][0]
+    assert e["ms_per_step"]["inference"] > 0
+    assert main(["sim", "sources=[student]", "seeds=1"]) == 2     # no bundle: a clear error
