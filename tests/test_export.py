@@ -74,6 +74,18 @@ def test_bundle_artifacts_pass_parity_and_the_manifest_describes_them(trained):
         assert "--stronglyTyped" in arts["model.engine"]["trtexec"]
     readme = (out / "README.md").read_text()
     assert "trtexec" in readme and "| `model.int8.onnx` | int8 |" in readme
+    # the same checkpoint and settings again: the bundle is reused, not rebuilt ...
+    fp32_mtime = (out / "model.onnx").stat().st_mtime_ns
+    again = export_bundle(_export_cfg(root, ckpt))
+    assert again["created"] == manifest["created"]
+    assert (out / "model.onnx").stat().st_mtime_ns == fp32_mtime
+    # ... unless an artifact changed on disk, or the settings did
+    (out / "model.int8.onnx").write_bytes(b"broken")
+    assert export_bundle(_export_cfg(root, ckpt))["artifacts"]["model.int8.onnx"][
+        "parity"]["passed"]
+    mtime = (out / "model.onnx").stat().st_mtime_ns
+    export_bundle(_export_cfg(root, ckpt, "parity_frames=2"))
+    assert (out / "model.onnx").stat().st_mtime_ns != mtime
 
 
 def test_the_bundle_is_measured_by_distill_eval_like_the_checkpoint(trained):

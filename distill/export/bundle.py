@@ -126,6 +126,13 @@ def export_bundle(cfg: DictConfig) -> dict[str, Any]:
     if out.exists() and any(out.iterdir()) and not cfg.overwrite:
         if not (out / "manifest.json").is_file():
             raise ConfigError(f"{out}: exists and is not an export bundle (overwrite=true)")
+    ck_sha = sha256(ck_path)
+    settings = export_settings(cfg)
+    if not cfg.overwrite:
+        done = _up_to_date(out, ck_sha, settings)
+        if done is not None:
+            print(f"{out}: up to date (same checkpoint and settings; overwrite=true re-exports)")
+            return done
     out.mkdir(parents=True, exist_ok=True)
     wanted = [str(a) for a in cfg.artifacts]
     unknown = sorted(set(wanted) - set(FILES))
@@ -175,7 +182,7 @@ def export_bundle(cfg: DictConfig) -> dict[str, Any]:
                               "max_depth": train_cfg.model.get("max_depth")},
                     "seg_logits": {"shape": ["batch", len(CLASSES), *size],
                                    "classes": list(CLASSES), "ignore_index": IGNORE_INDEX}},
-        "source": {"checkpoint": str(ck_path), "sha256": sha256(ck_path), "step": pred.step,
+        "source": {"checkpoint": str(ck_path), "sha256": ck_sha, "step": pred.step,
                    "weights": pred.weights, "backbone": str(train_cfg.model.backbone),
                    "recipe": train_cfg.get("phase"), "summary": train_cfg.get("summary"),
                    "experiment": train_cfg.get("experiment")},
@@ -184,10 +191,38 @@ def export_bundle(cfg: DictConfig) -> dict[str, Any]:
         "opset": int(cfg.opset),
         "parity_frames": {"stores": stores, "frames": int(len(parity_images))},
         "artifacts": artifacts,
+        "settings": settings,
         "latency": None,
     }
     _write(out, manifest, size, cfg)
     return manifest
+
+
+_NOT_SETTINGS = ("checkpoint", "experiment", "runs_root", "name", "out", "overwrite",
+                 "benchmark")
+
+
+def export_settings(cfg: DictConfig) -> dict[str, Any]:
+    """The export options that shape the artifacts (not where they go, not benchmarking)."""
+    d = OmegaConf.to_container(cfg, resolve=True)
+    assert isinstance(d, dict)
+    return {k: v for k, v in d.items() if k not in _NOT_SETTINGS}
+
+
+def _up_to_date(out: Path, ck_sha: str, settings: dict[str, Any]) -> dict[str, Any] | None:
+    """The bundle's manifest when it was exported from this checkpoint with these settings,
+    every artifact is intact (sha256) and passed its parity check; else None."""
+    try:
+        m = json.loads((out / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if m.get("source", {}).get("sha256") != ck_sha or m.get("settings") != settings:
+        return None
+    for fname, art in m.get("artifacts", {}).items():
+        if "sha256" in art and (not (out / fname).is_file() or sha256(out / fname)
+                                != art["sha256"]):
+            return None
+    return None if failed(m) else m
 
 
 def _engine(out: Path, size: tuple[int, int], cfg: DictConfig, ref, images) -> dict[str, Any]:
