@@ -3,12 +3,11 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-DEMO ?= data/demo
 
 .PHONY: demo test test-slow lint bench clean-demo help
 
 help:
-	@echo "make demo       generate the synthetic demo data, print its statistics, draw a contact sheet"
+	@echo "make demo       end to end on the synthetic world: ablation V3..V9, export, runtime replay, closed loop"
 	@echo "make test       run the test suite (fast tests; 'make test-slow' runs the slow ones)"
 	@echo "make lint       ruff"
 	@echo "make bench      speed measurements (benchmarks/, ratios measured in one run)"
@@ -21,10 +20,31 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install -e '.[dev]'
 	touch $(STAMP)
 
+# the end-to-end demo: the V3..V9 ablation at the demo scale (synthetic data rendered on first
+# use), the V9 bundle, the runtime over a live synthetic corridor, closed-loop episodes.
+# Every step reuses what an earlier run produced (phase fingerprints, an up-to-date bundle,
+# make's own timestamps for the replay and the simulation).
+DEMO_EXP ?= demo
+DEMO_BUNDLE ?= export/demo_v9
+DEMO_RUNS := runs/$(DEMO_EXP)
+
 demo: $(STAMP)
-	$(VENV)/bin/distill data synth scene=corridor frames=600 out=$(DEMO)/corridor
-	$(VENV)/bin/distill data show $(DEMO)/corridor
-	@echo "demo: frame store $(DEMO)/corridor, statistics $(DEMO)/corridor/stats.json, contact sheet $(DEMO)/corridor/contact_sheet.png"
+	$(VENV)/bin/distill ablate scale=demo experiment=$(DEMO_EXP)
+	$(VENV)/bin/distill export checkpoint=v9 experiment=$(DEMO_EXP) out=$(DEMO_BUNDLE)
+	@$(MAKE) --no-print-directory $(DEMO_RUNS)/run/table.md $(DEMO_RUNS)/sim/table.md
+	@echo ""
+	@echo "demo outputs:"
+	@echo "  ablation report   $(DEMO_RUNS)/report.md (+ report_metrics.png, report_near_range.png, report_error_maps.png)"
+	@echo "  export bundle     $(DEMO_BUNDLE)/README.md, $(DEMO_BUNDLE)/manifest.json (parity per artifact)"
+	@echo "  runtime replay    $(DEMO_RUNS)/run/table.md, $(DEMO_RUNS)/run/costmap_overlay.png, $(DEMO_RUNS)/run/costmap_overlay.gif"
+	@echo "  closed loop       $(DEMO_RUNS)/sim/table.md, $(DEMO_RUNS)/sim/episode.gif, $(DEMO_RUNS)/sim/sim.json"
+	@echo "  TensorBoard       $(VENV)/bin/tensorboard --logdir $(DEMO_RUNS)"
+
+$(DEMO_RUNS)/run/table.md: $(DEMO_BUNDLE)/manifest.json
+	$(VENV)/bin/distill run synthetic.scenes=[corridor] configs=[L,L+S,L+D] backend.kind=onnx backend.path=$(DEMO_BUNDLE) out=$(DEMO_RUNS)/run
+
+$(DEMO_RUNS)/sim/table.md: $(DEMO_BUNDLE)/manifest.json
+	$(VENV)/bin/distill sim sources=[gt,student] bundle=$(DEMO_BUNDLE) seeds=3 out=$(DEMO_RUNS)/sim
 
 test: $(STAMP)
 	$(PY) -m pytest -q
@@ -40,4 +60,4 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_dataset.py
 
 clean-demo:
-	rm -rf $(DEMO)
+	rm -rf $(DEMO_RUNS) $(DEMO_BUNDLE)

@@ -145,8 +145,9 @@ def run_all(cfg: Any, progress: bool = True) -> dict[str, Any]:
 def run(cfg: Any) -> int:
     result = run_all(cfg)
     print(table(result["summary"]))
-    first = next(iter(result["summary"].values()))["ms_per_step"]
-    print("time per control step (ms): " + ", ".join(f"{k} {v:.1f}" for k, v in first.items()))
+    for name, s in result["summary"].items():
+        print(f"time per control step, {name} (ms): "
+              + ", ".join(f"{k} {v:.1f}" for k, v in s["ms_per_step"].items()))
     out = Path(result["out"])
     extra = f", {out / 'episode.gif'}" if (out / "episode.gif").is_file() else ""
     print(f"wrote {out / 'table.md'}, {out / 'sim.json'}{extra}")

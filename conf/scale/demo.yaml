@@ -1,0 +1,22 @@
+# @package _global_
+# The `make demo` scale: the whole ablation in a few CPU minutes with students that already
+# see walls (96x128 input, 150-frame synthetic stores, 150 steps per phase at batch 8).
+# Far from the paper's numbers; `small` learns more, `paper` is the paper's budget.
+scale:
+  name: demo
+  budgets:
+    train: {max_epochs: 100, max_steps: 150, batch_size: 8}
+    finetune: {max_epochs: 100, max_steps: 150, batch_size: 8}
+    pretrain: {max_epochs: 100, max_steps: 100, batch_size: 8}
+dataset:
+  size: [96, 128]
+  loader:
+    num_workers: 0
+trainer:
+  keep_top_k: 1
+  image_every_steps: null
+synthetic:
+  frames: 150
+  sequence_length: 150
+  size: [96, 128]
+  workers: 2
