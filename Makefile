@@ -58,6 +58,8 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_synth.py
 	$(PY) benchmarks/bench_dataset.py
+	$(PY) benchmarks/bench_runtime.py
+	$(PY) benchmarks/bench_sim.py
 
 clean-demo:
 	rm -rf $(DEMO_RUNS) $(DEMO_BUNDLE)
