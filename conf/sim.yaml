@@ -2,17 +2,11 @@
 #   distill sim                                           # ground truth and the teacher
 #   distill sim sources=[gt,student] bundle=export/v9     # the student through ONNX Runtime
 #   distill sim seeds=3 scene.length=6 gif=false          # shorter and faster
-#   distill sim scene.pillars=[]                          # the paper's empty corridor
+#   distill sim scene=nav_corridor                        # the paper's empty corridor
 #   distill sim runtime=L+D                               # any named runtime configuration
 defaults:
-  - scene: nav_corridor     # conf/scene/*.yaml; nav_corridor: 12 m long, 1.2 m passable
+  - scene: nav_corridor_pillars   # conf/scene/*.yaml: 12 m long, 1.2 m passable, 3 pillars
   - _self_
-
-# our addition to the paper's corridor: pillars standing 0.45 m out of the walls, so that the
-# depth source decides whether the robot gets through ([x, side +1 left / -1 right, depth,
-# length] in metres); scene.pillars=[] is the paper's empty corridor
-scene:
-  pillars: [[3.0, 1, 0.45, 0.4], [6.0, -1, 0.45, 0.4], [9.0, 1, 0.45, 0.4]]
 
 sources: [gt, teacher]      # gt | student | teacher | blind
 bundle: null                # export bundle for the student (distill export ...)
