@@ -33,6 +33,7 @@ mppi:                       # distill/sim/controller.py: MppiConfig
   noise_w: 0.8
   w_obstacle: 4.0
   collision_cost: 1000.0
+  unknown_cost: 0.0         # per step in an unseen cell (costmap.track_unknown=true)
   w_path: 1.0
   w_goal: 2.0
   w_terminal: 20.0
@@ -41,8 +42,8 @@ episode:                    # distill/sim/episode.py: EpisodeConfig
   dt: 0.1
   timeout_s: 60.0
   goal_tolerance: 0.25
-  start: [0.0, 0.0]
-  goal: null                # null: the end of the scene's path
+  start: null               # null: the start of the scene's path, heading along it
+  goal: null                # null: its end (a closed path: the vertex farthest away)
   pose_noise: [0.1, 0.1, 0.15]
   stuck_window_s: 4.0
   stuck_progress: 0.1
@@ -50,6 +51,7 @@ episode:                    # distill/sim/episode.py: EpisodeConfig
   max_recoveries: 2
   robot_height: 0.5
 gif: true                   # animate one episode (top view: costmap, footprint, rollouts)
+gif_every: 3                # one picture every n control steps
 gif_source: null            # which source's episode; null: the first
 gif_seed: null              # which seed; null: the first
 out: null                   # default runs/sim: table.md, sim.json, episode.gif

@@ -13,6 +13,7 @@ from distill.config import compose
 from distill.runtime.costmap import INSCRIBED, LETHAL
 from distill.sim.closed_loop import run_all
 from distill.sim.controller import Controller, MppiConfig
+from distill.sim.episode import EpisodeConfig, route
 from distill.sim.robot import RobotConfig, step
 from distill.sim.sources import DepthSource
 
@@ -50,6 +51,9 @@ def test_mppi_costs_read_the_costmap_and_the_path():
     assert c[0] == c[1] == cfg.collision_cost                  # lethal and inscribed
     assert c[2] == pytest.approx(cfg.w_obstacle * 126 / 252)   # inflated
     assert c[3] == 0 and c[4] == 0                             # free; outside the window
+    costs[10, 12] = 255                                        # unknown (track_unknown)
+    ctrl.set_costmap(costs, (-0.5, -0.5), 0.05)
+    assert ctrl.obstacle_cost(xy[:1])[0] == cfg.unknown_cost
     d = ctrl.path_distance(torch.tensor([[1.0, 0.3], [-1.0, 0.0], [5.0, -0.4]]))
     np.testing.assert_allclose(d.numpy(), [0.3, 1.0, np.hypot(1.0, 0.4)], rtol=1e-6)
 
@@ -109,3 +113,33 @@ def test_the_student_source_runs_its_bundle(tmp_path, capsys):
     e = json.loads((tmp_path / "o" / "sim.json").read_text())["episodes"][0]
     assert e["ms_per_step"]["inference"] > 0
     assert main(["sim", "sources=[student]", "seeds=1"]) == 2     # no bundle: a clear error
+
+
+def test_the_route_follows_the_scene_path_and_a_bad_start_is_named(tmp_path):
+    open_path = np.array([[0.0, 0.0], [2.0, 2.0], [4.0, 2.0]])
+    start, heading, goal, glob = route(open_path, False, EpisodeConfig())
+    assert start.tolist() == [0, 0] and heading == pytest.approx(np.pi / 4)
+    assert goal.tolist() == [4, 2] and len(glob) == 3
+    loop = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 3.0], [0.0, 3.0]])
+    _, _, goal, glob = route(loop, True, EpisodeConfig())
+    assert goal.tolist() == [3, 3] and glob[-1].tolist() == [3, 3]   # farthest vertex
+    _, _, goal, glob = route(loop, True, EpisodeConfig(start=(1.0, 0.0), goal=(2.0, 2.0)))
+    assert goal.tolist() == [2, 2] and glob.tolist() == [[1, 0], [2, 2]]
+    with pytest.raises(ValueError, match="stuck_window_s"):
+        EpisodeConfig(stuck_window_s=0)
+    # a start inside the pillar is refused with the place named
+    cfg = compose("sim", [*SHORT, "sources=[gt]", "seeds=1", "gif=false",
+                          "episode.start=[2.0,0.4]", "episode.pose_noise=[0,0,0]",
+                          f"out={tmp_path}"])
+    with pytest.raises(ValueError, match=r"start \(2.00, 0.40\) overlaps"):
+        run_all(cfg, progress=False)
+
+
+def test_the_costmap_takes_the_robot_footprint():
+    from distill.sim.closed_loop import pipeline_config
+
+    cm = pipeline_config("source", 0.3).costmap
+    assert cm.inscribed_radius == cm.footprint_radius == 0.3 and cm.inflation_radius >= 0.3
+    assert pipeline_config("L+D", 0.2, {"inflation_radius": 0.4}).costmap.inflation_radius == 0.4
+    with pytest.raises(ValueError, match="robot.radius"):
+        pipeline_config("source", 0.3, {"inscribed_radius": 0.2})

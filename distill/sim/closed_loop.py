@@ -32,18 +32,26 @@ SOURCE_NAMES = {"gt": "Ground truth", "student": "Student (ONNX Runtime)",
                 "teacher": "Simulated teacher", "blind": "Blind (no depth)"}
 
 
-def pipeline_config(runtime: str, costmap: dict[str, Any] | None = None) -> PipelineConfig:
+def pipeline_config(runtime: str, robot_radius: float,
+                    costmap: dict[str, Any] | None = None) -> PipelineConfig:
     """``source``: the depth source alone feeds the costmap (no LiDAR, no ToF pixels; the ToF
-    still calibrates the scale); else a named runtime configuration."""
+    still calibrates the scale); else a named runtime configuration. The costmap's inscribed
+    and footprint radii are the robot's, so MPPI's collision test (inscribed cost) covers
+    the footprint; ``costmap`` overrides come last."""
     if runtime == "source":
         cfg = PipelineConfig(use_lidar=False, use_tof=False, use_learned=True,
                              full_resolution=False)
     else:
         cfg = replace(named_config(runtime), full_resolution=False)
-    if costmap:
-        cm = to_dataclass(CostmapConfig, {**vars(cfg.costmap), **costmap}, "sim.costmap")
-        cfg = replace(cfg, costmap=cm)
-    return cfg
+    fields = {**vars(cfg.costmap), "inscribed_radius": robot_radius,
+              "footprint_radius": robot_radius,
+              "inflation_radius": max(cfg.costmap.inflation_radius, robot_radius)}
+    cm = to_dataclass(CostmapConfig, {**fields, **(costmap or {})}, "sim.costmap")
+    if cm.inscribed_radius < robot_radius:
+        raise ValueError(f"sim.costmap.inscribed_radius ({cm.inscribed_radius}) is smaller than "
+                         f"robot.radius ({robot_radius}): MPPI would plan the footprint into "
+                         f"obstacles")
+    return replace(cfg, costmap=cm)
 
 
 def summarise(episodes: list[EpisodeResult]) -> dict[str, Any]:
@@ -94,7 +102,7 @@ def run_all(cfg: Any, progress: bool = True) -> dict[str, Any]:
     if not sources:
         raise ValueError("sim.sources is empty: give e.g. sources=[gt,student]")
     costmap = OmegaConf.to_container(cfg.costmap) if cfg.get("costmap") else None
-    pcfg = pipeline_config(str(cfg.runtime), costmap)
+    pcfg = pipeline_config(str(cfg.runtime), robot.radius, costmap)
     seeds = [int(cfg.seed_offset) + i for i in range(int(cfg.seeds))]
     if not seeds:
         raise ValueError(f"sim.seeds must be >= 1, got {cfg.seeds}")
@@ -104,18 +112,21 @@ def run_all(cfg: Any, progress: bool = True) -> dict[str, Any]:
     if cfg.get("gif") and (gif_source not in sources or gif_seed not in seeds):
         raise ValueError(f"gif_source={gif_source} / gif_seed={gif_seed}: not among the "
                          f"sources {sources} and seeds {seeds}")
-    depth = {s: DepthSource(s, cfg.get("bundle")) for s in sources}
+    worlds = {seeds[0]: build_world(cfg, seeds[0])}
+    kind = worlds[seeds[0]].cfg.teacher.kind
+    depth = {s: DepthSource(s, cfg.get("bundle"), kind) for s in sources}
     episodes: dict[str, list[EpisodeResult]] = {s: [] for s in sources}
     frames: list[np.ndarray] = []
+    every = int(cfg.get("gif_every") or 1)
     bar = tqdm(total=len(sources) * len(seeds), desc="episodes", disable=not progress or None)
     for seed in seeds:
-        world = build_world(cfg, seed)
+        world = worlds.pop(seed) if seed in worlds else build_world(cfg, seed)
         for s in sources:
             src = depth[s]
             record = TopView(robot.radius, pcfg.costmap.resolution, robot_height=ep.robot_height) \
                 if cfg.get("gif") and s == gif_source and seed == gif_seed else None
             res = run_episode(world, src, FusionPipeline(pcfg, src.backend), robot, mppi, ep,
-                              seed, record)
+                              seed, record, every)
             if record is not None:
                 frames = res.frames
                 res.frames = []
@@ -135,7 +146,9 @@ def run_all(cfg: Any, progress: bool = True) -> dict[str, Any]:
 
         from distill.runtime.animation import save_gif
 
-        save_gif(frames, out / "episode.gif", max_frames=120, duration_ms=int(ep.dt * 2000))
+        # twice real time
+        save_gif(frames, out / "episode.gif", max_frames=150,
+                 duration_ms=max(20, int(ep.dt * every * 500)))
         cv2.imwrite(str(out / "episode.png"), cv2.cvtColor(frames[len(frames) // 2],
                                                            cv2.COLOR_RGB2BGR))
     result["out"] = str(out)

@@ -6,8 +6,9 @@ them by their cost:
 
 * obstacle: the costmap's Nav2 cost under the footprint centre. A cell at or above
   ``INSCRIBED`` (the footprint would touch a lethal cell) costs ``collision_cost``; an
-  inflated cell ``w_obstacle * cost / 252``. Cells outside the window cost nothing (the
-  costmap knows nothing there);
+  inflated cell ``w_obstacle * cost / 252``; an unknown cell (255, with
+  ``track_unknown``) ``unknown_cost``. Cells outside the window cost nothing (the costmap
+  knows nothing there);
 * path: ``w_path`` per metre away from the global path (a polyline, the corridor's centre);
 * goal: ``w_goal`` per metre from the goal at every step, ``w_terminal`` at the last;
 * reversing: ``w_reverse`` per m/s of backward speed (reverse is for recovery).
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from distill.runtime.costmap import INSCRIBED, MAX_NON_OBSTACLE
+from distill.runtime.costmap import INSCRIBED, MAX_NON_OBSTACLE, NO_INFORMATION
 from distill.sim.robot import RobotConfig, step
 
 
@@ -36,6 +37,7 @@ class MppiConfig:
     noise_w: float = 0.8         # ... of the angular velocity command (rad/s)
     w_obstacle: float = 4.0
     collision_cost: float = 1000.0
+    unknown_cost: float = 0.0    # per step in a cell the costmap has not seen (255)
     w_path: float = 1.0
     w_goal: float = 2.0
     w_terminal: float = 20.0
@@ -90,8 +92,9 @@ class Controller:
         row = torch.floor((xy[..., 1] - self.origin[1]) / self.resolution).long()
         inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
         c = self.grid[row.clamp(0, h - 1), col.clamp(0, w - 1)] * inside
-        return torch.where(c >= INSCRIBED, torch.full_like(c, self.cfg.collision_cost),
+        cost = torch.where(c >= INSCRIBED, torch.full_like(c, self.cfg.collision_cost),
                            self.cfg.w_obstacle * c / MAX_NON_OBSTACLE)
+        return torch.where(c == NO_INFORMATION, torch.full_like(c, self.cfg.unknown_cost), cost)
 
     def path_distance(self, xy: torch.Tensor) -> torch.Tensor:
         """Distance (m) of points ``xy`` (..., 2) to the path polyline."""
@@ -132,3 +135,4 @@ class Controller:
     def reset(self) -> None:
         """Forget the plan (after a recovery manoeuvre)."""
         self.mppi.reset()
+        self.rollouts = None

@@ -37,8 +37,10 @@ class EpisodeConfig:
     dt: float = 0.1                  # control period (s); the camera renders every step
     timeout_s: float = 60.0
     goal_tolerance: float = 0.25     # m
-    start: tuple[float, float] = (0.0, 0.0)
-    goal: tuple[float, float] | None = None   # None: the end of the scene's path
+    start: tuple[float, float] | None = None  # None: the start of the scene's path, heading
+                                              # along its first segment
+    goal: tuple[float, float] | None = None   # None: the end of the path (of a closed path:
+                                              # its vertex farthest from the start)
     pose_noise: tuple[float, float, float] = (0.1, 0.1, 0.15)   # std of x, y (m), yaw (rad)
     stuck_window_s: float = 4.0
     stuck_progress: float = 0.1      # m towards the goal within the window
@@ -47,13 +49,22 @@ class EpisodeConfig:
     robot_height: float = 0.5        # obstacles lower than this count for collisions
 
     def __post_init__(self) -> None:
-        if not self.dt > 0 or not self.timeout_s > 0:
-            raise ValueError(f"episode: dt and timeout_s must be > 0, got {self.dt}, "
-                             f"{self.timeout_s}")
-        self.start = tuple(float(v) for v in self.start)
+        for k in ("dt", "timeout_s", "goal_tolerance", "stuck_window_s", "robot_height"):
+            if not getattr(self, k) > 0:
+                raise ValueError(f"episode.{k} must be > 0, got {getattr(self, k)}")
+        if not self.recovery_s >= 0 or int(self.max_recoveries) < 0:
+            raise ValueError(f"episode: recovery_s and max_recoveries must be >= 0, got "
+                             f"{self.recovery_s}, {self.max_recoveries}")
+        for k in ("start", "goal"):
+            v = getattr(self, k)
+            if v is not None:
+                if len(v) != 2:
+                    raise ValueError(f"episode.{k} must be [x, y] or null, got {v}")
+                setattr(self, k, tuple(float(x) for x in v))
+        if len(self.pose_noise) != 3:
+            raise ValueError(f"episode.pose_noise must be [std x, std y, std yaw], got "
+                             f"{self.pose_noise}")
         self.pose_noise = tuple(float(v) for v in self.pose_noise)
-        if self.goal is not None:
-            self.goal = tuple(float(v) for v in self.goal)
 
 
 @dataclass
@@ -85,41 +96,68 @@ class EpisodeResult:
                 "ms_per_step": {k: round(v, 3) for k, v in self.ms.items()}}
 
 
-def start_pose(cfg: EpisodeConfig, seed: int) -> tuple[float, float, float]:
+def route(path: np.ndarray, loop: bool, cfg: EpisodeConfig
+          ) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+    """(start xy, start heading, goal xy, the global path from start to goal).
+
+    Defaults follow the scene's path: its first point, heading along its first segment, to
+    its last point, or, for a closed path, to its vertex farthest from the start."""
+    path = np.asarray(path, np.float64).reshape(-1, 2)
+    start = path[0] if cfg.start is None else np.asarray(cfg.start, np.float64)
+    if cfg.goal is not None:
+        goal = np.asarray(cfg.goal, np.float64)
+        glob = np.vstack([start, goal])
+    elif loop:
+        i = int(np.argmax(np.linalg.norm(path - start, axis=1)))
+        goal, glob = path[i], np.vstack([start, path[1:i + 1]])
+    else:
+        goal, glob = path[-1], np.vstack([start, path[1:]])
+    d = glob[1] - glob[0] if len(glob) > 1 else np.array([1.0, 0.0])
+    return start, float(np.arctan2(d[1], d[0])), goal, glob
+
+
+def start_pose(start: np.ndarray, heading: float, cfg: EpisodeConfig, seed: int
+               ) -> tuple[float, float, float]:
     """The noisy start of episode ``seed`` (the same for every depth source)."""
     rng = np.random.default_rng([int(seed), 2718])
     sx, sy, syaw = cfg.pose_noise
-    return (cfg.start[0] + float(rng.normal(0, sx)), cfg.start[1] + float(rng.normal(0, sy)),
-            float(rng.normal(0, syaw)))
+    return (float(start[0]) + float(rng.normal(0, sx)),
+            float(start[1]) + float(rng.normal(0, sy)), heading + float(rng.normal(0, syaw)))
 
 
 def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
                 robot: RobotConfig, mppi: MppiConfig, cfg: EpisodeConfig, seed: int,
-                record: Any = None) -> EpisodeResult:
-    """Drive from the noisy start to the goal; ``record(state, result, controller, world)``
-    (optional) returns a top-view image per step for the animation."""
-    path = np.asarray(world.scene.path, np.float64)
-    goal = np.asarray(cfg.goal if cfg.goal is not None else path[-1], np.float64)
-    pose = start_pose(cfg, seed)
+                record: Any = None, record_every: int = 1) -> EpisodeResult:
+    """Drive from the noisy start to the goal; ``record(state, result, controller, world,
+    goal)`` (optional) returns a top-view image, every ``record_every``-th step."""
+    start, heading, goal, path = route(world.scene.path, world.scene.loop, cfg)
+    pose = start_pose(start, heading, cfg, seed)
     state = np.array([*pose, 0.0, 0.0])
+    person_clear = world.cfg.person_clearance
+    min_clear = clearance(world.scene, 0.0, state[:2], robot.radius, cfg.robot_height,
+                          person_clear)
+    if min_clear < 0:
+        raise ValueError(f"episode {seed}: the robot's footprint at its start "
+                         f"({pose[0]:.2f}, {pose[1]:.2f}) overlaps an obstacle of scene "
+                         f"{world.scene.name}; set episode.start=[x, y] in free space")
     ctrl = Controller(robot, mppi, cfg.dt, tuple(goal), path, seed=seed)
     lid = world.lidar
     spec = LidarSpec(lid.angle_min, lid.angle_increment, lid.range_min, lid.range_max,
                      lid.T_base_lidar)
-    person_clear = world.cfg.person_clearance
     traj, frames = [state[:3].copy()], []
     ms = {"render": 0.0, "inference": 0.0, "runtime": 0.0, "mppi": 0.0}
     path_m, recoveries, k = 0.0, 0, 0
-    min_clear = clearance(world.scene, 0.0, state[:2], robot.radius, cfg.robot_height,
-                          person_clear)
+    # backing up needs a reverse speed; a robot without one turns on the spot instead
+    recovery_u = np.array([robot.v_min, 0.0]) if robot.v_min < 0 else \
+        np.array([0.0, 0.5 * robot.w_max])
     outcome = "timeout"
     progress = [(0.0, float(np.linalg.norm(goal - state[:2])))]
     recovering_until = -1.0
     n_steps = int(math.ceil(cfg.timeout_s / cfg.dt))
     for k in range(n_steps):
         t = k * cfg.dt
-        if np.linalg.norm(goal - state[:2]) <= cfg.goal_tolerance:
-            outcome = "success"
+        if k == 0 and np.linalg.norm(goal - state[:2]) <= cfg.goal_tolerance:
+            outcome = "success"   # started at the goal
             break
         t0 = time.perf_counter()
         f = world.render(k, t, tuple(state[:3]))
@@ -133,12 +171,9 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
         ms["runtime"] += sum(res.timings_ms.values()) * 1e-3 - infer_ms * 1e-3
         ctrl.set_costmap(res.costmap, res.costmap_origin, pipeline.cfg.costmap.resolution)
         t0 = time.perf_counter()
-        if t < recovering_until:
-            u = np.array([robot.v_min, 0.0])
-        else:
-            u = ctrl.command(state)
+        u = recovery_u if t < recovering_until else ctrl.command(state)
         ms["mppi"] += time.perf_counter() - t0
-        if record is not None:
+        if record is not None and k % max(1, int(record_every)) == 0:
             frames.append(record(state, res, ctrl, world, goal))
         new = step(state, u, cfg.dt, robot)
         path_m += float(np.hypot(*(new[:2] - state[:2])))
@@ -149,6 +184,10 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
         min_clear = min(min_clear, c)
         if c < 0:
             outcome = "collision"
+            k += 1
+            break
+        if np.linalg.norm(goal - state[:2]) <= cfg.goal_tolerance:
+            outcome = "success"
             k += 1
             break
         # stuck: too little progress towards the goal over the window
@@ -166,8 +205,6 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
             progress = [(t + cfg.dt, d_goal)]
     else:
         k = n_steps
-        if np.linalg.norm(goal - state[:2]) <= cfg.goal_tolerance:
-            outcome = "success"
     steps = max(k, 1)
     return EpisodeResult(source.name, int(seed), outcome, k * cfg.dt, path_m,
                          int(outcome == "collision"), recoveries, float(min_clear), pose,

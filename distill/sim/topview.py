@@ -42,7 +42,8 @@ class TopView:
             return np.round(q * 16).astype(np.int32)   # 4 fractional bits for cv2
 
         kw = {"lineType": cv2.LINE_AA, "shift": 4}
-        prims = world.scene.primitives(float(res.stamp_s))
+        prims = world.scene.primitives(float(res.stamp_s), (float(state[0]), float(state[1])),
+                                       world.cfg.person_clearance)
         tall = (prims.box_min[:, 2] < self.height) & (prims.box_max[:, 2] > 0)
         for lo, hi in zip(prims.box_min[tall], prims.box_max[tall], strict=True):
             a, b = px(lo[:2])[0], px(hi[:2])[0]
