@@ -35,6 +35,7 @@ Imports numpy and OpenCV only (onboard runtime).
 
 from __future__ import annotations
 
+import functools
 import heapq
 import math
 from dataclasses import dataclass, fields
@@ -358,17 +359,21 @@ class _RayTable:
 
     Row ``(dr + reach) * (2 reach + 1) + dc + reach`` holds the cells of the ray (0, 0) ->
     (dr, dc) as flat offsets into a grid ``stride`` cells wide, so a ray from any origin is the
-    origin's flat index plus a slice of :attr:`flat`. Built with :func:`_ray_cells`, so the
-    cells are Nav2's.
+    origin's flat index plus a slice of :attr:`flat`. Built with :func:`_ray_cells`, one
+    row of ``dr`` at a time (bounded temporaries), so the cells are Nav2's. Read-only and
+    shared by every costmap of the same reach and width (:func:`_ray_table`).
     """
 
     def __init__(self, reach: int, stride: int) -> None:
         d = np.arange(-reach, reach + 1, dtype=np.int64)
+        parts = []
+        for dr0 in d:
+            dr = np.full(d.size, dr0)
+            _, _, _, rows, cols = _ray_cells(np.zeros_like(d), np.zeros_like(d), dr, d)
+            parts.append((rows * stride + cols).astype(np.int32))
         dr, dc = (a.ravel() for a in np.meshgrid(d, d, indexing="ij"))
-        zero = np.zeros_like(dr)
-        _, _, n, rows, cols = _ray_cells(zero, zero, dr, dc)
         self.reach, self.side = reach, 2 * reach + 1
-        self.flat = (rows * stride + cols).astype(np.int32)
+        self.flat = np.concatenate(parts)
         self.length = np.maximum(np.abs(dr), np.abs(dc)) + 1
         self.start = np.cumsum(self.length) - self.length
 
@@ -378,7 +383,12 @@ class _RayTable:
         return (2 * reach + 1) ** 2 * (reach + 1)
 
 
-_RAY_TABLE_MAX_CELLS = 8_000_000   # 32 MB of int32: reach ~100 cells (5 m at 5 cm)
+_RAY_TABLE_MAX_CELLS = 8_000_000   # 32 MB of int32: a reach up to ~125 cells (6 m at 5 cm)
+
+
+@functools.lru_cache(maxsize=4)
+def _ray_table(reach: int, stride: int) -> _RayTable:
+    return _RayTable(reach, stride)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -535,19 +545,22 @@ class RollingCostmap:
         if _RayTable.size(reach) > _RAY_TABLE_MAX_CELLS:
             return None
         if self._table is None or self._table.reach != reach:
-            self._table = _RayTable(reach, self.layer.shape[1] + 2 * reach)
+            self._table = _ray_table(reach, self.layer.shape[1] + 2 * reach)
         return self._table
 
     def _ray_ends(self, o: FloatArray, x: FloatArray, y: FloatArray
                   ) -> tuple[IntArray, IntArray, BoolArray, FloatArray]:
         """Rays from ``o`` by finite offsets ``x, y`` (m; clipped in place): each end's cell
         relative to the origin's cell (row, col deltas within the reach), whether the ray was
-        clipped to ``raytrace_max_range``, and its squared length before clipping."""
-        d2 = x * x + y * y
+        clipped to ``raytrace_max_range``, and its squared length before clipping (as
+        :meth:`mark` computes it; inf for absurdly far points)."""
+        with np.errstate(over="ignore"):
+            d2 = x * x + y * y
+        length = np.hypot(x, y)   # no overflow: far points clip correctly
         rmax = self.config.raytrace_max_range
-        clipped = d2 > rmax * rmax
+        clipped = length > rmax
         if clipped.any():
-            f = rmax / np.sqrt(d2[clipped])
+            f = rmax / length[clipped]
             x[clipped] *= f
             y[clipped] *= f
         res, reach = self.config.resolution, self._reach
@@ -564,7 +577,8 @@ class RollingCostmap:
         is there); a no-return ray, or a hit beyond the range clip, is cleared to its end.
         An origin outside the window skips the rays (``stats['origins_outside']``), as Nav2.
         Rays come from a table of every ray within the reach, built on first use (about 3 MB
-        and 90 ms at the defaults); a reach too long for it rasterises each frame's rays.
+        and 20 ms at the defaults, shared by costmaps of one size); a reach too long for it
+        rasterises each frame's rays.
         """
         o = np.asarray(origin_xy, np.float64).reshape(2)
         ends = np.asarray(end_xy, np.float64).reshape(-1, 2)
@@ -623,7 +637,8 @@ class RollingCostmap:
         cls = None if classes is None else np.asarray(classes, np.uint8).reshape(-1)
         (p, *rest) = self._finite(pts, *(() if cls is None else (cls,)))
         d = p - o
-        near = d[:, 0] ** 2 + d[:, 1] ** 2 < self.config.obstacle_max_range ** 2
+        with np.errstate(over="ignore"):
+            near = d[:, 0] ** 2 + d[:, 1] ** 2 < self.config.obstacle_max_range ** 2
         self.stats["points_beyond_range"] += int((~near).sum())
         rows, cols, inside = self.world_to_cell(p[near])
         self.stats["points_outside"] += int((~inside).sum())
@@ -715,7 +730,7 @@ class RollingCostmap:
         p = np.asarray(points_xy, np.float64).reshape(-1, 2)
         cls = None if classes is None else np.asarray(classes, np.uint8).reshape(-1)
         x, y = p[:, 0] - o[0], p[:, 1] - o[1]
-        fin = np.isfinite(x * x + y * y)
+        fin = np.isfinite(x) & np.isfinite(y)
         if not fin.all():
             p, x, y = p[fin], x[fin], y[fin]
             cls = None if cls is None else cls[fin]
