@@ -194,12 +194,15 @@ def export_bundle(cfg: DictConfig) -> dict[str, Any]:
         "settings": settings,
         "latency": None,
     }
+    for fname in set(FILES.values()) - {f for f, a in artifacts.items()
+                                         if (out / f).is_file() and "sha256" in a}:
+        (out / fname).unlink(missing_ok=True)   # no stale artifact of an earlier export
     _write(out, manifest, size, cfg)
     return manifest
 
 
 _NOT_SETTINGS = ("checkpoint", "experiment", "runs_root", "name", "out", "overwrite",
-                 "benchmark")
+                 "benchmark", "bench")
 
 
 def export_settings(cfg: DictConfig) -> dict[str, Any]:
@@ -218,6 +221,9 @@ def _up_to_date(out: Path, ck_sha: str, settings: dict[str, Any]) -> dict[str, A
         return None
     if m.get("source", {}).get("sha256") != ck_sha or m.get("settings") != settings:
         return None
+    engine = m.get("artifacts", {}).get(FILES["engine"], {})
+    if engine.get("status") == "not_built" and tensorrt_engine.available()[0]:
+        return None   # TensorRT has appeared since: build the engine now
     for fname, art in m.get("artifacts", {}).items():
         if "sha256" in art and (not (out / fname).is_file() or sha256(out / fname)
                                 != art["sha256"]):

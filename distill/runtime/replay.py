@@ -107,30 +107,33 @@ class BagSource:
     (:class:`distill.data.convert.rosbag.BagFrames`); a bag has no truth and no teacher."""
 
     def __init__(self, bag: Any, options: Any, max_frames: int | None = None):
-        from distill.data.convert.rosbag import BagFrames
-
-        self.bag = BagFrames(bag, options)
+        if not (options.topics.odom or options.tf_chain):
+            raise ValueError("rosbag: the costmap needs the robot pose: set rosbag.topics.odom "
+                             "or rosbag.tf_chain (e.g. [odom, base_link])")
+        self.bag, self.options = bag, options
         self.max_frames = max_frames
-        self.name = f"rosbag {self.bag.paths[0]}"
+        first = bag if isinstance(bag, str | Path) else bag[0]
+        self.name = f"rosbag {first}"
         self.teacher_kind = None
         self.truth_map = None
         self.dynamic: dict[int, np.ndarray] = {}
 
     def frames(self):
-        meta = self.bag.meta
-        spec = _lidar_spec(meta.lidar)
-        try:
-            for n, (fi, frame, arr) in enumerate(self.bag.frames()):
+        """The bag is opened here (two passes), and closed when the frames end or stop."""
+        from distill.data.convert.rosbag import BagFrames
+
+        with BagFrames(self.bag, self.options) as bf:
+            meta = bf.meta
+            spec = _lidar_spec(meta.lidar)
+            for n, (fi, frame, arr) in enumerate(bf.frames()):
                 if self.max_frames is not None and n >= self.max_frames:
                     break
                 if frame["pose"] is None:
-                    raise ValueError(f"{self.name}: frame {fi} has no pose; the costmap needs "
-                                     f"the robot pose (rosbag.topics.odom or rosbag.tf_chain)")
+                    raise ValueError(f"{self.name}: frame {fi} has no pose within "
+                                     f"rosbag.max_skew_ms.pose")
                 yield (RuntimeFrame(frame["stamp"] * 1e-9, frame["pose"], meta.camera.K,
                                     meta.T_base_camera, arr["rgb"], arr["tof"], arr["conf"],
                                     arr.get("scan"), spec), None, None)
-        finally:
-            self.bag.close()
 
 
 class SyntheticSource:
