@@ -59,7 +59,10 @@ def test_mppi_costs_read_the_costmap_and_the_path():
 
 
 def test_ground_truth_reaches_the_goal_and_a_blind_robot_collides(tmp_path):
-    cfg = compose("sim", [*SHORT, "sources=[gt,blind]", "seeds=2", f"out={tmp_path}"])
+    # starting on the centre line, where the pillar blocks the footprint: a blind robot that
+    # merely follows the path hits it (with start noise it may slip past by a few cm)
+    cfg = compose("sim", [*SHORT, "sources=[gt,blind]", "seeds=2", f"out={tmp_path}",
+                          "episode.pose_noise=[0.0,0.0,0.05]"])
     res = run_all(cfg, progress=False)
     gt, blind = res["summary"]["gt"], res["summary"]["blind"]
     assert gt["success"] == 2 and gt["collisions"] == 0 and gt["min_clearance_m"] > 0

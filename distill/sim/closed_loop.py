@@ -94,7 +94,21 @@ def build_world(cfg: Any, seed: int) -> SyntheticWorld:
 
 
 def run_all(cfg: Any, progress: bool = True) -> dict[str, Any]:
-    """Every episode of every source; returns sim.json's content (and writes the outputs)."""
+    """Every episode of every source; returns sim.json's content (and writes the outputs).
+
+    MPPI's small tensors run on one torch thread (faster than several here, and the same
+    rollouts on every machine whatever its core count); the setting is restored after."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _run_all(cfg, progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
     robot = to_dataclass(RobotConfig, OmegaConf.to_container(cfg.robot), "sim.robot")
     mppi = to_dataclass(MppiConfig, OmegaConf.to_container(cfg.mppi), "sim.mppi")
     ep = to_dataclass(EpisodeConfig, OmegaConf.to_container(cfg.episode), "sim.episode")
