@@ -13,6 +13,7 @@ store: null           # a frame store (synthetic stores carry truth: map.yaml, d
 synthetic:            # or the synthetic world rendered live (when store is null)
   scenes: []
   frames: 90
+  start: 0            # the first frame of the trajectory (at fps 30)
   seed: 0
   size: null          # [H, W] camera size; null = conf/synth.yaml's rig
 rosbag:               # or a ROS bag read directly (when store is null): the keys of

@@ -161,3 +161,13 @@ def test_a_ros_bag_replays_directly_like_its_frame_store(glass, tmp_path, capsys
     # the topic mapping is required, and named
     assert main(["run", f"rosbag.bag={tmp_path / 'glass_bag'}", *common]) == 2
     assert "rosbag.topics.rgb" in capsys.readouterr().err
+
+
+def test_a_live_synthetic_replay_can_start_later_in_the_trajectory():
+    from distill.runtime.replay import SyntheticSource
+
+    src = SyntheticSource("corridor", frames=2, start=45, size=(48, 64))
+    stamps = [f.stamp_s for f, _, _ in src.frames()]
+    assert stamps == pytest.approx([45 / 30, 46 / 30])
+    with pytest.raises(ValueError, match="start >= 0"):
+        SyntheticSource("corridor", frames=2, start=-1)

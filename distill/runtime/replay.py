@@ -140,7 +140,7 @@ class SyntheticSource:
     """The synthetic world rendered live, frame by frame (truth: the scene itself)."""
 
     def __init__(self, scene: str, frames: int = 90, seed: int = 0,
-                 size: tuple[int, int] | None = None):
+                 size: tuple[int, int] | None = None, start: int = 0):
         from distill.config import compose
         from distill.data.synthetic.occupancy import static_map
         from distill.data.synthetic.world import SyntheticWorld, world_config
@@ -150,7 +150,10 @@ class SyntheticSource:
             over += [f"rig.height={int(size[0])}", f"rig.width={int(size[1])}"]
         wc = world_config(compose("synth", over))
         self.world = SyntheticWorld(wc, seed=seed)
-        self.n = int(frames)
+        self.n, self.start = int(frames), int(start)
+        if self.n < 1 or self.start < 0:
+            raise ValueError(f"synthetic: frames must be >= 1 and start >= 0, got {frames}, "
+                             f"{start}")
         self.name = f"synthetic {scene} (seed {seed})"
         self.teacher_kind = wc.teacher.kind
         self.truth_map = static_map(self.world.scene, band=wc.band)
@@ -159,7 +162,7 @@ class SyntheticSource:
         w, lid = self.world, self.world.lidar
         spec = LidarSpec(lid.angle_min, lid.angle_increment, lid.range_min, lid.range_max,
                          lid.T_base_lidar)
-        for i in range(self.n):
+        for i in range(self.start, self.start + self.n):
             f = w.frame(i)
             moving = np.array([[obj, cls, *c] for obj, cls, c in f.moving], np.float64) \
                 if f.moving else None
@@ -488,7 +491,8 @@ def run(cfg: Any) -> int:
     elif cfg.synthetic.get("scenes"):
         syn = cfg.synthetic
         sources = {str(sc): SyntheticSource(str(sc), int(syn.frames), int(syn.seed),
-                                            tuple(syn.size) if syn.get("size") else None)
+                                            tuple(syn.size) if syn.get("size") else None,
+                                            int(syn.get("start") or 0))
                    for sc in syn.scenes}
     else:
         raise ValueError("give store=<frame store>, rosbag.bag=<bag> (with rosbag.topics.*) "
