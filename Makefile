@@ -34,6 +34,7 @@ demo: $(STAMP)
 	@$(MAKE) --no-print-directory $(DEMO_RUNS)/run/table.md $(DEMO_RUNS)/sim/table.md
 	@echo ""
 	@echo "demo outputs:"
+	@echo "  synthetic data    data/synthetic/ (a frame store per data role; look at one: $(VENV)/bin/distill data show data/synthetic/<store>)"
 	@echo "  ablation report   $(DEMO_RUNS)/report.md (+ report_metrics.png, report_near_range.png, report_error_maps.png)"
 	@echo "  export bundle     $(DEMO_BUNDLE)/README.md, $(DEMO_BUNDLE)/manifest.json (parity per artifact)"
 	@echo "  runtime replay    $(DEMO_RUNS)/run/table.md, $(DEMO_RUNS)/run/costmap_overlay.png, $(DEMO_RUNS)/run/costmap_overlay.gif"
