@@ -41,11 +41,14 @@ trainer:                   # distill/train/trainer.py: TrainerConfig
   max_epochs: ${scale.budgets.${budget}.max_epochs}
   max_steps: ${scale.budgets.${budget}.max_steps}   # overrides max_epochs when set
   lr: 1.0e-3               # decoder lr; the encoder gets lr * encoder_lr_mult
-  encoder_lr_mult: 0.1
+  encoder_lr_mult: 0.1     # for an encoder with weights (see encoder_init); a random one gets x1
   weight_decay: 1.0e-4     # none on norms and biases
   warmup_steps: 0
   min_lr_ratio: 0.0        # cosine annealing per step down to lr * min_lr_ratio
-  freeze_encoder_epochs: 5
+  freeze_encoder_epochs: 5 # epochs with the encoder frozen, for an encoder with weights only
+  encoder_init: auto       # auto: weights from model.pretrained or init_from -> pretrained rules
+                           # (frozen first, lr x encoder_lr_mult), else random (trained from
+                           # step 0 at lr x1); pretrained | random force one
   grad_clip: 1.0
   precision: auto          # auto (bf16 autocast on CPU, fp16 + grad scaler on CUDA) | bf16 | fp16 | fp32
   channels_last: true

@@ -35,7 +35,8 @@ from distill.eval.predictors import (
 )
 from distill.train.trainer import train
 
-STABLE_KEYS = {"source", "data", "frames", "truth", "depth", "bands", "seg", "worst", "config"}
+STABLE_KEYS = {"source", "data", "frames", "truth", "depth", "bands", "regions", "seg", "worst",
+               "config"}
 
 
 # --------------------------------------------------------------------------- helpers
@@ -106,6 +107,40 @@ def test_depth_metrics_by_hand_are_per_image_means(tmp_path):
                                     "missing_files": 0}
     (preds / "predictions.yaml").write_text("name: my-model\n")
     assert SavedPredictor(preds).name == "my-model"
+
+
+def test_regions_floor_and_tof_holes_with_rel10_by_hand(tmp_path):
+    """Floor pixels (true label) and ToF holes (where the runtime fills), each in a band."""
+    gt = full(2.0)
+    gt[:, :4] = 4.0                        # beyond the 0.3-2.5 m band: never counted
+    seg = np.ones((H, W), np.uint8)        # wall
+    seg[H // 2:] = 0                       # the bottom half is floor
+    tof = full(2.0)
+    conf = full(1.0)
+    conf[:, W // 2:] = 0.0                 # the right half is a ToF hole
+    pred = full(2.0)
+    pred[H // 2:, 4:8] = 1.7               # 15 % short on part of the floor (valid ToF)
+    pred[:H // 2, W // 2:] = 2.1           # 5 % long on the wall in the holes
+    store = write_store(tmp_path / "store", [{"gt": gt, "seg": seg, "tof": tof, "conf": conf}],
+                        modalities=("rgb", "gt", "seg", "tof", "conf"))
+    preds = write_predictions(tmp_path / "preds", {0: pred})
+    r, _ = run_saved(store, preds, bands=[],
+                     regions={"floor": [0.3, 2.5], "tof_holes": [0.3, 2.5]})
+    floor, holes = r["regions"]["floor"], r["regions"]["tof_holes"]
+    assert floor["band"] == [0.3, 2.5]
+    # floor in band: rows H/2.., columns 4..15 (12 columns), of which 4 are 15 % short
+    assert floor["rel10"] == pytest.approx(8 / 12) and floor["delta1"] == pytest.approx(1.0)
+    # holes in band: columns W/2.. (all rows); the top half 5 % long, the bottom exact
+    assert holes["rel10"] == pytest.approx(1.0)
+    assert holes["abs_rel"] == pytest.approx(0.5 * 0.05, rel=1e-4)
+    # the whole image: the 4 m columns (predicted 2 m) and the short floor are off by > 10 %
+    assert r["depth"]["rel10"] == pytest.approx(1 - (H * 4 + H // 2 * 4) / (H * W), rel=1e-6)
+    text = markdown(r, "regions")
+    assert "| floor, 0.3-2.5 |" in text and "66.7%" in text
+    with pytest.raises(ConfigError, match="metrics.regions: 'glass' is not one of"):
+        EvalConfig(regions={"glass": [0.3, 2.5]})
+    with pytest.raises(ConfigError, match="metrics.regions.floor: expected a band"):
+        EvalConfig(regions={"floor": [2.5, 0.3]})
 
 
 def test_eigen_crop_and_max_frames_in_evaluate(tmp_path):

@@ -78,8 +78,8 @@ def _train_until(overrides_list: list[str], kill_at: int | None) -> None:
 def test_sigkill_and_resume_gives_the_uninterrupted_weights(store, tmp_path):
     common = ["dataset.loader.num_workers=2", "aug=deploy", "trainer.max_steps=10",
               "trainer.ckpt_every_steps=4", "trainer.val_every_steps=2",
-              "trainer.freeze_encoder_epochs=1", "trainer.ema=true",
-              "+model.backbone_kwargs.drop_path_rate=0.2"]
+              "trainer.freeze_encoder_epochs=1", "trainer.encoder_init=pretrained",
+              "trainer.ema=true", "+model.backbone_kwargs.drop_path_rate=0.2"]
     a = overrides(store, tmp_path / "a", *common)
     b = overrides(store, tmp_path / "b", *common)
     ctx = mp.get_context("spawn")
@@ -120,7 +120,8 @@ def test_ddp_two_processes_end_with_identical_weights(store, tmp_path):
            "--master_addr", "127.0.0.1", "--master_port", str(_free_port()),
            "-m", "distill", "train", *overrides(store, tmp_path, "trainer.max_steps=4",
                                                 "dataset.loader.batch_size=2",
-                                                "trainer.freeze_encoder_epochs=1")]
+                                                "trainer.freeze_encoder_epochs=1",
+                                                "trainer.encoder_init=pretrained")]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -178,6 +179,40 @@ def test_init_from_and_bad_checkpoints(store, tmp_path):
         train(compose("train", [*base, "phase=third", f"init_from={bad}"]))
     with pytest.raises(ckpt.CheckpointError, match="neither a checkpoint file nor"):
         train(compose("train", [*base, "phase=third", "init_from=nophase"]))
+
+
+def test_the_encoder_is_frozen_only_when_it_starts_from_weights(store, tmp_path, capsys):
+    """A random encoder trains from step 0 at the decoders' lr; one warm-started from a
+    checkpoint (init_from) is frozen for its first epochs and then runs at lr x0.1."""
+    base = overrides(store, tmp_path, "trainer.max_steps=2", "experiment=e",
+                     "trainer.freeze_encoder_epochs=1", "trainer.val_every_epochs=null")
+    first = train(compose("train", [*base, "phase=first"]))
+    assert first["encoder"] == {"init": "random", "source": None, "freeze_epochs": 0,
+                                "lr_mult": 1.0}
+    assert "encoder: random init -> trained from step 0 at lr x1" in capsys.readouterr().out
+    init = ckpt.load(tmp_path / "e" / "first" / "checkpoints" / "last.pt")["model"]
+    fresh = train(compose("train", [*base, "phase=fresh", "seed=1"]))
+    second = train(compose("train", [*base, "phase=second", "init_from=first"]))
+    assert second["encoder"]["init"] == "pretrained" and second["encoder"]["freeze_epochs"] == 1
+    assert second["encoder"]["lr_mult"] == 0.1
+    assert "frozen for 1 epoch(s), then lr x0.1" in capsys.readouterr().out
+    warm = ckpt.load(tmp_path / "e" / "second" / "checkpoints" / "last.pt")
+    enc = [k for k in init if k.startswith("encoder.") and k.endswith("weight")]
+    dec = [k for k in init if k.startswith("depth_decoder.") and k.endswith("weight")]
+    # 2 steps inside the first (frozen) epoch: the encoder is the checkpoint's, decoders moved
+    assert all(torch.equal(init[k], warm["model"][k]) for k in enc)
+    assert any(not torch.equal(init[k], warm["model"][k]) for k in dec)
+    lrs = {g["name"]: g["initial_lr"] for g in warm["optimizer"]["param_groups"]}
+    assert lrs["encoder.decay"] == pytest.approx(0.1 * lrs["decoder.decay"])
+    # the random encoder of a fresh run trained from the first step, at the decoders' lr
+    trained = ckpt.load(tmp_path / "e" / "fresh" / "checkpoints" / "last.pt")
+    assert fresh["encoder"]["init"] == "random"
+    lrs = {g["name"]: g["initial_lr"] for g in trained["optimizer"]["param_groups"]}
+    assert lrs["encoder.decay"] == pytest.approx(lrs["decoder.decay"])
+    built = train(compose("train", [*base, "phase=forced", "trainer.encoder_init=pretrained"]))
+    assert built["encoder"]["source"] == "trainer.encoder_init=pretrained"
+    with pytest.raises(ConfigError, match="trainer.encoder_init"):
+        train(compose("train", [*base, "phase=bad", "trainer.encoder_init=imagenet"]))
 
 
 def test_resume_refuses_a_changed_layout_and_never_overwrites(store, tmp_path):

@@ -16,6 +16,7 @@ absolute error of the frames with the largest RMSE).
      "truth": {"gt": n, "tof": n, "none": n},
      "depth": {abs_rel, sq_rel, rmse, rmse_log, log10, silog, mae, delta1..3, images, skipped},
      "bands": {"0.3-1.0": {... the same keys ...}},
+     "regions": {"floor": {... the same keys ...}, "tof_holes": {...}},
      "seg": {"miou", "iou": {class: value}, "pixel_acc"} | null,
      "worst": [{"id", "rmse", "abs_rel"}], "config": {...}}
 """
@@ -35,6 +36,7 @@ from torch.utils.data import ConcatDataset, DataLoader, Dataset
 from tqdm import tqdm
 
 from distill.config import ConfigError, to_dataclass
+from distill.data.classes import FLOOR
 from distill.data.colorize import colorize_depth
 from distill.data.dataset import DatasetConfig, FrameDataset, denormalize_image
 from distill.data.hybrid import HybridConfig, tof_valid_mask
@@ -49,6 +51,10 @@ from distill.eval.metrics import (
 from distill.eval.predictors import Prediction, Predictor
 
 TRUTHS = ("auto", "gt", "tof")
+# pixel subsets where the costmap is decided: the floor (its true label; a floor point that
+# comes out short rises into the height band) and the ToF holes (the pixels the runtime
+# fills with learned depth: confidence < tau or out of range)
+REGIONS = ("floor", "tof_holes")
 EIGEN_CROP = (45, 471, 41, 601)  # rows, cols of the Eigen crop on NYU's 480 x 640 frames
 
 
@@ -62,6 +68,8 @@ class EvalConfig:
     truth: str = "auto"              # auto (gt, else valid ToF) | gt | tof
     eigen_crop: bool = False
     bands: list[list[float]] = field(default_factory=lambda: [[0.3, 1.0]])
+    # region name -> band [lo, hi) m: metrics on that pixel subset within the band
+    regions: dict[str, list[float]] = field(default_factory=dict)
     worst_k: int = 4                 # frames in worst_frames.png (0: no picture)
     max_frames: int | None = None    # evaluate the first N frames only
 
@@ -81,6 +89,15 @@ class EvalConfig:
                                   f"0 <= lo < hi, got {b!r}")
             bands.append([float(b[0]), float(b[1])])
         self.bands = bands
+        regions = {}
+        for name, b in dict(self.regions or {}).items():
+            if name not in REGIONS:
+                raise ConfigError(f"metrics.regions: {name!r} is not one of {list(REGIONS)}")
+            if b is None or len(b) != 2 or not 0 <= float(b[0]) < float(b[1]):
+                raise ConfigError(f"metrics.regions.{name}: expected a band [lo, hi) metres "
+                                  f"with 0 <= lo < hi, got {b!r}")
+            regions[str(name)] = [float(b[0]), float(b[1])]
+        self.regions = regions
 
 
 def band_name(band: list[float] | tuple[float, float]) -> str:
@@ -129,6 +146,16 @@ def _truth(batch: dict[str, Any], i: int, cfg: EvalConfig, hyb: HybridConfig
     return np.zeros_like(gt), "none"
 
 
+def region_mask(batch: dict[str, Any], i: int, name: str, hyb: HybridConfig) -> np.ndarray:
+    """The pixels of item i that belong to region ``name`` (see :data:`REGIONS`)."""
+    if name == "floor":
+        return batch["seg"][i].numpy() == FLOOR
+    tof, conf = batch["tof"][i, 0].numpy(), batch["conf"][i, 0].numpy()
+    if not bool(batch["has_tof"][i]):
+        return np.ones(tof.shape, bool)
+    return ~tof_valid_mask(tof, conf, hyb.tau, hyb.d_min, hyb.d_max)
+
+
 def worst_frames_png(path: Path, worst: list[dict[str, Any]], max_depth: float) -> None:
     """Rows of RGB | truth | prediction | |error| (0..1 m turbo) for the worst frames."""
     rows = []
@@ -158,6 +185,8 @@ def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = No
     whole = DepthMetrics(cfg.min_depth, cfg.max_depth, cfg.alignment)
     bands = {band_name(b): DepthMetrics(cfg.min_depth, cfg.max_depth, cfg.alignment,
                                         band=tuple(b)) for b in cfg.bands}
+    regions = {name: DepthMetrics(cfg.min_depth, cfg.max_depth, cfg.alignment, band=tuple(b))
+               for name, b in cfg.regions.items()}
     seg = SegMetrics()
     seg_seen = False
     truth_counts = {"gt": 0, "tof": 0, "none": 0}
@@ -182,6 +211,9 @@ def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = No
             whole.update(p, truth, mask)
             for m in bands.values():
                 m.update(p, truth, mask)
+            for name, m in regions.items():
+                where = region_mask(batch, i, name, hyb)
+                m.update(p, truth, where if mask is None else where & mask)
             # the frame's own numbers, for the worst-frame picture
             valid = whole.valid_mask(truth) & (mask if mask is not None else True)
             p_al = align(p, truth, valid & (p > 0), cfg.alignment)
@@ -210,6 +242,7 @@ def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = No
         "truth": truth_counts,
         "depth": whole.compute(),
         "bands": {k: m.compute() for k, m in bands.items()},
+        "regions": {k: {"band": cfg.regions[k], **m.compute()} for k, m in regions.items()},
         "seg": seg.compute() if seg_seen else None,
         "worst": per_frame[:max(cfg.worst_k, 0)],
         "config": asdict(cfg),
@@ -234,12 +267,16 @@ def markdown(result: dict[str, Any], title: str) -> str:
              f"{result['config']['alignment']}", "",
              "| " + " | ".join(DEPTH_KEYS) + " |", "|" + "---|" * len(DEPTH_KEYS),
              "| " + " | ".join(_fmt(d[k]) for k in DEPTH_KEYS) + " |", ""]
-    if result["bands"]:
-        lines += ["| band (m) | RMSE | MAE | AbsRel | delta1 | images |",
-                  "|---|---|---|---|---|---|"]
-        for name, b in result["bands"].items():
+    rows = [(name, b) for name, b in result["bands"].items()]
+    rows += [(f"{name}, {band_name(r['band'])}", r)
+             for name, r in result.get("regions", {}).items()]
+    if rows:
+        lines += ["| band (m) / pixels | RMSE | MAE | AbsRel | delta1 | within 10 % | images |",
+                  "|---|---|---|---|---|---|---|"]
+        for name, b in rows:
             lines.append(f"| {name} | {_fmt(b['rmse'])} | {_fmt(b['mae'])} | "
-                         f"{_fmt(b['abs_rel'])} | {_fmt(b['delta1'], True)} | {b['images']} |")
+                         f"{_fmt(b['abs_rel'])} | {_fmt(b['delta1'], True)} | "
+                         f"{_fmt(b['rel10'], True)} | {b['images']} |")
         lines.append("")
     s = result["seg"]
     if s is not None:
@@ -263,9 +300,13 @@ def write_outputs(result: dict[str, Any], out: Path, title: str, step: int = 0) 
             if result["depth"][k] is not None:
                 tb.add_scalar(f"eval/{k}", result["depth"][k], step)
         for name, b in result["bands"].items():
-            for k in ("rmse", "mae", "abs_rel", "delta1"):
+            for k in ("rmse", "mae", "abs_rel", "delta1", "rel10"):
                 if b[k] is not None:
                     tb.add_scalar(f"eval/band_{name}/{k}", b[k], step)
+        for name, b in result.get("regions", {}).items():
+            for k in ("rmse", "mae", "abs_rel", "delta1", "rel10"):
+                if b[k] is not None:
+                    tb.add_scalar(f"eval/region_{name}/{k}", b[k], step)
         if result["seg"] is not None and result["seg"]["miou"] is not None:
             tb.add_scalar("eval/miou", result["seg"]["miou"], step)
     if worst:

@@ -7,6 +7,8 @@ and a positive prediction), computed **per image and then averaged over images**
     rmse = sqrt(mean (p - g)^2)         rmse_log = sqrt(mean (ln p - ln g)^2)
     log10 = mean |log10 p - log10 g|    silog = 100 * sqrt(mean e^2 - (mean e)^2), e = ln p - ln g
     mae = mean |p - g|                  delta_k = share of max(p / g, g / p) < 1.25^k
+    rel10 = share of |p - g| / g < 0.10 (a floor point 14 % short at a 0.35 m camera height
+            rises above the costmap's 5 cm band: the costmap needs this, not delta1)
 
 An image without a single valid pixel is skipped and counted (``skipped``), never a NaN in
 the average. Predictions may first be aligned per image to the truth: ``none``, ``median``
@@ -29,7 +31,7 @@ import numpy as np
 from distill.data.classes import CLASSES, IGNORE_INDEX
 
 DEPTH_KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "silog", "mae",
-              "delta1", "delta2", "delta3")
+              "delta1", "delta2", "delta3", "rel10")
 ALIGNMENTS = ("none", "median", "lsq")
 
 
@@ -75,6 +77,7 @@ def image_depth_metrics(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray
         "delta1": float(np.mean(ratio < 1.25)),
         "delta2": float(np.mean(ratio < 1.25 ** 2)),
         "delta3": float(np.mean(ratio < 1.25 ** 3)),
+        "rel10": float(np.mean(np.abs(err) < 0.10 * g)),
     }
 
 

@@ -30,7 +30,7 @@ def _load(folder: Path) -> dict[str, Any]:
 def _cell(v: float | None, metric: str) -> str:
     if v is None or not math.isfinite(v):
         return "-"
-    if metric in ("miou", "delta1", "delta2", "delta3"):
+    if metric in ("miou", "delta1", "delta2", "delta3", "rel10"):
         return f"{100 * v:.1f}%"
     if metric in ("rmse", "mae"):
         return f"{v:.3f} m"

@@ -58,6 +58,7 @@ class TrainerConfig:
     warmup_steps: int = 0
     min_lr_ratio: float = 0.0
     freeze_encoder_epochs: int = 5
+    encoder_init: str = "auto"  # auto | pretrained | random: see encoder_plan
     grad_clip: float = 1.0
     precision: str = "auto"  # auto (bf16 on CPU, fp16 on CUDA) | bf16 | fp16 | fp32
     channels_last: bool = True
@@ -234,6 +235,47 @@ def _code_version() -> str:
     return __version__
 
 
+@dataclass
+class EncoderPlan:
+    """How the encoder is trained: frozen epochs and its lr multiplier, and why."""
+
+    init: str            # pretrained | random
+    source: str | None   # where its weights come from (model.pretrained / init_from)
+    freeze_epochs: int
+    lr_mult: float
+
+    def __str__(self) -> str:
+        if self.init == "random":
+            return (f"encoder: random init -> trained from step 0 at lr x{self.lr_mult:g} "
+                    f"(freezing and trainer.encoder_lr_mult apply to an encoder with weights: "
+                    f"model.pretrained, init_from, or trainer.encoder_init=pretrained)")
+        return (f"encoder: weights from {self.source} -> frozen for {self.freeze_epochs} "
+                f"epoch(s), then lr x{self.lr_mult:g}")
+
+
+def encoder_plan(cfg: DictConfig, tc: TrainerConfig) -> EncoderPlan:
+    """The paper freezes a *pretrained* encoder for its first epochs so the new decoders can
+    settle, and trains it at 0.1x the decoder lr. A randomly initialised encoder gains
+    nothing from either: it is trained from the first step at the decoders' lr.
+
+    ``trainer.encoder_init``: ``auto`` decides from ``model.pretrained`` and ``init_from``
+    (weights from somewhere -> pretrained); ``pretrained`` / ``random`` force the rule."""
+    if tc.encoder_init not in ("auto", "pretrained", "random"):
+        raise ConfigError(f"trainer.encoder_init: expected auto, pretrained or random, got "
+                          f"{tc.encoder_init!r}")
+    source = None
+    if cfg.model.get("pretrained"):
+        source = f"model.pretrained={cfg.model.pretrained}"
+    elif cfg.get("init_from"):
+        source = f"init_from={cfg.init_from}"
+    pretrained = source is not None if tc.encoder_init == "auto" else \
+        tc.encoder_init == "pretrained"
+    if not pretrained:
+        return EncoderPlan("random", source, 0, 1.0)
+    return EncoderPlan("pretrained", source or "trainer.encoder_init=pretrained",
+                       int(tc.freeze_encoder_epochs), float(tc.encoder_lr_mult))
+
+
 def resolve_init(init_from: str, cfg: DictConfig) -> Path:
     """``init_from`` is a checkpoint file, or a phase name of this experiment."""
     p = Path(init_from)
@@ -354,7 +396,10 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
     module = TrainModule(student, objective).to(device)
     if tc.channels_last:
         module = module.to(memory_format=torch.channels_last)
-    groups = param_groups(student, tc.lr, tc.encoder_lr_mult, tc.weight_decay)
+    plan = encoder_plan(cfg, tc)
+    if info.main:
+        print(plan)
+    groups = param_groups(student, tc.lr, plan.lr_mult, tc.weight_decay)
     groups.append({"params": list(objective.parameters()), "lr": tc.lr, "weight_decay": 0.0,
                    "name": "kendall"})
     optimizer = torch.optim.AdamW(groups, lr=tc.lr, weight_decay=tc.weight_decay)
@@ -381,7 +426,8 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
     else:
         resume_path = Path(resume)
     resume_path = _broadcast_object(resume_path, info)
-    report: dict[str, Any] = {"resumed_from": None, "init_from": None}
+    report: dict[str, Any] = {"resumed_from": None, "init_from": None,
+                              "encoder": asdict(plan)}
     if resume_path is not None:
         s = ckpt.load(resume_path)
         saved = s.get("layout", {})
@@ -486,7 +532,7 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
         # the loader's own generator (worker seeds), reseeded per epoch: a resumed run makes
         # the same draws as an uninterrupted one, and the global RNG is left to the model
         loader.generator.manual_seed(int(cfg.seed) * 1_000_003 + epoch)
-        frozen = epoch < tc.freeze_encoder_epochs
+        frozen = epoch < plan.freeze_epochs
         freeze_encoder(student, frozen)
         if frozen != wrapped_frozen:  # DDP registers the parameters that need gradients
             forward = _wrap(module, info, device, tc.compile)
