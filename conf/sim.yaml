@@ -55,3 +55,7 @@ gif_every: 3                # one picture every n control steps
 gif_source: null            # which source's episode; null: the first
 gif_seed: null              # which seed; null: the first
 out: null                   # default runs/sim: table.md, sim.json, episode.gif
+record: null                # a folder: every episode's frames written as a frame store (a route
+                            # recording to fine-tune a specialist on; one sequence per episode)
+record_val_fraction: 0.1    # the last episodes held out as the store's val split
+record_overwrite: false

@@ -53,6 +53,7 @@ trainer:                   # distill/train/trainer.py: TrainerConfig
   precision: auto          # auto (bf16 autocast on CPU, fp16 + grad scaler on CUDA) | bf16 | fp16 | fp32
   channels_last: true
   compile: false           # torch.compile the model
+  threads: null            # torch intra-op threads; null = torch's default (one per core)
   ema: false               # keep an EMA of the weights and validate with it
   ema_decay: 0.999
   device: auto             # auto | cpu | cuda | cuda:N

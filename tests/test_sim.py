@@ -146,3 +146,31 @@ def test_the_costmap_takes_the_robot_footprint():
     assert pipeline_config("L+D", 0.2, {"inflation_radius": 0.4}).costmap.inflation_radius == 0.4
     with pytest.raises(ValueError, match="robot.radius"):
         pipeline_config("source", 0.3, {"inscribed_radius": 0.2})
+
+
+def test_episodes_recorded_as_a_frame_store_train_a_student(tmp_path):
+    """record= writes every control step of every episode (a route recording): a frame store
+    with one sequence per episode, its truth, and the last episode held out as val."""
+    from distill.data.dataset import FrameDataset
+    from distill.data.framestore import FrameRef, FrameStore, FrameStoreError
+
+    store = tmp_path / "route"
+    cfg = compose("sim", [*SHORT, "scene.length=2.5", "scene.pillars=[]", "sources=[gt]",
+                          "seeds=2", "gif=false", f"out={tmp_path}/o", f"record={store}",
+                          "record_val_fraction=0.5", "rig.width=64", "rig.height=48"])
+    res = run_all(cfg, progress=False)
+    steps = [e["steps"] for e in res["episodes"]]
+    assert res["record"] == {"store": str(store), "frames": sum(steps), "episodes": 2}
+    fs = FrameStore(store)
+    assert fs.sequences == ["gt_seed0000", "gt_seed0001"]
+    assert fs.meta.splits == {"train": ["gt_seed0000"], "val": ["gt_seed0001"]}
+    assert fs.meta.fps == pytest.approx(10.0) and fs.meta.teacher_kind == "relative_depth"
+    infos = fs.frame_infos("gt_seed0000")
+    assert len(infos) == steps[0] and infos[1].stamp_ns == 100_000_000
+    fr = fs.read(FrameRef("gt_seed0000", infos[5].index))
+    assert fr.pose is not None and fr.pose[0] > -1.0 and fr.gt.shape == (48, 64)
+    assert (store / "gt_seed0001" / "map.yaml").is_file()
+    item = FrameDataset(store, split="val", size=(48, 64))[0]   # hybrid targets build
+    assert item["target_mask"].any()
+    with pytest.raises(FrameStoreError, match="record_overwrite=true"):
+        run_all(cfg, progress=False)

@@ -128,6 +128,14 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
                          f"sources {sources} and seeds {seeds}")
     worlds = {seeds[0]: build_world(cfg, seeds[0])}
     kind = worlds[seeds[0]].cfg.teacher.kind
+    recorder = None
+    if cfg.get("record"):
+        from distill.sim.record import EpisodeRecorder
+
+        recorder = EpisodeRecorder(str(cfg.record), worlds[seeds[0]], ep.dt,
+                                   float(cfg.get("record_val_fraction", 0.1)),
+                                   bool(cfg.get("record_overwrite", False)),
+                                   f", sources {sources}, seeds {seeds[0]}..{seeds[-1]}")
     depth = {s: DepthSource(s, cfg.get("bundle"), kind) for s in sources}
     episodes: dict[str, list[EpisodeResult]] = {s: [] for s in sources}
     frames: list[np.ndarray] = []
@@ -139,8 +147,14 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
             src = depth[s]
             record = TopView(robot.radius, pcfg.costmap.resolution, robot_height=ep.robot_height) \
                 if cfg.get("gif") and s == gif_source and seed == gif_seed else None
+            on_frame = None
+            if recorder is not None:
+                recorder.begin(f"{s}_seed{seed:04d}")
+                on_frame = recorder.add
             res = run_episode(world, src, FusionPipeline(pcfg, src.backend), robot, mppi, ep,
-                              seed, record, every)
+                              seed, record, every, on_frame)
+            if recorder is not None:
+                recorder.end(world)
             if record is not None:
                 frames = res.frames
                 res.frames = []
@@ -148,9 +162,14 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
             bar.update(1)
             bar.set_postfix_str(f"{s} seed {seed}: {res.outcome} in {res.time_s:.1f} s")
     bar.close()
+    if recorder is not None:
+        recorder.close()
     summary = {s: summarise(e) for s, e in episodes.items()}
     result = {"scene": OmegaConf.to_container(cfg.scene), "runtime": str(cfg.runtime),
               "seeds": seeds, "summary": summary,
+              "record": None if recorder is None else {"store": str(recorder.root),
+                                                       "frames": recorder.frames,
+                                                       "episodes": len(recorder.episodes)},
               "episodes": [e.summary() for es in episodes.values() for e in es]}
     out.mkdir(parents=True, exist_ok=True)
     (out / "sim.json").write_text(json.dumps(result, indent=2))
@@ -178,4 +197,8 @@ def run(cfg: Any) -> int:
     out = Path(result["out"])
     extra = f", {out / 'episode.gif'}" if (out / "episode.gif").is_file() else ""
     print(f"wrote {out / 'table.md'}, {out / 'sim.json'}{extra}")
+    if result.get("record"):
+        r = result["record"]
+        print(f"recorded {r['frames']} frames of {r['episodes']} episodes as a frame store: "
+              f"{r['store']} (train on it: distill train data={r['store']})")
     return 0

@@ -127,9 +127,11 @@ def start_pose(start: np.ndarray, heading: float, cfg: EpisodeConfig, seed: int
 
 def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
                 robot: RobotConfig, mppi: MppiConfig, cfg: EpisodeConfig, seed: int,
-                record: Any = None, record_every: int = 1) -> EpisodeResult:
+                record: Any = None, record_every: int = 1,
+                on_frame: Any = None) -> EpisodeResult:
     """Drive from the noisy start to the goal; ``record(state, result, controller, world,
-    goal)`` (optional) returns a top-view image, every ``record_every``-th step."""
+    goal)`` (optional) returns a top-view image, every ``record_every``-th step;
+    ``on_frame(k, frame)`` (optional) sees every rendered frame (a route recording)."""
     start, heading, goal, path = route(world.scene.path, world.scene.loop, cfg)
     pose = start_pose(start, heading, cfg, seed)
     state = np.array([*pose, 0.0, 0.0])
@@ -162,6 +164,8 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
         t0 = time.perf_counter()
         f = world.render(k, t, tuple(state[:3]))
         ms["render"] += time.perf_counter() - t0
+        if on_frame is not None:
+            on_frame(k, f)
         source.feed(f)
         res = pipeline.step(RuntimeFrame(t, tuple(state[:3]), world.camera.K,
                                          world.T_base_camera, f.rgb, f.tof.depth, f.tof.conf,

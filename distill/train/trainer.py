@@ -63,6 +63,7 @@ class TrainerConfig:
     precision: str = "auto"  # auto (bf16 on CPU, fp16 on CUDA) | bf16 | fp16 | fp32
     channels_last: bool = True
     compile: bool = False
+    threads: int | None = None  # torch intra-op threads (None: torch's default)
     ema: bool = False
     ema_decay: float = 0.999
     device: str = "auto"  # auto | cpu | cuda | cuda:N
@@ -348,6 +349,10 @@ def train(cfg: DictConfig, hooks: Hooks | None = None) -> dict[str, Any]:
         raise ConfigError(f"trainer.best_mode: expected min or max, got {tc.best_mode!r}")
     device = _device(tc.device)
     dtype = _precision(tc.precision, device)
+    if tc.threads is not None:
+        if tc.threads < 1:
+            raise ConfigError(f"trainer.threads: expected >= 1 or null, got {tc.threads}")
+        torch.set_num_threads(int(tc.threads))
     info = setup(device.type)
     if device.type == "cuda" and info.enabled:
         device = torch.device("cuda", info.local_rank)
