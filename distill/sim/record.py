@@ -20,7 +20,7 @@ from typing import Any
 from distill.data.framestore import FrameStoreError, FrameStoreWriter, StoreMeta
 from distill.data.synthetic.generate import SYNTH_MODALITIES
 from distill.data.synthetic.occupancy import static_map
-from distill.data.synthetic.world import SynthFrame, SyntheticWorld
+from distill.data.synthetic.world import SyntheticWorld, SynthFrame
 from distill.data.true_occupancy import DYNAMIC_HEADER
 
 
