@@ -23,6 +23,8 @@ seq: null             # a sequence of the store; null = its first
 max_frames: null
 configs: [L, L+S, L+D]
 reference: L          # IoU / detection / FPR are measured against this configuration
+safeguards: {}        # on learned depth (distill/runtime/safeguards.py): floor_margin, floor_labels,
+                      # edge_ratio, persistence=[k,n]
 backend:
   kind: labels        # onnx (bundle, model YAML or .onnx) | torch (checkpoint) | labels
                       # (the store's teacher labels, calibrated per frame) | none

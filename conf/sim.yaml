@@ -18,6 +18,7 @@ rig:                        # camera / LiDAR of conf/synth.yaml's rig, overridde
   width: 160
   height: 120
 costmap: {}                 # CostmapConfig overrides (distill/runtime/costmap.py)
+safeguards: {}              # on learned depth (distill/runtime/safeguards.py)
 robot:                      # distill/sim/robot.py: RobotConfig
   radius: 0.2
   v_max: 0.6

@@ -69,9 +69,11 @@ class BackProjector:
         pts, (src,) = self.points_with(depth, source)
         return pts, src
 
-    def points_with(self, depth: np.ndarray, *maps: np.ndarray | None
-                    ) -> tuple[np.ndarray, list[np.ndarray | None]]:
-        """Like :meth:`points`, carrying any per-pixel maps (source, class labels) along."""
+    def points_with(self, depth: np.ndarray, *maps: np.ndarray | None,
+                    with_index: bool = False):
+        """Like :meth:`points`, carrying any per-pixel maps (source, class labels) along:
+        ``(points, maps)``, and with ``with_index`` also each point's pixel as a flat index
+        into the (strided) grid: ``(points, maps, index)``."""
         if depth.shape != self.shape:
             raise ValueError(f"depth {depth.shape} does not match the grid {self.shape}")
         z = depth[self.sel].reshape(-1)
@@ -88,6 +90,9 @@ class BackProjector:
             first.sort()
             pts = pts[first]
             out = [None if m is None else m[first] for m in out]
+            idx = idx[first]
+        if with_index:
+            return pts.astype(np.float32), out, idx
         return pts.astype(np.float32), out
 
 

@@ -33,6 +33,7 @@ from distill.runtime.backproject import BackProjector, CloudConfig, auto_stride
 from distill.runtime.calibrate import CalibrationConfig, ScaleCalibrator, ScaleEstimate, apply_scale
 from distill.runtime.costmap import CostmapConfig, Observation, RollingCostmap
 from distill.runtime.fuse import SOURCE_LEARNED, fuse, resize_prediction
+from distill.runtime.safeguards import MarkPersistence, SafeguardConfig, pixel_drops
 from distill.runtime.validity import ValidityConfig, valid_mask
 
 
@@ -78,6 +79,7 @@ class PipelineConfig:
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     cloud: CloudConfig = field(default_factory=CloudConfig)
     costmap: CostmapConfig = field(default_factory=CostmapConfig)
+    safeguards: SafeguardConfig = field(default_factory=SafeguardConfig)
 
 
 # class ids: floor 0, wall 1, person 2, furniture 3, glass 4, other 5 (distill.data.classes);
@@ -141,6 +143,12 @@ class StepResult:
     timings_ms: dict[str, float]
     coverage: float                   # valid ToF fraction
     counts: dict[str, int]
+    cloud_pixel: np.ndarray | None = None   # (N,) flat index of each point's pixel in the
+                                            # working grid (None without depth)
+    grid_stride: int = 1                    # working grid: every grid_stride-th pixel
+    cloud_marking: np.ndarray | None = None  # (N,) whether each point could mark this update
+                                             # (False: a learned point whose cell waits for
+                                             # persistence; it still clears its ray)
 
     @property
     def learned_fraction(self) -> float:
@@ -182,6 +190,9 @@ class FusionPipeline:
         self.last_stamp: float | None = None
         self.counts = {"frames": 0, "no_tof": 0, "no_confidence": 0, "no_scan": 0,
                        "out_of_order": 0, "all_invalid_tof": 0, "no_scale": 0}
+        guard = self.cfg.safeguards
+        self.persistence = None if guard.persistence is None else MarkPersistence(
+            *guard.persistence, (self.cfg.costmap.height_cells, self.cfg.costmap.width_cells))
 
     def _stride(self, frame: RuntimeFrame) -> int:
         if self.cfg.cloud.stride is not None:
@@ -219,7 +230,8 @@ class FusionPipeline:
         est = None
         coverage = 0.0
         cloud = np.zeros((0, 3), np.float32)
-        cloud_src = cloud_cls = None
+        cloud_src = cloud_cls = cloud_pix = cloud_marking = None
+        stride = 1
         if want_depth:
             t0 = time.perf_counter()
             full_shape = self._grid_shape(frame)
@@ -260,10 +272,27 @@ class FusionPipeline:
             fused, source = fuse(tof_w, valid, learned, cfg.validity.d_min, cfg.learned_max)
             t["fusion"] = (time.perf_counter() - t0) * 1e3
             t0 = time.perf_counter()
-            labels_w = self._labels(frame, inf_labels, tof_w.shape) if cfg.class_aware \
-                else None
-            cloud, (cloud_src, cloud_cls) = self._projector_for(
-                frame, tof_w.shape, k).points_with(fused, source, labels_w)
+            guard = cfg.safeguards
+            need_labels = cfg.class_aware or (guard.floor_labels and learned is not None)
+            labels_w = self._labels(frame, inf_labels, tof_w.shape) if need_labels else None
+            drop = None if learned is None else pixel_drops(
+                guard, source == SOURCE_LEARNED, fused, labels_w, self.counts)
+            depth_in = fused if drop is None else np.where(drop, np.float32(0.0), fused)
+            cloud, (cloud_src, cloud_cls), cloud_pix = self._projector_for(
+                frame, tof_w.shape, k).points_with(depth_in, source,
+                                                   labels_w if cfg.class_aware else None,
+                                                   with_index=True)
+            if guard.floor_margin is not None and learned is not None and len(cloud):
+                # the floor-plane test: a learned point lower than r * (camera height) may be
+                # a floor pixel whose depth came out a fraction r short
+                low = (cloud_src == SOURCE_LEARNED) & (
+                    cloud[:, 2] < guard.floor_margin * float(frame.T_base_camera[2][3]))
+                self.counts["guard_floor_margin"] = \
+                    self.counts.get("guard_floor_margin", 0) + int(low.sum())
+                keep = ~low
+                cloud, cloud_src, cloud_pix = cloud[keep], cloud_src[keep], cloud_pix[keep]
+                cloud_cls = None if cloud_cls is None else cloud_cls[keep]
+            stride = k
             t["backprojection"] = (time.perf_counter() - t0) * 1e3
             if cfg.full_resolution and k > 1:
                 # the fused image at the depth grid's own resolution, for publishing
@@ -277,18 +306,32 @@ class FusionPipeline:
         t0 = time.perf_counter()
         obs = []
         c, s = math.cos(yaw), math.sin(yaw)
-        if want_depth and len(cloud):
+        if want_depth:
             world = np.stack([x + c * cloud[:, 0] - s * cloud[:, 1],
                               y + s * cloud[:, 0] + c * cloud[:, 1]], 1)
+            self.costmap.update_origin(x, y)   # compact() maps points to this window's cells
+            marking = np.ones(len(world), bool)
+            if self.persistence is not None:   # every update counts, with points or without
+                learned_pts = cloud_src == SOURCE_LEARNED if len(cloud) else marking
+                rows, cols, inside = self.costmap.world_to_cell(world[learned_pts])
+                marking[learned_pts] = self.persistence.filter(self.costmap.origin_cell,
+                                                               rows, cols, inside)
+                self.counts["guard_pending"] = \
+                    self.counts.get("guard_pending", 0) + int((~marking).sum())
+            cloud_marking = marking
+        if want_depth and len(cloud):
             cam = np.asarray(frame.T_base_camera)[:3, 3]
             origin = np.array([x + c * cam[0] - s * cam[1], y + s * cam[0] + c * cam[1]])
-            self.costmap.update_origin(x, y)   # compact() maps points to this window's cells
-            if cloud_cls is not None:
-                world, cls = self.costmap.compact(origin, world, cloud_cls)
-            else:
-                world, cls = self.costmap.compact(origin, world), None
-            obs.append(Observation(origin, world, np.ones(len(world), bool), True,
-                                   cfg.depth_clearing, cls))
+            # pending learned points (persistence) clear their rays but do not mark yet
+            groups = [(marking, True)] if marking.all() else [(marking, True), (~marking, False)]
+            for sel, mark in groups:
+                pts, pcls = world[sel], None if cloud_cls is None else cloud_cls[sel]
+                if pcls is not None:
+                    pts, pcls = self.costmap.compact(origin, pts, pcls)
+                else:
+                    pts = self.costmap.compact(origin, pts)
+                obs.append(Observation(origin, pts, np.ones(len(pts), bool), mark,
+                                       cfg.depth_clearing, pcls))
         if cfg.use_lidar:
             if frame.scan is None or frame.lidar is None:
                 self.counts["no_scan"] += 1
@@ -305,7 +348,8 @@ class FusionPipeline:
         t["costmap"] = (time.perf_counter() - t0) * 1e3
         return StepResult(frame.stamp_s, est, fused, source, cloud, cloud_src, costs,
                           tuple(self.costmap.origin_xy), t, coverage,
-                          {**self.counts, **self.costmap.stats})
+                          {**self.counts, **self.costmap.stats}, cloud_pix, stride,
+                          cloud_marking)
 
     def _labels(self, frame: RuntimeFrame, model_labels: np.ndarray | None,
                 shape: tuple[int, int]) -> np.ndarray | None:

@@ -33,7 +33,8 @@ SOURCE_NAMES = {"gt": "Ground truth", "student": "Student (ONNX Runtime)",
 
 
 def pipeline_config(runtime: str, robot_radius: float,
-                    costmap: dict[str, Any] | None = None) -> PipelineConfig:
+                    costmap: dict[str, Any] | None = None,
+                    safeguards: dict[str, Any] | None = None) -> PipelineConfig:
     """``source``: the depth source alone feeds the costmap (no LiDAR, no ToF pixels; the ToF
     still calibrates the scale); else a named runtime configuration. The costmap's inscribed
     and footprint radii are the robot's, so MPPI's collision test (inscribed cost) covers
@@ -51,7 +52,10 @@ def pipeline_config(runtime: str, robot_radius: float,
         raise ValueError(f"sim.costmap.inscribed_radius ({cm.inscribed_radius}) is smaller than "
                          f"robot.radius ({robot_radius}): MPPI would plan the footprint into "
                          f"obstacles")
-    return replace(cfg, costmap=cm)
+    from distill.runtime.safeguards import SafeguardConfig
+
+    guard = to_dataclass(SafeguardConfig, safeguards or None, "sim.safeguards")
+    return replace(cfg, costmap=cm, safeguards=guard)
 
 
 def summarise(episodes: list[EpisodeResult]) -> dict[str, Any]:
@@ -116,7 +120,8 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
     if not sources:
         raise ValueError("sim.sources is empty: give e.g. sources=[gt,student]")
     costmap = OmegaConf.to_container(cfg.costmap) if cfg.get("costmap") else None
-    pcfg = pipeline_config(str(cfg.runtime), robot.radius, costmap)
+    guard = OmegaConf.to_container(cfg.safeguards) if cfg.get("safeguards") else None
+    pcfg = pipeline_config(str(cfg.runtime), robot.radius, costmap, guard)
     seeds = [int(cfg.seed_offset) + i for i in range(int(cfg.seeds))]
     if not seeds:
         raise ValueError(f"sim.seeds must be >= 1, got {cfg.seeds}")

@@ -1,0 +1,138 @@
+"""Safeguards on learned depth, one by one, on frames whose errors are known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from distill.config import compose
+from distill.data.classes import FLOOR
+from distill.data.synthetic.world import SyntheticWorld, world_config
+from distill.runtime.backend import Inference
+from distill.runtime.costmap import LETHAL
+from distill.runtime.pipeline import FusionPipeline, PipelineConfig, RuntimeFrame
+from distill.runtime.safeguards import MarkPersistence, SafeguardConfig, edge_pixels
+
+
+class Scripted:
+    """A metric 'model' that returns the true depth with a scripted error per frame."""
+
+    kind = "metric_depth"
+
+    def __init__(self):
+        self.depth = None
+        self.labels = None
+
+    def infer(self, rgb):
+        return Inference(self.depth, "metric_depth", self.labels, 1e-4)
+
+
+@pytest.fixture(scope="module")
+def world():
+    cfg = compose("synth", ["scene=nav_corridor", "out=x", "rig.width=128", "rig.height=96",
+                            "scene.pillars=[[3.0,1,0.45,0.4]]"])
+    return SyntheticWorld(world_config(cfg), seed=3)
+
+
+def _frame(world, f, t):
+    return RuntimeFrame(t, f.pose, world.camera.K, world.T_base_camera, rgb=f.rgb,
+                        tof=f.tof.depth, conf=f.tof.conf)
+
+
+def _pipe(backend, **guards):
+    # the learned depth alone builds the costmap (the closed loop's runtime=source); the ToF
+    # still calibrates the scale
+    cfg = PipelineConfig(use_lidar=False, use_tof=False, use_learned=True,
+                         full_resolution=False, safeguards=SafeguardConfig(**guards))
+    return FusionPipeline(cfg, backend)
+
+
+def _truth_cells(world, res, pipe):
+    from distill.data.synthetic.occupancy import static_map
+    from distill.data.true_occupancy import Grid, true_grid
+
+    g = Grid(res.costmap_origin, res.costmap.shape, pipe.cfg.costmap.resolution)
+    return true_grid(static_map(world.scene, band=world.cfg.band), None, g)
+
+
+def _near_truth(t):
+    import cv2
+
+    return cv2.dilate(t.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+
+
+def test_a_floor_lifted_by_a_known_depth_error_is_dropped(world):
+    """Floor pixels 20 % short rise 7 cm: above the 5 cm band, false obstacles everywhere on
+    the floor; the floor-plane test (r = 0.3) drops them and keeps the walls."""
+    f = world.frame(40)
+    be = Scripted()
+    be.depth = np.where(f.seg == FLOOR, 0.8 * f.gt, f.gt).astype(np.float32)
+    plain, guarded = _pipe(be), _pipe(be, floor_margin=0.3)
+    r0 = plain.step(_frame(world, f, 0.0))
+    r1 = guarded.step(_frame(world, f, 0.0))
+    near = _near_truth(_truth_cells(world, r0, plain))
+    false0 = ((r0.costmap == LETHAL) & ~near).sum()
+    false1 = ((r1.costmap == LETHAL) & ~near).sum()
+    assert false0 > 50 and false1 == 0
+    assert (r1.costmap == LETHAL).sum() > 30          # walls and the pillar still mark
+    assert r1.counts["guard_floor_margin"] > 0
+    # the same floor through the segmentation: its floor pixels are dropped by label
+    be.labels = f.seg
+    r2 = _pipe(be, floor_labels=True).step(_frame(world, f, 0.0))
+    assert ((r2.costmap == LETHAL) & ~near).sum() == 0 and r2.counts["guard_floor_labels"] > 0
+    be.labels = None                                   # no labels: counted, nothing dropped
+    r3 = _pipe(be, floor_labels=True).step(_frame(world, f, 0.0))
+    assert r3.counts["guard_no_labels"] == 1
+    assert ((r3.costmap == LETHAL) & ~near).sum() == false0
+
+
+def test_a_lone_learned_mark_does_not_persist_and_a_real_one_marks_k_updates_late(world):
+    """A phantom obstacle in one frame marks without persistence and never with [3, 5];
+    the pillar, seen by learned depth alone, marks on the 3rd update."""
+    frames = [world.frame(40 + i) for i in range(6)]
+    phantom_at = 2
+
+    def depth(i, f):
+        d = f.gt.copy()
+        if i == phantom_at:   # a 1 m wall across the middle of the view, in free space
+            h, w = d.shape
+            d[h // 3:h // 2, w // 3:2 * w // 3] = 1.0
+        return d
+
+    be = Scripted()
+    plain, guarded = _pipe(be), _pipe(be, persistence=[3, 5])
+    lethal0, lethal1 = [], []
+    for i, f in enumerate(frames):
+        be.depth = depth(i, f)
+        r0 = plain.step(_frame(world, f, 0.1 * i))
+        r1 = guarded.step(_frame(world, f, 0.1 * i))
+        near = _near_truth(_truth_cells(world, r0, plain))
+        lethal0.append(((r0.costmap == LETHAL) & ~near).sum())
+        lethal1.append((r1.costmap == LETHAL).sum())
+        if i == phantom_at:
+            phantom_false = ((r1.costmap == LETHAL) & ~near).sum()
+    assert lethal0[phantom_at] > 5 and phantom_false == 0
+    assert lethal1[0] == lethal1[1] == 0          # k - 1 = 2 updates of latency
+    assert lethal1[2] > 20 and lethal1[5] >= lethal1[2]
+    assert r1.counts["guard_pending"] > 0
+
+
+def test_edge_pixels_and_the_history_follow_the_window():
+    d = np.full((6, 8), 2.0, np.float32)
+    d[:, 4:] = 4.0
+    edge = edge_pixels(d, 1.2)
+    assert edge[:, 3:5].all() and not edge[:, :3].any() and not edge[:, 5:].any()
+    d[0, 0] = 0.0                                  # no depth is not an edge by itself
+    assert not edge_pixels(d, 1.2)[1, 1]
+    hist = MarkPersistence(2, 3, (4, 4))
+    rows, cols = np.array([1]), np.array([1])
+    inside = np.array([True])
+    assert not hist.filter((0, 0), rows, cols, inside)[0]
+    # the window moved one cell in +x: the same world cell is now column 0
+    assert hist.filter((1, 0), rows, cols - 1, inside)[0]
+    assert hist.filter((1, 0), rows, cols, inside)[0]   # a neighbour's hits support it
+    assert not hist.filter((1, 0), rows + 2, cols + 2, inside)[0]   # a new cell starts empty
+    with pytest.raises(ValueError, match="persistence"):
+        SafeguardConfig(persistence=[4, 3])
+    with pytest.raises(ValueError, match="floor_margin"):
+        SafeguardConfig(floor_margin=1.5)
