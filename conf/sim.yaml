@@ -19,6 +19,7 @@ rig:                        # camera / LiDAR of conf/synth.yaml's rig, overridde
   height: 120
 costmap: {}                 # CostmapConfig overrides (distill/runtime/costmap.py)
 safeguards: {}              # on learned depth (distill/runtime/safeguards.py)
+calibration: {}             # CalibrationConfig overrides (metric_policy: median | bounded | none)
 robot:                      # distill/sim/robot.py: RobotConfig
   radius: 0.2
   v_max: 0.6

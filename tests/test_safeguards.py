@@ -136,3 +136,27 @@ def test_edge_pixels_and_the_history_follow_the_window():
         SafeguardConfig(persistence=[4, 3])
     with pytest.raises(ValueError, match="floor_margin"):
         SafeguardConfig(floor_margin=1.5)
+
+
+def test_the_calibration_policy_of_a_metric_model():
+    """median applies the ToF's scale; bounded clamps it to 1 +- max_correction; none keeps
+    the model's own metres (and works without any ToF); a relative model always gets eq. 1."""
+    from distill.runtime.calibrate import CalibrationConfig, ScaleCalibrator
+
+    tof = np.full((20, 20), 2.0, np.float32)
+    pred = np.full((20, 20), 2.5, np.float32)    # the model says 2.5 m, the ToF 2.0 m
+    valid = np.ones((20, 20), bool)
+    scales = {}
+    for policy in ("median", "bounded", "none"):
+        cal = ScaleCalibrator(CalibrationConfig(metric_policy=policy, max_correction=0.1))
+        scales[policy] = cal.update(tof, pred, valid, 0.0)
+    assert scales["median"].scale == pytest.approx(0.8)
+    assert scales["bounded"].scale == pytest.approx(0.9)
+    assert scales["none"].scale == 1.0 and scales["none"].raw_scale == pytest.approx(0.8)
+    assert scales["none"].health == "trusted"
+    blind = ScaleCalibrator(CalibrationConfig(metric_policy="none"))
+    assert blind.update(tof * 0, pred, valid & False, 0.0).scale == 1.0
+    rel = ScaleCalibrator(CalibrationConfig(kind="relative_depth", metric_policy="none"))
+    assert rel.update(tof, pred, valid, 0.0).scale == pytest.approx(0.8)
+    with pytest.raises(ValueError, match="metric_policy"):
+        CalibrationConfig(metric_policy="trust")

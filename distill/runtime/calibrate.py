@@ -18,6 +18,20 @@ At most ``max_samples`` pixels are used, taken on a regular stride over the vali
 paper notes that tens of thousands of pixels give a stable median), which bounds the cost
 on a 640x576 frame.
 
+A **metric** model (our students: trained on metric hybrid targets) needs no scale, only a
+check. ``metric_policy`` says what the ToF does to it:
+
+- ``median``: the rules above, filtered over time (the ToF's scale is applied);
+- ``bounded``: the same filtered scale, but the applied correction is clamped to
+  ``1 +- max_correction``: a consistent disagreement with the ToF corrects the model a
+  little, a biased median (students put near objects, where the ToF is valid, at 2-3x
+  their depth) cannot shrink everything else;
+- ``none``: scale 1 whatever the ToF says (its fit is still reported as ``raw_scale``), and
+  learned depth stays usable when the ToF sees nothing at all.
+
+Relative models always use the rule (eq. 1 for relative depth): they have no scale of their
+own.
+
 Over time (:class:`ScaleCalibrator`): an exponential filter on log-scale with outlier
 gating (a jump larger than ``gate_ratio`` is rejected, counted, and accepted only after
 ``gate_patience`` frames in a row agree on it). Below ``min_coverage`` valid pixels the last
@@ -31,12 +45,13 @@ frame (Depth Anything) wants ``smoothing=1`` and ``gate_ratio=None``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 RULES = ("median", "lsq", "robust")
 KINDS = ("metric_depth", "relative_depth", "relative_disparity")
+METRIC_POLICIES = ("median", "bounded", "none")
 
 
 @dataclass
@@ -52,6 +67,8 @@ class CalibrationConfig:
     gate_patience: int = 5            # outliers in a row that become the new scale
     tukey_c: float = 4.685            # robust rule: biweight cut-off in robust std units
     iterations: int = 10
+    metric_policy: str = "median"     # a metric model: median | bounded | none (see above)
+    max_correction: float = 0.1       # bounded: the applied scale stays within 1 +- this
 
     def __post_init__(self) -> None:
         if self.rule not in RULES:
@@ -64,6 +81,12 @@ class CalibrationConfig:
             raise ValueError(f"calibration.gate_ratio must be > 1, got {self.gate_ratio}")
         if self.max_samples < 16:
             raise ValueError(f"calibration.max_samples must be >= 16, got {self.max_samples}")
+        if self.metric_policy not in METRIC_POLICIES:
+            raise ValueError(f"calibration.metric_policy: one of {METRIC_POLICIES}, got "
+                             f"{self.metric_policy!r}")
+        if not 0.0 < self.max_correction < 1.0:
+            raise ValueError(f"calibration.max_correction must be in (0, 1), got "
+                             f"{self.max_correction}")
 
 
 @dataclass
@@ -73,7 +96,8 @@ class ScaleEstimate:
     scale: float | None           # None: no usable scale (learned depth is not fused)
     shift: float = 0.0
     rule: str = "none"            # median | lsq | robust | held | none
-    health: str = "cold"          # ok | gated | held | lost | cold
+    health: str = "cold"          # ok | gated | held | lost | cold | trusted (a metric
+                                  # model at scale 1: metric_policy none or bounded)
     coverage: float = 0.0         # valid ToF fraction of the frame
     samples: int = 0              # pixels used for the fit
     raw_scale: float | None = None  # this frame's own fit before filtering/gating
@@ -176,6 +200,19 @@ class ScaleCalibrator:
 
     def update(self, tof: np.ndarray, pred: np.ndarray, valid: np.ndarray, stamp_s: float
                ) -> ScaleEstimate:
+        est = self._update(tof, pred, valid, stamp_s)
+        cfg = self.cfg
+        if cfg.kind != "metric_depth" or cfg.metric_policy == "median":
+            return est
+        if cfg.metric_policy == "none" or est.scale is None:
+            # trusted as metric (bounded: before any fit, or once the ToF is lost); the
+            # ToF's own fit is still reported as raw_scale
+            return replace(est, scale=1.0, shift=0.0, rule="none", health="trusted")
+        b = cfg.max_correction
+        return replace(est, scale=float(min(max(est.scale, 1.0 - b), 1.0 + b)), shift=0.0)
+
+    def _update(self, tof: np.ndarray, pred: np.ndarray, valid: np.ndarray, stamp_s: float
+                ) -> ScaleEstimate:
         cfg = self.cfg
         self.counts["frames"] += 1
         coverage = float(valid.mean()) if valid.size else 0.0

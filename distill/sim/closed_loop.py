@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from distill.config import compose, to_dataclass
 from distill.data.synthetic.world import SyntheticWorld, world_config
+from distill.runtime.calibrate import CalibrationConfig
 from distill.runtime.costmap import CostmapConfig
 from distill.runtime.pipeline import FusionPipeline, PipelineConfig, named_config
 from distill.sim.controller import MppiConfig
@@ -34,7 +35,8 @@ SOURCE_NAMES = {"gt": "Ground truth", "student": "Student (ONNX Runtime)",
 
 def pipeline_config(runtime: str, robot_radius: float,
                     costmap: dict[str, Any] | None = None,
-                    safeguards: dict[str, Any] | None = None) -> PipelineConfig:
+                    safeguards: dict[str, Any] | None = None,
+                    calibration: dict[str, Any] | None = None) -> PipelineConfig:
     """``source``: the depth source alone feeds the costmap (no LiDAR, no ToF pixels; the ToF
     still calibrates the scale); else a named runtime configuration. The costmap's inscribed
     and footprint radii are the robot's, so MPPI's collision test (inscribed cost) covers
@@ -55,7 +57,9 @@ def pipeline_config(runtime: str, robot_radius: float,
     from distill.runtime.safeguards import SafeguardConfig
 
     guard = to_dataclass(SafeguardConfig, safeguards or None, "sim.safeguards")
-    return replace(cfg, costmap=cm, safeguards=guard)
+    cal = cfg.calibration if not calibration else to_dataclass(
+        CalibrationConfig, {**vars(cfg.calibration), **calibration}, "sim.calibration")
+    return replace(cfg, costmap=cm, safeguards=guard, calibration=cal)
 
 
 def summarise(episodes: list[EpisodeResult]) -> dict[str, Any]:
@@ -121,7 +125,8 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
         raise ValueError("sim.sources is empty: give e.g. sources=[gt,student]")
     costmap = OmegaConf.to_container(cfg.costmap) if cfg.get("costmap") else None
     guard = OmegaConf.to_container(cfg.safeguards) if cfg.get("safeguards") else None
-    pcfg = pipeline_config(str(cfg.runtime), robot.radius, costmap, guard)
+    cal = OmegaConf.to_container(cfg.calibration) if cfg.get("calibration") else None
+    pcfg = pipeline_config(str(cfg.runtime), robot.radius, costmap, guard, cal)
     seeds = [int(cfg.seed_offset) + i for i in range(int(cfg.seeds))]
     if not seeds:
         raise ValueError(f"sim.seeds must be >= 1, got {cfg.seeds}")
