@@ -6,6 +6,8 @@
 #   distill sim runtime=L+D                               # any named runtime configuration
 defaults:
   - scene: nav_corridor_pillars   # conf/scene/*.yaml: 12 m long, 1.2 m passable, 3 pillars
+  - safeguards: default           # on learned depth (conf/safeguards/): safeguards.floor_margin=0.3
+  - calibration: default          # scale calibration (conf/calibration/): calibration.metric_policy=none
   - _self_
 
 sources: [gt, teacher]      # gt | student | teacher | blind
@@ -18,8 +20,6 @@ rig:                        # camera / LiDAR of conf/synth.yaml's rig, overridde
   width: 160
   height: 120
 costmap: {}                 # CostmapConfig overrides (distill/runtime/costmap.py)
-safeguards: {}              # on learned depth (distill/runtime/safeguards.py)
-calibration: {}             # CalibrationConfig overrides (metric_policy: median | bounded | none)
 robot:                      # distill/sim/robot.py: RobotConfig
   radius: 0.2
   v_max: 0.6

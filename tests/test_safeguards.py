@@ -160,3 +160,26 @@ def test_the_calibration_policy_of_a_metric_model():
     assert rel.update(tof, pred, valid, 0.0).scale == pytest.approx(0.8)
     with pytest.raises(ValueError, match="metric_policy"):
         CalibrationConfig(metric_policy="trust")
+
+
+@pytest.mark.parametrize("group, cls_path", [
+    ("safeguards", "distill.runtime.safeguards:SafeguardConfig"),
+    ("calibration", "distill.runtime.calibrate:CalibrationConfig"),
+])
+def test_yaml_defaults_equal_the_dataclass(group, cls_path):
+    """conf/<group>/default.yaml lists every field with the dataclass's default; run and sim
+    compose it."""
+    import dataclasses
+    import importlib
+
+    from distill.config import to_dataclass
+
+    mod, name = cls_path.split(":")
+    cls = getattr(importlib.import_module(mod), name)
+    for command in ("run", "sim"):
+        section = compose(command)[group]
+        assert set(section.keys()) == {f.name for f in dataclasses.fields(cls)}, command
+        assert to_dataclass(cls, section, group) == cls()
+    # one key overrides from the command line
+    key, value = ("floor_margin", 0.3) if group == "safeguards" else ("metric_policy", "none")
+    assert compose("sim", [f"{group}.{key}={value}"])[group][key] == value
