@@ -10,7 +10,7 @@ import pytest
 from distill.cli.main import main
 from distill.config import compose
 from distill.data.synthetic.generate import generate, job_from_config
-from distill.runtime.replay import LabelBackend, StoreSource, replay
+from distill.runtime.replay import LabelBackend, StoreSource, replay, table
 
 
 @pytest.fixture(scope="module")
@@ -171,3 +171,27 @@ def test_a_live_synthetic_replay_can_start_later_in_the_trajectory():
     assert stamps == pytest.approx([45 / 30, 46 / 30])
     with pytest.raises(ValueError, match="start >= 0"):
         SyntheticSource("corridor", frames=2, start=-1)
+
+
+def test_truth_metrics_count_what_the_sensors_could_see(glass):
+    res = replay(StoreSource(glass, max_frames=10), ["L", "L+S", "L+D"],
+                 LabelBackend("relative_depth"))
+    assert res["truth_mode"] == "opaque" and "degraded" in res["truth_note"]
+    assert res["truth_counts"] == {"frames_without_true_depth": 0, "frames_without_labels": 0}
+    for c, s in res["configs"].items():
+        for k in ("precision", "precision_1cell", "recall_observable",
+                  "recall_observable_vs_ref", "recall", "jitter", "jitter_motion", "flicker",
+                  "false_cells", "false_by_source", "false_by_class", "false_by_cause"):
+            assert s[k] is not None, (c, k)
+        assert s["recall_observable"] >= s["recall"], c
+        assert s["precision_1cell"] >= s["precision"], c
+        assert s["jitter"] == pytest.approx(s["jitter_motion"] + s["flicker"]), c
+        assert s["jitter_other"] == 0.0, c
+        for g in ("false_by_source", "false_by_class", "false_by_cause"):
+            assert sum(s[g].values()) == pytest.approx(s["false_cells"]), (c, g)
+    c = res["configs"]
+    assert c["L"]["recall_observable_vs_ref"] == 1.0
+    assert c["L"]["false_by_source"]["learned"] == 0 == c["L+S"]["false_by_source"]["learned"]
+    assert c["L+D"]["false_by_source"]["learned"] > 0
+    assert c["L+D"]["false_by_class"]["lidar"] == c["L+D"]["false_by_source"]["lidar"]
+    assert table(res).count("| L+D |") == 2         # the scores and the false cells

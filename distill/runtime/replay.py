@@ -11,10 +11,13 @@ occupancy of the window. The depth model is an export bundle / foreign-model YAM
 
 Metrics per configuration (``metrics.json``, ``table.md``):
 occupied lethal cells (mean, std, change against the reference), normalised occupancy
-jitter between frames (symmetric difference / cells), centroid drift between frames (m),
-IoU / detection rate / false-positive rate against the reference, precision / recall / IoU
-against the truth (recall counts every true cell of the window, seen or not), the scale's
-coefficient of variation and health counts, and the mean time per stage.
+jitter between frames (symmetric difference / cells) split into the robot's motion and
+flicker, centroid drift between frames (m), IoU / detection rate / false-positive rate
+against the reference, and against the truth: precision (exact and within one cell),
+recall of what the configuration's sensors could see and of the whole window, IoU, and the
+false lethal cells by source, true class and cause (:mod:`distill.runtime.truth`, the
+harness's truth metrics; docs/runtime.md "Truth metrics"); the scale's coefficient of
+variation and health counts, and the mean time per stage.
 """
 
 from __future__ import annotations
@@ -38,6 +41,15 @@ from distill.runtime.pipeline import (
     PipelineConfig,
     RuntimeFrame,
     named_config,
+)
+from distill.runtime.truth import (
+    CAUSES,
+    CLASS_KEYS,
+    NEAR_M,
+    SOURCES,
+    FrameScorer,
+    SceneTruth,
+    jitter_split,
 )
 
 
@@ -78,22 +90,24 @@ class StoreSource:
             dyn = self.store.root / self.seq / "dynamic.csv"
             self.dynamic = read_dynamic(dyn) if dyn.is_file() else {}
 
-    def frames(self):
-        """(RuntimeFrame, teacher raw or None, moving objects (N, 7) or None) per frame."""
+    def frames(self, with_gt: bool = False):
+        """(RuntimeFrame, teacher raw or None, moving objects (N, 7) or None) per frame, and
+        with ``with_gt`` the true depth (metres, 0 = none; None when the store has none)."""
         from distill.data.framestore import FrameRef
 
         store, meta = self.store, self.store.meta
         spec = _lidar_spec(meta.lidar)
         mods = tuple(m for m in ("rgb", "tof", "conf", "scan", "teacher", "seg")
-                     if store.has(m))
+                     + (("gt",) if with_gt else ()) if store.has(m))
         for info in store.frame_infos(self.seq)[:self.max_frames]:
             fr = store.read(FrameRef(self.seq, info.index), mods)
             if fr.pose is None:
                 raise ValueError(f"{store.root}/{self.seq}: frame {info.index} has no pose; "
                                  f"the costmap needs the robot pose (frames.csv x, y, yaw)")
-            yield (RuntimeFrame(fr.stamp_ns * 1e-9, fr.pose, meta.camera.K,
+            out = (RuntimeFrame(fr.stamp_ns * 1e-9, fr.pose, meta.camera.K,
                                 meta.T_base_camera, fr.rgb, fr.tof, fr.conf, fr.scan, spec,
                                 fr.seg), fr.teacher, self.dynamic.get(info.index))
+            yield (*out, fr.gt) if with_gt else out
 
 
 def _lidar_spec(lid: Any) -> LidarSpec | None:
@@ -142,7 +156,6 @@ class SyntheticSource:
     def __init__(self, scene: str, frames: int = 90, seed: int = 0,
                  size: tuple[int, int] | None = None, start: int = 0):
         from distill.config import compose
-        from distill.data.synthetic.occupancy import static_map
         from distill.data.synthetic.world import SyntheticWorld, world_config
 
         over = [f"scene={scene}", "out=live"]
@@ -156,9 +169,13 @@ class SyntheticSource:
                              f"{start}")
         self.name = f"synthetic {scene} (seed {seed})"
         self.teacher_kind = wc.teacher.kind
-        self.truth_map = static_map(self.world.scene, band=wc.band)
+        # the scene knows its glass and what crosses the LiDAR's scan plane
+        self.scene_truth = SceneTruth.from_scene(self.world.scene, wc.band,
+                                                 self.world.lidar.height)
+        self.truth_map = self.scene_truth.band
 
-    def frames(self):
+    def frames(self, with_gt: bool = False):
+        """As :meth:`StoreSource.frames` (the true depth is the render's)."""
         w, lid = self.world, self.world.lidar
         spec = LidarSpec(lid.angle_min, lid.angle_increment, lid.range_min, lid.range_max,
                          lid.T_base_lidar)
@@ -166,9 +183,10 @@ class SyntheticSource:
             f = w.frame(i)
             moving = np.array([[obj, cls, *c] for obj, cls, c in f.moving], np.float64) \
                 if f.moving else None
-            yield (RuntimeFrame(f.stamp_ns * 1e-9, f.pose, w.camera.K, w.T_base_camera,
+            out = (RuntimeFrame(f.stamp_ns * 1e-9, f.pose, w.camera.K, w.T_base_camera,
                                 f.rgb, f.tof.depth, f.tof.conf, f.scan, spec, f.seg),
                    f.teacher, moving)
+            yield (*out, f.gt) if with_gt else out
 
 
 def _cells(res_costmap: np.ndarray, origin_cell: tuple[int, int]) -> set[tuple[int, int]]:
@@ -201,10 +219,15 @@ def replay(source: Any, configs: list[str], backend: Any = None,
                                backend if CONFIGS[c]["use_learned"] else None)
              for c in configs}
     truth_map = source.truth_map
+    scene_truth = getattr(source, "scene_truth", None)
+    if scene_truth is None and truth_map is not None:
+        scene_truth = SceneTruth(truth_map)   # degraded: every true cell opaque
     per: dict[str, dict[str, list[float]]] = {c: {} for c in configs}
     prev: dict[str, set] = {}
     prev_c: dict[str, np.ndarray | None] = {}
+    prev_cover: dict[str, tuple] = {}
     last: dict[str, Any] = {}
+    truth_counts = {"frames_without_true_depth": 0, "frames_without_labels": 0}
     frames_done = 0
     gif: list[np.ndarray] = []
     sink = None
@@ -218,48 +241,54 @@ def replay(source: Any, configs: list[str], backend: Any = None,
         out.mkdir(parents=True, exist_ok=True)
         shutil.rmtree(out / "replay_bag", ignore_errors=True)   # the writer wants a new path
         sink = BagSink(out / "replay_bag")
-    for frame, teacher, moving in source.frames():
+    frames = source.frames(with_gt=True) if scene_truth is not None else \
+        ((*f, None) for f in source.frames())
+    for frame, teacher, moving, gt in frames:
         if labels is not None:
             labels.current = teacher
         results = {c: p.step(frame) for c, p in pipes.items()}
         cells = {c: _cells(r.costmap, pipes[c].costmap.origin_cell)
                  for c, r in results.items()}
         ref = cells[reference]
+        # the harness's per-frame geometry and truth (distill.runtime.truth), shared by the
+        # configurations; none of it runs inside the pipelines
+        scorer = FrameScorer(frame, scene_truth, moving, gt)
         truth = None
-        if truth_map is not None:
-            from distill.data.true_occupancy import Grid, true_grid
-
-            r0 = results[reference]
-            g = Grid(r0.costmap_origin, r0.costmap.shape, pipes[reference].cfg.costmap.resolution)
-            t = true_grid(truth_map, moving, g)
-            truth = _cells(np.where(t, LETHAL, 0), pipes[reference].costmap.origin_cell)
-            # distance (m) of every window cell to the nearest true obstacle
-            res_m = pipes[reference].cfg.costmap.resolution
-            truth_dist = cv2.distanceTransform((~t).astype(np.uint8), cv2.DIST_L2,
-                                               cv2.DIST_MASK_PRECISE) * res_m if t.any() \
-                else np.full(t.shape, np.inf, np.float32)
+        if scene_truth is not None:
+            truth_counts["frames_without_true_depth"] += gt is None
+            truth_counts["frames_without_labels"] += frame.labels is None
+            ft = scorer.truth(pipes[reference])
+            truth = _cells(np.where(ft.truth, LETHAL, 0), ft.origin_cell)
+            truth_dist = ft.dist   # m from every window cell to the nearest true obstacle
         for c, r in results.items():
             m = per[c]
             a = cells[c]
             _add(m, "occupied", len(a))
             _add(m, "inflated", int((r.costmap > 0).sum()))   # lethal + inflation cells
             window = r.costmap.size
+            win = (tuple(pipes[c].costmap.origin_cell), r.costmap.shape)
+            cover = scorer.cover(pipes[c])
             if c in prev:
-                _add(m, "jitter", len(a ^ prev[c]) / max(len(a), 1))
+                n = max(len(a), 1)
+                split = jitter_split(a, prev[c], win, prev_cover[c][0], cover,
+                                     prev_cover[c][1])
+                _add(m, "jitter", len(a ^ prev[c]) / n)
+                _add(m, "jitter_motion", split["motion"] / n)
+                _add(m, "flicker", split["flicker"] / n)
+                _add(m, "jitter_other", split["other"] / n)
                 c0, c1 = prev_c[c], _centroid(a)
                 if c0 is not None and c1 is not None:
                     _add(m, "centroid_drift_m", float(np.linalg.norm(c1 - c0))
                          * pipes[c].cfg.costmap.resolution)
-            prev[c], prev_c[c] = a, _centroid(a)
+            prev[c], prev_c[c], prev_cover[c] = a, _centroid(a), (win, cover)
             inter = len(a & ref)
             _add(m, "iou_ref", inter / max(len(a | ref), 1))
             _add(m, "detection_ref", inter / len(ref) if ref else math.nan)
             _add(m, "fpr_ref", len(a - ref) / max(window - len(ref), 1))
             if truth is not None:
-                it = len(a & truth)
-                _add(m, "precision", it / len(a) if a else math.nan)
-                _add(m, "recall", it / len(truth) if truth else math.nan)
-                _add(m, "iou_truth", it / max(len(a | truth), 1))
+                for k, v in scorer.metrics(r, pipes[c]).items():
+                    _add(m, k, v)
+                _add(m, "iou_truth", len(a & truth) / max(len(a | truth), 1))
                 for k, v in false_positives(r, pipes[c], cells.get(_counterpart(c)), a, truth,
                                             truth_dist).items():
                     _add(m, k, v)
@@ -285,6 +314,9 @@ def replay(source: Any, configs: list[str], backend: Any = None,
     result = {"source": source.name, "frames": frames_done,
               "reference": reference, "truth": truth_map is not None,
               "backend": getattr(backend, "name", None), "configs": summary}
+    if scene_truth is not None:
+        result.update(truth_mode=scene_truth.mode, truth_note=scene_truth.note,
+                      truth_counts=truth_counts)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "metrics.json").write_text(json.dumps(result, indent=2, default=float))
@@ -295,8 +327,6 @@ def replay(source: Any, configs: list[str], backend: Any = None,
             save_gif(gif, out / "costmap_overlay.gif")
     return result
 
-
-NEAR_M = 0.3   # a false obstacle this close to a true one is a misplaced fill, not invented
 
 
 def _counterpart(config: str) -> str | None:
@@ -348,6 +378,10 @@ def _mean(v: list[float] | None) -> float | None:
     return float(a.mean()) if len(a) else None
 
 
+def _ratio(a: float | None, b: float | None) -> float | None:
+    return None if a is None or not b else a / b
+
+
 def _summary(m: dict[str, list[float]], ref: dict[str, list[float]], last) -> dict[str, Any]:
     occ = np.asarray(m["occupied"], np.float64)
     ref_occ = np.asarray(ref["occupied"], np.float64)
@@ -360,8 +394,21 @@ def _summary(m: dict[str, list[float]], ref: dict[str, list[float]], last) -> di
         "jitter": _mean(m.get("jitter")), "centroid_drift_m": _mean(m.get("centroid_drift_m")),
         "iou_ref": _mean(m.get("iou_ref")), "detection_ref": _mean(m.get("detection_ref")),
         "fpr_ref": _mean(m.get("fpr_ref")),
-        "precision": _mean(m.get("precision")), "recall": _mean(m.get("recall")),
+        "jitter_motion": _mean(m.get("jitter_motion")), "flicker": _mean(m.get("flicker")),
+        "jitter_other": _mean(m.get("jitter_other")),
+        "precision": _mean(m.get("precision")),
+        "precision_1cell": _mean(m.get("precision_1cell")),
+        "recall_observable": _mean(m.get("recall_observable")),
+        "recall_observable_vs_ref": _ratio(_mean(m.get("recall_observable")),
+                                           _mean(ref.get("recall_observable"))),
+        "recall": _mean(m.get("recall")),
         "iou_truth": _mean(m.get("iou_truth")),
+        "observable_cells": _mean(m.get("observable_cells")),
+        "truth_cells": _mean(m.get("truth_cells")),
+        "false_cells": _mean(m.get("false_cells")),
+        "false_by_source": {k: _mean(m.get(f"false_by_source.{k}")) for k in SOURCES},
+        "false_by_class": {k: _mean(m.get(f"false_by_class.{k}")) for k in CLASS_KEYS},
+        "false_by_cause": {k: _mean(m.get(f"false_by_cause.{k}")) for k in CAUSES},
         "false_positives": {k: _mean(m.get(k)) for k in ("fp_sensor", "fp_fill",
                                                          "fp_hallucination", "fp_inflation")},
         "coverage": _mean(m.get("coverage")), "learned_fraction": _mean(m.get("learned_fraction")),
@@ -385,24 +432,42 @@ def _f(v: Any, pct: bool = False) -> str:
 
 def table(result: dict[str, Any]) -> str:
     ref = result["reference"]
-    head = ["config", "occupied", f"vs {ref}", "jitter", "drift m", f"IoU {ref}",
+    head = ["config", "occupied", f"vs {ref}", "jitter", "flicker", "drift m", f"IoU {ref}",
             f"det {ref}", f"FPR {ref}"]
     if result["truth"]:
-        head += ["precision", "recall", "IoU truth"]
+        head += ["precision", "prec. 1 cell", "obs. recall", f"obs. recall / {ref}", "recall",
+                 "IoU truth", "false cells"]
     head += ["learned px", "infl. m", "scale CV", "ms"]
-    lines = [f"{result['source']}: {result['frames']} frames",
-             "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines = [f"{result['source']}: {result['frames']} frames"]
+    if result.get("truth_note"):
+        lines.append(f"({result['truth_note']})")
+    lines += ["", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for c, s in result["configs"].items():
         row = [c, f"{s['occupied_mean']:.0f} +- {s['occupied_std']:.0f}",
                f"{s['occupied_delta_vs_ref']:+.0f} ({s['occupied_delta_vs_ref_pct']:+.0f}%)",
-               _f(s["jitter"]), _f(s["centroid_drift_m"]), _f(s["iou_ref"]),
-               _f(s["detection_ref"], True), _f(s["fpr_ref"], True)]
+               _f(s["jitter"]), _f(s.get("flicker")), _f(s["centroid_drift_m"]),
+               _f(s["iou_ref"]), _f(s["detection_ref"], True), _f(s["fpr_ref"], True)]
         if result["truth"]:
-            row += [_f(s["precision"], True), _f(s["recall"], True), _f(s["iou_truth"])]
+            row += [_f(s["precision"], True), _f(s.get("precision_1cell"), True),
+                    _f(s.get("recall_observable"), True),
+                    _f(s.get("recall_observable_vs_ref")), _f(s["recall"], True),
+                    _f(s["iou_truth"]), _f(s.get("false_cells"))]
         total = sum(v for v in s["ms"].values() if v is not None)
         row += [_f(s["learned_fraction"], True), _f(s["inflation_m"]), _f(s["scale_cv"]),
                 f"{total:.1f}"]
         lines.append("| " + " | ".join(row) + " |")
+    if result["truth"]:
+        lines += ["", "False lethal cells per frame, by source / true class / cause:", ""]
+        groups = (("false_by_source", SOURCES),
+                  ("false_by_class", CLASS_KEYS[:-2]),   # lidar / persisted: as the sources
+                  ("false_by_cause", CAUSES[1:-1]))
+        head = ["config", "false"] + [k for _, keys in groups for k in keys]
+        lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for c, s in result["configs"].items():
+            row = [c, _f(s.get("false_cells"))]
+            for g, keys in groups:
+                row += [_f((s.get(g) or {}).get(k)) for k in keys]
+            lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
 
@@ -443,7 +508,8 @@ def side_by_side(results: dict[str, dict[str, Any]]) -> str:
     names = list(results)
     configs = list(next(iter(results.values()))["configs"])
     truth = all(r["truth"] for r in results.values())
-    per = ["occupied", "vs ref"] + (["precision", "recall"] if truth else [])
+    per = ["occupied", "vs ref"] + (["precision", "prec. 1 cell", "obs. recall", "recall"]
+                                    if truth else [])
     head = ["config"] + [f"{n}: {h}" for n in names for h in per]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for c in configs:
@@ -452,7 +518,8 @@ def side_by_side(results: dict[str, dict[str, Any]]) -> str:
             s = results[n]["configs"][c]
             row += [f"{s['occupied_mean']:.0f}", f"{s['occupied_delta_vs_ref_pct']:+.0f}%"]
             if truth:
-                row += [_f(s["precision"], True), _f(s["recall"], True)]
+                row += [_f(s["precision"], True), _f(s.get("precision_1cell"), True),
+                        _f(s.get("recall_observable"), True), _f(s["recall"], True)]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
