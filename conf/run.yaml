@@ -8,6 +8,8 @@
 #       configs=[L,L+S] backend.kind=none               (a ROS bag read directly)
 defaults:
   - convert_rosbag@rosbag   # the converter's topic mapping and options, under rosbag.*
+  - safeguards: default     # on learned depth (conf/safeguards/): safeguards.persistence=[3,5]
+  - calibration: default    # scale calibration (conf/calibration/): calibration.metric_policy=none
   - _self_
 store: null           # a frame store (synthetic stores carry truth: map.yaml, dynamic.csv)
 synthetic:            # or the synthetic world rendered live (when store is null)
@@ -23,8 +25,6 @@ seq: null             # a sequence of the store; null = its first
 max_frames: null
 configs: [L, L+S, L+D]
 reference: L          # IoU / detection / FPR are measured against this configuration
-safeguards: {}        # on learned depth (distill/runtime/safeguards.py): floor_margin, floor_labels,
-                      # edge_ratio, persistence=[k,n]
 backend:
   kind: labels        # onnx (bundle, model YAML or .onnx) | torch (checkpoint) | labels
                       # (the store's teacher labels, calibrated per frame) | none

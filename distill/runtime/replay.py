@@ -535,6 +535,18 @@ def _backend(kind: str, path: str | None, teacher_kind: str | None):
     return build_backend(kind, path)
 
 
+def base_config(cfg: Any) -> PipelineConfig:
+    """The pipeline settings every named configuration starts from: ``safeguards`` and
+    ``calibration`` (distill/runtime/safeguards.py, calibrate.py)."""
+    from distill.config import to_dataclass
+    from distill.runtime.calibrate import CalibrationConfig
+    from distill.runtime.safeguards import SafeguardConfig
+
+    guard = to_dataclass(SafeguardConfig, cfg.get("safeguards") or None, "run.safeguards")
+    cal = to_dataclass(CalibrationConfig, cfg.get("calibration") or None, "run.calibration")
+    return PipelineConfig(safeguards=guard, calibration=cal)
+
+
 def run(cfg: Any) -> int:
     configs = [str(c) for c in cfg.configs]
     kind = str(cfg.backend.kind)
@@ -573,8 +585,8 @@ def run(cfg: Any) -> int:
             raise ValueError(f"configs {needs_model} need a depth model: backend.kind=onnx "
                              f"backend.path=export/<name> (or backend.kind=labels)")
         out = root if (cfg.get("out") and len(sources) == 1) else root / name
-        results[name] = replay(src, configs, backend, str(cfg.reference), out=out,
-                               bag=bool(cfg.get("bag", False)))
+        results[name] = replay(src, configs, backend, str(cfg.reference), base=base_config(cfg),
+                               out=out, bag=bool(cfg.get("bag", False)))
         print(table(results[name]))
         print(f"wrote {out / 'metrics.json'}, {out / 'table.md'}, "
               f"{out / 'costmap_overlay.png'}, {out / 'costmap_overlay.gif'}"
