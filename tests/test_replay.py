@@ -180,7 +180,8 @@ def test_truth_metrics_count_what_the_sensors_could_see(glass):
     assert res["truth_counts"] == {"frames_without_true_depth": 0, "frames_without_labels": 0}
     for c, s in res["configs"].items():
         for k in ("precision", "precision_1cell", "recall_observable",
-                  "recall_observable_vs_ref", "recall", "jitter", "jitter_motion", "flicker",
+                  "recall_observable_vs_ref", "recall_seen", "recall_seen_vs_ref", "recall",
+                  "jitter", "jitter_motion", "flicker",
                   "false_cells", "false_by_source", "false_by_class", "false_by_cause"):
             assert s[k] is not None, (c, k)
         assert s["recall_observable"] >= s["recall"], c
@@ -189,9 +190,19 @@ def test_truth_metrics_count_what_the_sensors_could_see(glass):
         assert s["jitter_other"] == 0.0, c
         for g in ("false_by_source", "false_by_class", "false_by_cause"):
             assert sum(s[g].values()) == pytest.approx(s["false_cells"]), (c, g)
+        assert sum(s["persisted_by_source"].values()) == \
+            pytest.approx(s["false_by_source"]["persisted"]), c
+        assert s["recall_seen"] >= s["recall"], c
     c = res["configs"]
+    # one denominator for all; a configuration with both sensors has them as its own
+    assert c["L"]["seen_cells"] == c["L+S"]["seen_cells"] == c["L+D"]["seen_cells"]
+    assert c["L+D"]["recall_seen"] == pytest.approx(c["L+D"]["recall_observable"])
     assert c["L"]["recall_observable_vs_ref"] == 1.0
     assert c["L"]["false_by_source"]["learned"] == 0 == c["L+S"]["false_by_source"]["learned"]
     assert c["L+D"]["false_by_source"]["learned"] > 0
-    assert c["L+D"]["false_by_class"]["lidar"] == c["L+D"]["false_by_source"]["lidar"]
+    # LiDAR cells, and persisted cells the LiDAR marked last, have the class lidar
+    assert c["L+D"]["false_by_class"]["lidar"] == pytest.approx(
+        c["L+D"]["false_by_source"]["lidar"] + c["L+D"]["persisted_by_source"]["lidar"])
+    assert c["L+D"]["persisted_by_source"]["learned"] > 0
     assert table(res).count("| L+D |") == 2         # the scores and the false cells
+

@@ -14,6 +14,7 @@ from distill.runtime.fuse import SOURCE_LEARNED, SOURCE_TOF
 from distill.runtime.pipeline import (
     FusionPipeline,
     LidarSpec,
+    PipelineConfig,
     RuntimeFrame,
     StepResult,
     named_config,
@@ -21,8 +22,12 @@ from distill.runtime.pipeline import (
 from distill.runtime.truth import (
     CAUSES,
     CLASS_KEYS,
+    PERSISTED_ORIGINS,
     SOURCES,
+    FrameScorer,
     FrameTruth,
+    MarkRecord,
+    Marks,
     SceneTruth,
     Sensor,
     camera_sensor,
@@ -250,3 +255,105 @@ def test_jitter_splits_into_the_robots_motion_and_flicker():
     edge = (40, 5)                               # global (row, col): left of the new window
     split = jitter_split(set(), {edge}, shifted, win, cb, cb)
     assert split["motion"] == 1 and split["flicker"] == 0
+
+
+def test_seen_recall_has_one_denominator_and_credits_what_only_the_camera_sees():
+    """Glass across the view at x = 2.8 m, a wall behind it at 3.5 m: the LiDAR sees only
+    the wall, the camera the glass too. L marks all it could see (observable recall 1, as
+    L+D), but the glass is part of what the robot sees, so L's seen recall is lower."""
+    pose = (2.0, 2.0, 0.0)
+    wall, glass = np.zeros((N, N), bool), np.zeros((N, N), bool)
+    wall[15:65, _cell(3.5, 0)[1]] = True
+    glass[30:50, _cell(2.8, 0)[1]] = True
+    st = SceneTruth(_map(wall | glass), _map(wall), _map(wall), 0.2)
+    n = 360
+    spec = LidarSpec(-math.pi, 2 * math.pi / n, 0.05, 10.0, np.eye(4))
+    frame = _frame(pose=pose, tof=np.zeros((8, 64), np.float32),
+                   scan=np.full(n, np.inf, np.float32), lidar=spec)
+    base = PipelineConfig(costmap=CostmapConfig(width_cells=N, height_cells=N))
+    from distill.runtime.replay import LabelBackend
+
+    pipes = {c: FusionPipeline(named_config(c, base), LabelBackend("metric_depth"))
+             for c in ("L", "L+D")}
+    for p in pipes.values():
+        p.costmap = RollingCostmap(p.cfg.costmap, pose[:2])
+        assert p.costmap.origin_cell == (0, 0)
+    scorer = FrameScorer(frame, st)
+    ft = scorer.truth(pipes["L"])
+    by_lidar = scorer.observable(pipes["L"])
+    seen = scorer.seen(pipes["L"])
+    assert (seen == scorer.seen(pipes["L+D"])).all()          # one denominator
+    in_view = seen & glass
+    assert in_view.any() and not (by_lidar & glass).any()     # glass: the camera only
+    lethal = {"L": by_lidar, "L+D": by_lidar | in_view}
+    m = {}
+    for c, p in pipes.items():
+        layer = np.where(lethal[c], LETHAL, 0).astype(np.uint8)
+        res = StepResult(0.0, None, None, None, np.zeros((0, 3), np.float32), None, layer,
+                         (0.0, 0.0), {}, 0.0, {})
+        m[c] = scorer.metrics(res, p)
+    assert ft.truth[lethal["L+D"]].all()
+    assert m["L"]["recall_observable"] == m["L+D"]["recall_observable"] == 1.0
+    assert m["L"]["seen_cells"] == m["L+D"]["seen_cells"] == seen.sum()
+    assert m["L+D"]["recall_seen"] == 1.0
+    assert m["L"]["recall_seen"] == pytest.approx(by_lidar.sum() / seen.sum())
+    assert m["L"]["recall_seen"] < m["L+D"]["recall_seen"]
+
+
+def test_a_persisted_false_cell_keeps_the_attribution_of_its_last_marking():
+    n = 8
+    scan = np.full(n, np.inf, np.float32)
+    scan[0] = 0.5
+    spec = LidarSpec(0.0, 2 * math.pi / n, 0.05, 10.0, np.eye(4))
+    spec.T_base_lidar[0, 3] = 0.12
+    labels = np.full((4, 8), WALL, np.uint8)
+    labels[0, 0] = FLOOR
+    gt = np.full((4, 8), 0.7, np.float32)
+    gt[0, 1] = 4.0
+    K = np.array([[100.0, 0, 1.0], [0, 100.0, 0.0], [0, 0, 1]])
+    T = np.eye(4)
+    T[:3, :3] = R_OPT
+    frame = RuntimeFrame(0.0, (1.0, 1.0, 0.0), K, T, tof=np.zeros((4, 8), np.float32),
+                         scan=scan, lidar=spec, labels=labels)
+    cm, ft, res, where = _scene_result(frame)
+    lethal = res.costmap == LETHAL
+    record = MarkRecord()
+    first = decompose(lethal, ft, marks(res, frame, cm, 2.5, True, gt, np.zeros((4, 8), bool)),
+                      record=record)
+    assert first.counts()["persisted_by_source"]["unrecorded"] == 1   # marked before it began
+    # the next frame marks nothing and the wall cell the ToF hit is gone (a moving object):
+    # every lethal cell persists
+    occ = np.zeros((40, 40), bool)
+    occ[:, 35] = True
+    occ[where["true"]] = False
+    ft2 = frame_truth(SceneTruth(_map(occ)), None, (0, 0), (40, 40), RES)
+    e = np.zeros(0, np.int64)
+    none = Marks(np.zeros((40, 40), bool), e, e, e.astype(np.uint8), e, e)
+    fc = decompose(lethal, ft2, none, record=record)
+    got = {(int(r), int(c)): (SOURCES[s], CLASS_KEYS[k], CAUSES[u], PERSISTED_ORIGINS[o])
+           for r, c, s, k, u, o in zip(fc.rows, fc.cols, fc.source, fc.cls, fc.cause,
+                                       fc.origin, strict=True)}
+    assert {v[0] for v in got.values()} == {"persisted"}
+    assert got[where["floor"]][1:] == ("floor", "hallucinated", "learned")
+    assert got[where["beyond"]][1:] == ("wall", "beyond_range", "learned")
+    assert got[where["misplaced"]][1:] == ("wall", "misplaced", "tof")
+    assert got[where["lidar"]][1:] == ("lidar", "lidar", "lidar")
+    assert got[where["true"]][1:] == ("wall", "moved", "tof")
+    assert got[where["persisted"]][1:] == ("persisted", "persisted", "unrecorded")
+    counts = fc.counts()
+    n_false = int((lethal & ~ft2.truth).sum())
+    assert n_false == 6
+    for group in ("false_by_source", "false_by_class", "false_by_cause"):
+        assert sum(counts[group].values()) == n_false, group
+    assert sum(counts["persisted_by_source"].values()) == counts["false_by_source"]["persisted"]
+    # the window moves 3 cells along +x and 2 along +y: the record moves with it
+    ft3 = frame_truth(SceneTruth(_map(occ)), None, (3, 2), (40, 40), RES)
+    shifted = np.zeros_like(lethal)
+    shifted[:-2, :-3] = lethal[2:, 3:]
+    fc = decompose(shifted, ft3, none, record=record)
+    r, c = where["floor"]
+    i = [(int(a), int(b)) for a, b in zip(fc.rows, fc.cols, strict=True)].index((r - 2, c - 3))
+    assert (CLASS_KEYS[fc.cls[i]], PERSISTED_ORIGINS[fc.origin[i]]) == ("floor", "learned")
+    # without a record persisted cells keep the old names
+    plain = decompose(lethal, ft2, none).counts()
+    assert plain["false_by_class"]["persisted"] == plain["false_by_cause"]["persisted"] == 6

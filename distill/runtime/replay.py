@@ -46,8 +46,10 @@ from distill.runtime.truth import (
     CAUSES,
     CLASS_KEYS,
     NEAR_M,
+    PERSISTED_ORIGINS,
     SOURCES,
     FrameScorer,
+    MarkRecord,
     SceneTruth,
     jitter_split,
 )
@@ -226,6 +228,7 @@ def replay(source: Any, configs: list[str], backend: Any = None,
     prev: dict[str, set] = {}
     prev_c: dict[str, np.ndarray | None] = {}
     prev_cover: dict[str, tuple] = {}
+    records = {c: MarkRecord() for c in configs}   # who last marked each cell (harness)
     last: dict[str, Any] = {}
     truth_counts = {"frames_without_true_depth": 0, "frames_without_labels": 0}
     frames_done = 0
@@ -286,7 +289,7 @@ def replay(source: Any, configs: list[str], backend: Any = None,
             _add(m, "detection_ref", inter / len(ref) if ref else math.nan)
             _add(m, "fpr_ref", len(a - ref) / max(window - len(ref), 1))
             if truth is not None:
-                for k, v in scorer.metrics(r, pipes[c]).items():
+                for k, v in scorer.metrics(r, pipes[c], records[c]).items():
                     _add(m, k, v)
                 _add(m, "iou_truth", len(a & truth) / max(len(a | truth), 1))
                 for k, v in false_positives(r, pipes[c], cells.get(_counterpart(c)), a, truth,
@@ -401,14 +404,20 @@ def _summary(m: dict[str, list[float]], ref: dict[str, list[float]], last) -> di
         "recall_observable": _mean(m.get("recall_observable")),
         "recall_observable_vs_ref": _ratio(_mean(m.get("recall_observable")),
                                            _mean(ref.get("recall_observable"))),
+        "recall_seen": _mean(m.get("recall_seen")),
+        "recall_seen_vs_ref": _ratio(_mean(m.get("recall_seen")),
+                                     _mean(ref.get("recall_seen"))),
         "recall": _mean(m.get("recall")),
         "iou_truth": _mean(m.get("iou_truth")),
         "observable_cells": _mean(m.get("observable_cells")),
+        "seen_cells": _mean(m.get("seen_cells")),
         "truth_cells": _mean(m.get("truth_cells")),
         "false_cells": _mean(m.get("false_cells")),
         "false_by_source": {k: _mean(m.get(f"false_by_source.{k}")) for k in SOURCES},
         "false_by_class": {k: _mean(m.get(f"false_by_class.{k}")) for k in CLASS_KEYS},
         "false_by_cause": {k: _mean(m.get(f"false_by_cause.{k}")) for k in CAUSES},
+        "persisted_by_source": {k: _mean(m.get(f"persisted_by_source.{k}"))
+                                for k in PERSISTED_ORIGINS},
         "false_positives": {k: _mean(m.get(k)) for k in ("fp_sensor", "fp_fill",
                                                          "fp_hallucination", "fp_inflation")},
         "coverage": _mean(m.get("coverage")), "learned_fraction": _mean(m.get("learned_fraction")),
@@ -435,8 +444,8 @@ def table(result: dict[str, Any]) -> str:
     head = ["config", "occupied", f"vs {ref}", "jitter", "flicker", "drift m", f"IoU {ref}",
             f"det {ref}", f"FPR {ref}"]
     if result["truth"]:
-        head += ["precision", "prec. 1 cell", "obs. recall", f"obs. recall / {ref}", "recall",
-                 "IoU truth", "false cells"]
+        head += ["precision", "prec. 1 cell", "seen recall", f"seen recall / {ref}",
+                 "obs. recall", f"obs. recall / {ref}", "recall", "IoU truth", "false cells"]
     head += ["learned px", "infl. m", "scale CV", "ms"]
     lines = [f"{result['source']}: {result['frames']} frames"]
     if result.get("truth_note"):
@@ -449,6 +458,7 @@ def table(result: dict[str, Any]) -> str:
                _f(s["iou_ref"]), _f(s["detection_ref"], True), _f(s["fpr_ref"], True)]
         if result["truth"]:
             row += [_f(s["precision"], True), _f(s.get("precision_1cell"), True),
+                    _f(s.get("recall_seen"), True), _f(s.get("recall_seen_vs_ref")),
                     _f(s.get("recall_observable"), True),
                     _f(s.get("recall_observable_vs_ref")), _f(s["recall"], True),
                     _f(s["iou_truth"]), _f(s.get("false_cells"))]
@@ -457,9 +467,11 @@ def table(result: dict[str, Any]) -> str:
                 f"{total:.1f}"]
         lines.append("| " + " | ".join(row) + " |")
     if result["truth"]:
-        lines += ["", "False lethal cells per frame, by source / true class / cause:", ""]
+        lines += ["", "False lethal cells per frame, by source / true class / cause (a "
+                  "persisted cell has the class and cause of its last marking; LiDAR cells "
+                  "and unrecorded persisted cells have no class column):", ""]
         groups = (("false_by_source", SOURCES),
-                  ("false_by_class", CLASS_KEYS[:-2]),   # lidar / persisted: as the sources
+                  ("false_by_class", CLASS_KEYS[:-2]),   # lidar / persisted: no pixels
                   ("false_by_cause", CAUSES[1:-1]))
         head = ["config", "false"] + [k for _, keys in groups for k in keys]
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]

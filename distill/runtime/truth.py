@@ -12,10 +12,16 @@ costmap window:
   blocking cell of a ray is seen, the cells behind it are not). The LiDAR (``use_lidar``)
   sees through glass and, with a scene's truth, only what crosses its scan plane; the
   camera (``use_tof`` or ``use_learned``) sees glass cells and through them.
+- **seen recall**: the same over the true cells that any sensor of the robot could see
+  (the LiDAR's and the camera's together, whatever the configuration uses): one
+  denominator for every configuration, so its ratio between configurations is how much
+  more of the visible world one puts in its costmap.
 - **precision within one cell**: the share of lethal cells at Chebyshev distance <= 1 of a
   true cell (a hit that lands one cell off).
 - **false obstacles** (:func:`decompose`): every false lethal cell (lethal, not true) gets
-  one source, one class and one cause, so each split adds up to the false cells.
+  one source, one class and one cause, so each split adds up to the false cells; a
+  persisted cell (nothing marked it this frame) takes the class and cause of the frame
+  that last marked it from a per-configuration record (:class:`MarkRecord`).
 - **jitter split** (:func:`jitter_split`): the cells that changed between two frames,
   split into the robot's motion (a cell entered or left the window or the sensors'
   coverage) and flicker (covered in both frames, toggled anyway).
@@ -50,7 +56,9 @@ _CELL_EPS = 1e-6   # the costmap's lattice tolerance (distill.runtime.costmap)
 
 SOURCES = ("lidar", "tof", "learned", "persisted")
 CLASS_KEYS = (*CLASSES, "unlabelled", "lidar", "persisted")
-CAUSES = ("lidar", "beyond_range", "depth_edge", "misplaced", "hallucinated", "persisted")
+CAUSES = ("lidar", "beyond_range", "depth_edge", "misplaced", "hallucinated", "moved",
+          "persisted")
+PERSISTED_ORIGINS = ("lidar", "tof", "learned", "unrecorded")   # who last marked a persisted cell
 _UNLABELLED = len(CLASSES)
 
 
@@ -285,9 +293,12 @@ def observable(ft: FrameTruth, lidar: Sensor | None, camera: Sensor | None,
 # Scores
 
 
-def score(lethal: np.ndarray, ft: FrameTruth, obs: np.ndarray | None) -> dict[str, float]:
-    """Precision (exact, within one cell), recall (whole window, observable) and the false
-    cells of one frame's lethal mask; NaN where a ratio has nothing to count."""
+def score(lethal: np.ndarray, ft: FrameTruth, obs: np.ndarray | None,
+          seen: np.ndarray | None = None) -> dict[str, float]:
+    """Precision (exact, within one cell), recall (whole window; of ``obs``, the true cells
+    the configuration's own sensors could see; of ``seen``, those any sensor of the robot
+    could see) and the false cells of one frame's lethal mask; NaN where a ratio has
+    nothing to count."""
     n = int(lethal.sum())
     hit = int((lethal & ft.truth).sum())
     nt = int(ft.truth.sum())
@@ -299,6 +310,10 @@ def score(lethal: np.ndarray, ft: FrameTruth, obs: np.ndarray | None) -> dict[st
         no = int(obs.sum())
         out["recall_observable"] = int((lethal & obs).sum()) / no if no else math.nan
         out["observable_cells"] = float(no)
+    if seen is not None:
+        ns = int(seen.sum())
+        out["recall_seen"] = int((lethal & seen).sum()) / ns if ns else math.nan
+        out["seen_cells"] = float(ns)
     return out
 
 
@@ -416,25 +431,70 @@ def _full_shape(frame: Any, gt: np.ndarray | None) -> tuple[int, int]:
 @dataclass
 class FalseCells:
     """Every false lethal cell of a frame with one source, class and cause (codes index
-    :data:`SOURCES`, :data:`CLASS_KEYS`, :data:`CAUSES`)."""
+    :data:`SOURCES`, :data:`CLASS_KEYS`, :data:`CAUSES`); ``origin`` (codes index
+    :data:`PERSISTED_ORIGINS`) is, for a persisted cell, the source of the frame that last
+    marked it (``unrecorded`` without a record), for the others their own source."""
 
     rows: np.ndarray
     cols: np.ndarray
     source: np.ndarray
     cls: np.ndarray
     cause: np.ndarray
+    origin: np.ndarray
 
     def counts(self) -> dict[str, dict[str, float]]:
         def tally(codes: np.ndarray, keys: tuple[str, ...]) -> dict[str, float]:
             b = np.bincount(codes, minlength=len(keys))
             return {k: float(b[i]) for i, k in enumerate(keys)}
+        per = self.source == SOURCES.index("persisted")
         return {"false_by_source": tally(self.source, SOURCES),
                 "false_by_class": tally(self.cls, CLASS_KEYS),
-                "false_by_cause": tally(self.cause, CAUSES)}
+                "false_by_cause": tally(self.cause, CAUSES),
+                "persisted_by_source": tally(self.origin[per], PERSISTED_ORIGINS)}
 
 
-def decompose(lethal: np.ndarray, ft: FrameTruth, mk: Marks, near_m: float = NEAR_M
-              ) -> FalseCells:
+class MarkRecord:
+    """Per cell of one configuration's costmap window (on the world lattice, shifted with
+    the window as :meth:`RollingCostmap.update_origin` shifts the layer): the source, class
+    and cause (codes of :data:`SOURCES`, :data:`CLASS_KEYS`, :data:`CAUSES`; -1 = none) of
+    the last frame whose points marked it. Harness state (one per configuration of a
+    replay): a persisted false cell, which nothing marks this frame, reports the
+    attribution of its last marking. Cells entering the window start unrecorded."""
+
+    def __init__(self) -> None:
+        self.origin: tuple[int, int] | None = None
+        self.codes: np.ndarray | None = None     # (3, h, w) int8: source, class, cause
+
+    def shift(self, origin_cell: tuple[int, int], shape: tuple[int, int]) -> None:
+        origin = (int(origin_cell[0]), int(origin_cell[1]))
+        h, w = shape
+        if self.codes is None or self.codes.shape[1:] != (h, w):
+            self.codes = np.full((3, h, w), -1, np.int8)
+            self.origin = origin
+            return
+        dx, dy = origin[0] - self.origin[0], origin[1] - self.origin[1]
+        self.origin = origin
+        if dx == 0 and dy == 0:
+            return
+        fresh = np.full_like(self.codes, -1)
+        if abs(dx) < w and abs(dy) < h:   # new[r, c] = old[r + dy, c + dx]
+            dst = (slice(max(0, -dy), h - max(0, dy)), slice(max(0, -dx), w - max(0, dx)))
+            src = (slice(max(0, dy), h - max(0, -dy)), slice(max(0, dx), w - max(0, -dx)))
+            fresh[:, dst[0], dst[1]] = self.codes[:, src[0], src[1]]
+        self.codes = fresh
+
+    def get(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        c = self.codes.reshape(3, -1)[:, flat].astype(np.int64)
+        return c[0], c[1], c[2]
+
+    def put(self, flat: np.ndarray, source: np.ndarray, cls: np.ndarray, cause: np.ndarray
+            ) -> None:
+        c = self.codes.reshape(3, -1)
+        c[0, flat], c[1, flat], c[2, flat] = source, cls, cause
+
+
+def decompose(lethal: np.ndarray, ft: FrameTruth, mk: Marks, near_m: float = NEAR_M,
+              record: MarkRecord | None = None) -> FalseCells:
     """The false lethal cells (lethal, not true), each attributed once.
 
     Source: the LiDAR when a LiDAR hit marked the cell this frame, else the ToF, else
@@ -444,35 +504,59 @@ def decompose(lethal: np.ndarray, ft: FrameTruth, mk: Marks, near_m: float = NEA
     ``beyond_range`` (the true surface is beyond the marking range), ``depth_edge`` (the
     pixel is near a true depth discontinuity) or, for the rest, ``misplaced`` (the cell is
     within ``near_m`` of a true obstacle) or ``hallucinated``. LiDAR cells have class and
-    cause ``lidar``, persisted cells ``persisted``.
+    cause ``lidar``.
+
+    Persisted cells: with a ``record`` (the configuration's :class:`MarkRecord`, shifted
+    here to the window of ``ft`` and then updated with every cell marked this frame) they
+    get the class and cause of the frame that last marked them, and cause ``moved`` where
+    that cell was a true obstacle then (a moving object has left it); without one, or for
+    cells marked before the record began, class and cause ``persisted``.
     """
     h, w = lethal.shape
+    truth = ft.truth.reshape(-1)
     false = lethal & ~ft.truth
     flat = mk.rows * w + mk.cols
     tof = np.zeros(h * w, bool)
     tof[flat[mk.source == SOURCE_TOF]] = True
     learned = np.zeros(h * w, bool)
     learned[flat[mk.source == SOURCE_LEARNED]] = True
-    src = np.where(mk.lidar.reshape(-1), 0, np.where(tof, 1, np.where(learned, 2, 3)))
-    fi = np.flatnonzero(false.reshape(-1))
-    fsrc = src[fi]
-    # the points of each false cell's own source
+    lid = mk.lidar.reshape(-1)
+    src = np.where(lid, 0, np.where(tof, 1, np.where(learned, 2, 3)))
+    # every cell marked this frame: its class and cause from the points of its own source
+    mi = np.flatnonzero(src < 3)
     code = np.where(mk.source == SOURCE_TOF, 1, 2)
-    keep = false.reshape(-1)[flat] & (src[flat] == code)
+    keep = src[flat] == code
     fk = flat[keep]
     nc = len(CLASSES) + 1
     cls_n = np.bincount(fk * nc + mk.cls[keep], minlength=h * w * nc).reshape(h * w, nc)
     cause_n = np.bincount(fk * 3 + mk.cause[keep], minlength=h * w * 3).reshape(h * w, 3)
-    fcls = cls_n[fi].argmax(1)
-    fcause = cause_n[fi].argmax(1)             # 0 beyond_range, 1 depth_edge, 2 neither
-    near = ft.dist.reshape(-1)[fi] <= near_m
-    fcause = np.where(fcause == 0, 1, np.where(fcause == 1, 2, np.where(near, 3, 4)))
-    lid, per = fsrc == 0, fsrc == 3
-    fcls = np.where(lid, CLASS_KEYS.index("lidar"),
-                    np.where(per, CLASS_KEYS.index("persisted"), fcls))
-    fcause = np.where(lid, CAUSES.index("lidar"),
-                      np.where(per, CAUSES.index("persisted"), fcause))
-    return FalseCells(fi // w, fi % w, fsrc, fcls, fcause)
+    mcls = cls_n[mi].argmax(1)
+    mcause = cause_n[mi].argmax(1)             # 0 beyond_range, 1 depth_edge, 2 neither
+    near = ft.dist.reshape(-1)[mi] <= near_m
+    mcause = np.where(mcause == 0, 1, np.where(mcause == 1, 2, np.where(near, 3, 4)))
+    ml = src[mi] == 0
+    mcls = np.where(ml, CLASS_KEYS.index("lidar"), mcls)
+    mcause = np.where(ml, CAUSES.index("lidar"), mcause)
+    acls = np.full(h * w, -1, np.int64)
+    acause = np.full(h * w, -1, np.int64)
+    acls[mi], acause[mi] = mcls, mcause
+    fi = np.flatnonzero(false.reshape(-1))
+    fsrc = src[fi]
+    fcls, fcause, origin = acls[fi], acause[fi], fsrc.copy()
+    per = fsrc == 3
+    pcls = np.full(int(per.sum()), CLASS_KEYS.index("persisted"), np.int64)
+    pcause = np.full(int(per.sum()), CAUSES.index("persisted"), np.int64)
+    porigin = np.full(int(per.sum()), PERSISTED_ORIGINS.index("unrecorded"), np.int64)
+    if record is not None:
+        record.shift(ft.origin_cell, (h, w))
+        rs, rc, ru = record.get(fi[per])
+        has = rs >= 0
+        pcls, pcause, porigin = (np.where(has, rc, pcls), np.where(has, ru, pcause),
+                                 np.where(has, rs, porigin))
+        # what a later frame reads: a cell true when marked is a moving object's cell
+        record.put(mi, src[mi], mcls, np.where(truth[mi], CAUSES.index("moved"), mcause))
+    fcls[per], fcause[per], origin[per] = pcls, pcause, porigin
+    return FalseCells(fi // w, fi % w, fsrc, fcls, fcause, origin)
 
 
 def jitter_split(now: set, prev: set, window_now: tuple[tuple[int, int], tuple[int, int]],
@@ -577,14 +661,39 @@ class FrameScorer:
                                   lambda: observable(ft, None, camera, rng, rng))
         return out
 
-    def metrics(self, res: Any, pipe: Any) -> dict[str, float]:
+    def seen(self, pipe: Any) -> np.ndarray:
+        """True cells that any sensor of the robot (the LiDAR and the camera, whichever the
+        configuration uses) could see this frame, on ``pipe``'s window: the same cells for
+        every configuration whose window and marking range are the same."""
+        ft = self.truth(pipe)
+        oc, shape, res = self._window(pipe)
+        rng = float(pipe.cfg.costmap.obstacle_max_range)
+        out = np.zeros(shape, bool)
+        if self.lidar is not None:
+            lr = min(rng, float(self.frame.lidar.range_max))
+            out = out | self._get(("obs", "lidar", oc, shape, res, lr),
+                                  lambda: observable(ft, self.lidar, None, lr, rng))
+        if self._has_camera:
+            camera = self.camera
+            out = out | self._get(("obs", "camera", oc, shape, res, rng),
+                                  lambda: observable(ft, None, camera, rng, rng))
+        return out
+
+    @property
+    def _has_camera(self) -> bool:
+        f = self.frame
+        return any(a is not None for a in (f.tof, f.labels, self.gt, f.rgb))
+
+    def metrics(self, res: Any, pipe: Any, record: MarkRecord | None = None
+                ) -> dict[str, float]:
         """The truth metrics of one configuration's step (flat keys; the splits as
-        ``false_by_source.lidar`` ...)."""
+        ``false_by_source.lidar`` ...); ``record``: the configuration's
+        :class:`MarkRecord`, which attributes its persisted false cells."""
         ft = self.truth(pipe)
         lethal = res.costmap == LETHAL
-        out = score(lethal, ft, self.observable(pipe))
+        out = score(lethal, ft, self.observable(pipe), self.seen(pipe))
         mk = marks(res, self.frame, pipe.costmap, float(pipe.cfg.costmap.obstacle_max_range),
                    bool(pipe.cfg.use_lidar), self.gt, self.edges)
-        for group, d in decompose(lethal, ft, mk).counts().items():
+        for group, d in decompose(lethal, ft, mk, record=record).counts().items():
             out.update({f"{group}.{k}": v for k, v in d.items()})
         return out
