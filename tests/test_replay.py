@@ -206,3 +206,17 @@ def test_truth_metrics_count_what_the_sensors_could_see(glass):
     assert c["L+D"]["persisted_by_source"]["learned"] > 0
     assert table(res).count("| L+D |") == 2         # the scores and the false cells
 
+
+def test_frames_held_in_memory_replay_like_the_live_world():
+    from distill.runtime.replay import FrameListSource, SyntheticSource
+
+    live = SyntheticSource("glass_corridor", frames=3, seed=3, size=(48, 64))
+    held = FrameListSource.of(live)
+    assert len(held) == 3 and held.name == live.name and held.scene_truth is live.scene_truth
+    configs = ["L", "L+D"]
+    want = replay(live, configs, LabelBackend(live.teacher_kind))
+    for _ in range(2):                   # replaying does not change the held frames
+        got = replay(held, configs, LabelBackend(held.teacher_kind))
+        for c in configs:
+            for k in ("occupied_mean", "precision", "recall_seen", "false_cells", "jitter"):
+                assert got["configs"][c][k] == want["configs"][c][k], (c, k)

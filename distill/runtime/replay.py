@@ -191,6 +191,36 @@ class SyntheticSource:
             yield (*out, f.gt) if with_gt else out
 
 
+class FrameListSource:
+    """A source's frames held in memory, replayed as often as needed (a benchmark renders a
+    live scene once and replays it through many pipelines). ``frames`` are the tuples that
+    the source yields with ``with_gt=True``: (RuntimeFrame, teacher, moving, true depth).
+    The pipelines only read the frames, so every replay sees the same arrays."""
+
+    def __init__(self, frames: list[tuple], name: str, truth_map: Any = None,
+                 scene_truth: SceneTruth | None = None, teacher_kind: str | None = None):
+        self.cached = list(frames)
+        self.name, self.truth_map, self.teacher_kind = name, truth_map, teacher_kind
+        self.scene_truth = scene_truth
+        self.dynamic: dict[int, np.ndarray] = {}
+
+    @classmethod
+    def of(cls, source: Any) -> FrameListSource:
+        """Every frame of ``source`` (with the true depth where it has truth), read once."""
+        with_gt = source.truth_map is not None
+        frames = [tuple(f) if with_gt else (*f, None)
+                  for f in (source.frames(with_gt=True) if with_gt else source.frames())]
+        return cls(frames, source.name, source.truth_map, getattr(source, "scene_truth", None),
+                   source.teacher_kind)
+
+    def __len__(self) -> int:
+        return len(self.cached)
+
+    def frames(self, with_gt: bool = False):
+        for f in self.cached:
+            yield f if with_gt else f[:3]
+
+
 def _cells(res_costmap: np.ndarray, origin_cell: tuple[int, int]) -> set[tuple[int, int]]:
     """Lethal cells as global (row, col) lattice indices (``origin_cell`` is (x, y) cells)."""
     r, c = np.nonzero(res_costmap == LETHAL)
