@@ -14,8 +14,9 @@ occupied lethal cells (mean, std, change against the reference), normalised occu
 jitter between frames (symmetric difference / cells) split into the robot's motion and
 flicker, centroid drift between frames (m), IoU / detection rate / false-positive rate
 against the reference, and against the truth: precision (exact and within one cell),
-recall of what the configuration's sensors could see and of the whole window, IoU, and the
-false lethal cells by source, true class and cause (:mod:`distill.runtime.truth`, the
+recall of what any sensor of the robot could see (one denominator for all), of what the
+configuration's own sensors could see and of the whole window, IoU, and the false lethal
+cells by source, true class and cause (:mod:`distill.runtime.truth`, the
 harness's truth metrics; docs/runtime.md "Truth metrics"); the scale's coefficient of
 variation and health counts, and the mean time per stage.
 """
