@@ -4,10 +4,11 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench clean-demo help
+.PHONY: demo specialist test test-slow lint bench clean-demo help
 
 help:
 	@echo "make demo       end to end on the synthetic world: ablation V3..V9, export, runtime replay, closed loop"
+	@echo "make specialist record the closed-loop route, train the route specialist (general phases + route FT), export it, drive it"
 	@echo "make test       run the test suite (fast tests; 'make test-slow' runs the slow ones)"
 	@echo "make lint       ruff"
 	@echo "make bench      speed measurements (benchmarks/, ratios measured in one run)"
@@ -46,6 +47,32 @@ $(DEMO_RUNS)/run/table.md: $(DEMO_BUNDLE)/manifest.json
 
 $(DEMO_RUNS)/sim/table.md: $(DEMO_BUNDLE)/manifest.json
 	$(VENV)/bin/distill sim sources=[gt,student] bundle=$(DEMO_BUNDLE) seeds=3 out=$(DEMO_RUNS)/sim
+
+# the deployment-route specialist (docs/recipes.md, docs/sim.md): record the route by driving
+# it with ground-truth depth (40 episodes, seeds 1000..1039), train the specialist graph
+# (V6's general phases, then fine-tuning on the recording) at the route scale, export it and
+# drive the closed loop on fresh seeds (0..9) with the student as the only obstacle source.
+SPEC_EXP ?= specialist
+SPEC_DRIVE ?= data/route_drive
+SPEC_BUNDLE ?= export/specialist
+SPEC_RUNS := runs/$(SPEC_EXP)
+
+specialist: $(STAMP) $(SPEC_DRIVE)/dataset.yaml
+	$(VENV)/bin/distill ablate graph=specialist scale=route experiment=$(SPEC_EXP) roles.route.path=$(SPEC_DRIVE)
+	$(VENV)/bin/distill export checkpoint=route experiment=$(SPEC_EXP) out=$(SPEC_BUNDLE)
+	$(VENV)/bin/distill sim sources=[gt,student] bundle=$(SPEC_BUNDLE) seeds=10 out=$(SPEC_RUNS)/sim
+	@echo ""
+	@echo "specialist outputs:"
+	@echo "  route recording   $(SPEC_DRIVE) (look at it: $(VENV)/bin/distill data show $(SPEC_DRIVE))"
+	@echo "  report            $(SPEC_RUNS)/report.md"
+	@echo "  export bundle     $(SPEC_BUNDLE)/manifest.json"
+	@echo "  closed loop       $(SPEC_RUNS)/sim/table.md, $(SPEC_RUNS)/sim/episode.gif"
+
+# recorded into a temporary folder first, so an interrupted recording is never mistaken for one
+$(SPEC_DRIVE)/dataset.yaml: | $(STAMP)
+	rm -rf $(SPEC_DRIVE).partial
+	$(VENV)/bin/distill sim sources=[gt] seeds=40 seed_offset=1000 gif=false record=$(SPEC_DRIVE).partial out=$(SPEC_RUNS)/drive
+	rm -rf $(SPEC_DRIVE) && mv $(SPEC_DRIVE).partial $(SPEC_DRIVE)
 
 test: $(STAMP)
 	$(PY) -m pytest -q

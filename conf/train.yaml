@@ -31,6 +31,10 @@ roles:
   pretrain: {path: null, scenes: [rooms, lobby, corridor], seed: 200}   # SUN RGB-D / DIODE
   corridor: {path: null, scenes: [corridor, glass_corridor], seed: 300} # the Femto Bolt run
   dynamic: {path: null, scenes: [lobby], seed: 400}               # LILocBench dynamics_0
+  # the route a robot drives (recipes/v9_route.yaml): point it at a recording of the route
+  # (distill sim record=...; a bag through the converters); null renders the scene's
+  # synthetic trajectory instead, which never leaves the corridor's centre line
+  route: {path: null, scenes: [nav_corridor_pillars], seed: 500}
 data_root: data            # synthetic role stores are cached in data_root/synthetic/
 
 dataset:

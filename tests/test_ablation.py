@@ -208,3 +208,30 @@ def test_a_killed_pipeline_run_again_ends_like_an_uninterrupted_one(tmp_path):
             assert b[name]["eval"][role]["miou"] == pytest.approx(a[name]["eval"][role]["miou"])
     resumed = json.loads((tmp_path / "runs" / "killed" / "ft" / "metrics.json").read_text())
     assert resumed["resumed_from"].endswith("last.pt")
+
+
+def test_the_route_specialist_fine_tunes_on_a_recording_after_its_general_phases(tmp_path):
+    """recipes/specialist.yaml: V6's general phases, then V9's fine-tuning on the route role,
+    here a closed-loop recording (distill sim record=); the warm encoder is not frozen."""
+    from distill.sim.closed_loop import run_all
+
+    store = tmp_path / "drive"
+    run_all(compose("sim", ["scene.length=2.5", "scene.pillars=[]", "sources=[gt]", "seeds=2",
+                            "gif=false", f"out={tmp_path}/sim", f"record={store}",
+                            "record_val_fraction=0.5", "rig.width=64", "rig.height=48"]),
+            progress=False)
+    assert _ablate(tmp_path, "graph=specialist", "experiment=spec",
+                   f"roles.route.path={store}") == 0
+    exp = tmp_path / "runs" / "spec"
+    rep = json.loads((exp / "report.json").read_text())
+    assert set(rep["phases"]) == {"v6_pretrain", "v6", "route"}
+    assert set(rep["phases"]["route"]["eval"]) == {"route", "general"}
+    route = json.loads((exp / "route" / "metrics.json").read_text())
+    assert route["init_from"]["path"].endswith("v6/checkpoints/best.pt")
+    assert route["encoder"]["init"] == "pretrained" and route["encoder"]["freeze_epochs"] == 0
+    v6 = json.loads((exp / "v6" / "metrics.json").read_text())
+    assert v6["encoder"]["freeze_epochs"] == 5          # the paper's rule where it applies
+    pre = json.loads((exp / "v6_pretrain" / "metrics.json").read_text())
+    assert pre["encoder"] == {"init": "random", "source": None, "freeze_epochs": 0,
+                              "lr_mult": 1.0}
+    assert "| ROUTE |" in (exp / "report.md").read_text()

@@ -1,0 +1,18 @@
+# @package _global_
+# V9 on a deployment route: the paper's corridor specialist (corridor fine-tuning from V6)
+# applied to the route the robot drives, fine-tuned on frames of that route: the `route`
+# role, a recording of it (in our world `distill sim record=...`, which drives the route with
+# ground-truth depth; on a robot a bag of the route through the converters). Run it with its
+# general phases: distill ablate graph=specialist (recipes/specialist.yaml).
+defaults:
+  - v5
+
+phase: route
+summary: Route FT from V6 (the deployment-route specialist)
+init_from: v6
+train_roles: [route]
+budget: finetune
+trainer:
+  # the whole student is warm (init_from: encoder and decoders): there are no new decoders
+  # to settle, and at CPU budgets the paper's 5 epochs would be the whole fine-tuning
+  freeze_encoder_epochs: 0
