@@ -5,3 +5,4 @@ floor_margin: null     # r: learned points lower than r x the camera height are 
 floor_labels: false    # drop learned pixels the segmentation calls floor
 edge_ratio: null       # drop learned pixels whose 3x3 neighbourhood spans more than this depth ratio
 persistence: null      # [k, n]: a cell only learned depth marks needs k of its last n updates
+clear_margin: null     # learned rays clear only up to (1 - margin) of their length (flicker)

@@ -322,16 +322,7 @@ class FusionPipeline:
         if want_depth and len(cloud):
             cam = np.asarray(frame.T_base_camera)[:3, 3]
             origin = np.array([x + c * cam[0] - s * cam[1], y + s * cam[0] + c * cam[1]])
-            # pending learned points (persistence) clear their rays but do not mark yet
-            groups = [(marking, True)] if marking.all() else [(marking, True), (~marking, False)]
-            for sel, mark in groups:
-                pts, pcls = world[sel], None if cloud_cls is None else cloud_cls[sel]
-                if pcls is not None:
-                    pts, pcls = self.costmap.compact(origin, pts, pcls)
-                else:
-                    pts = self.costmap.compact(origin, pts)
-                obs.append(Observation(origin, pts, np.ones(len(pts), bool), mark,
-                                       cfg.depth_clearing, pcls))
+            obs += self._depth_observations(origin, world, cloud_src, cloud_cls, marking)
         if cfg.use_lidar:
             if frame.scan is None or frame.lidar is None:
                 self.counts["no_scan"] += 1
@@ -350,6 +341,35 @@ class FusionPipeline:
                           tuple(self.costmap.origin_xy), t, coverage,
                           {**self.counts, **self.costmap.stats}, cloud_pix, stride,
                           cloud_marking)
+
+    def _depth_observations(self, origin: np.ndarray, world: np.ndarray, src: np.ndarray,
+                            cls: np.ndarray | None, marking: np.ndarray) -> list[Observation]:
+        """The depth cloud as costmap observations: the points that mark (and clear their
+        rays); pending learned points (persistence) clear but do not mark yet; with
+        ``safeguards.clear_margin`` learned rays clear only up to ``1 - margin`` of their
+        length, so that a surface whose learned depth wanders from frame to frame does not
+        erase its own marks."""
+        margin = self.cfg.safeguards.clear_margin
+        clearing = self.cfg.depth_clearing
+        if margin is None:   # (points, mark, clear, shortened rays)
+            groups = [(marking, True, clearing, False), (~marking, False, clearing, False)]
+        else:
+            learned = src == SOURCE_LEARNED
+            groups = [(marking, True, False, False), (~learned, False, clearing, False),
+                      (learned, False, clearing, True)]
+        out = []
+        for sel, mark, clear, short in groups:
+            if not sel.any() or not (mark or clear):
+                continue
+            pts, pcls = world[sel], None if cls is None else cls[sel]
+            if short:
+                pts = origin + (pts - origin) * (1.0 - margin)
+            if pcls is not None:
+                pts, pcls = self.costmap.compact(origin, pts, pcls)
+            else:
+                pts = self.costmap.compact(origin, pts)
+            out.append(Observation(origin, pts, np.ones(len(pts), bool), mark, clear, pcls))
+        return out
 
     def _labels(self, frame: RuntimeFrame, model_labels: np.ndarray | None,
                 shape: tuple[int, int]) -> np.ndarray | None:
