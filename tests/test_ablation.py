@@ -235,3 +235,19 @@ def test_the_route_specialist_fine_tunes_on_a_recording_after_its_general_phases
     assert pre["encoder"] == {"init": "random", "source": None, "freeze_epochs": 0,
                               "lr_mult": 1.0}
     assert "| ROUTE |" in (exp / "report.md").read_text()
+
+
+def test_a_role_no_phase_uses_leaves_the_fingerprints_alone(tmp_path):
+    """Pointing the route role at data changes the specialist's route phase only, and no
+    phase of the main ablation (none trains or is evaluated on it)."""
+    base = ["scale=smoke", f"runs_root={tmp_path}/runs"]
+    moved = [*base, f"roles.route.path={tmp_path}/drive"]
+
+    def fps(graph, overrides):
+        return {s.phase.name: s.fingerprint for s in plan(load_graph(graph), overrides, "x")}
+
+    assert fps("ablation", base) == fps("ablation", moved)
+    a, b = fps("specialist", base), fps("specialist", moved)
+    assert a["route"] != b["route"]      # the specialist evaluates every phase on route, too
+    c = fps("specialist", [*base, f"roles.corridor.path={tmp_path}/c"])
+    assert c == a                        # the corridor role is not in this graph

@@ -162,8 +162,15 @@ def _neutral(cfg: DictConfig) -> dict[str, Any]:
     return c
 
 
-def fingerprint(cfg: DictConfig, deps: list[str]) -> str:
-    text = json.dumps({"config": _neutral(cfg), "deps": deps}, sort_keys=True, default=str)
+def fingerprint(cfg: DictConfig, deps: list[str], eval_roles: list[str] | None = None) -> str:
+    """The phase's identity: its resolved config without :data:`NEUTRAL_KEYS`, with only the
+    data roles it trains or is evaluated on (pointing an unrelated role at data changes
+    nothing), and its dependencies' fingerprints."""
+    config = _neutral(cfg)
+    used = set(cfg.get("train_roles") or []) | set(eval_roles or [])
+    if isinstance(config.get("roles"), dict):
+        config["roles"] = {k: v for k, v in config["roles"].items() if k in used}
+    text = json.dumps({"config": config, "deps": deps}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -231,7 +238,7 @@ def plan(graph: Graph, base: list[str], experiment: str, only: list[str] | None 
     for name in order:
         ph = graph.phases[name]
         cfg = phase_config(ph, base, experiment)
-        fp = fingerprint(cfg, [fps[d] for d in ph.after])
+        fp = fingerprint(cfg, [fps[d] for d in ph.after], graph.eval_roles)
         fps[name] = fp
         st = _status(Path(str(cfg.run_dir)))
         if st.get("fingerprint") == fp:
