@@ -20,7 +20,7 @@ resume: auto               # auto: continue from run_dir/checkpoints/last.pt if 
                            # never: start fresh; or a checkpoint path
 init_from: null            # weights only (fine-tuning): a checkpoint file or a phase name
 summary: null              # what the recipe changes (set by recipes/*.yaml, shown in reports)
-budget: train              # the scale's budget used: train | finetune | pretrain
+budget: train              # the scale's budget used: train | finetune | pretrain | route
 
 # named data roles (distill/data/roles.py); a recipe trains on train_roles when neither
 # data= nor dataset.path/mix is given. Point a role at real data with one override:

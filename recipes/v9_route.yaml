@@ -11,7 +11,7 @@ phase: route
 summary: Route FT from V6 (the deployment-route specialist)
 init_from: v6
 train_roles: [route]
-budget: finetune
+budget: route        # its own budget in every scale (conf/scale/): the paper scale gives V9's
 trainer:
   # the whole student is warm (init_from: encoder and decoders): there are no new decoders
   # to settle, and at CPU budgets the paper's 5 epochs would be the whole fine-tuning

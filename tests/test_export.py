@@ -7,6 +7,7 @@ import json
 import numpy as np
 import onnx
 import pytest
+import torch
 
 from distill.cli.main import main
 from distill.config import compose
@@ -165,3 +166,46 @@ def test_int8_scopes_quantize_only_the_named_layers(trained, tmp_path):
                  and any(i in quantized or i.endswith("_DequantizeLinear_Output")
                          for i in n.input)]
     assert consumers and all("decoder" in n.name for n in consumers)
+
+
+def test_fp16_keeps_a_large_attention_numerator_in_fp32(tmp_path):
+    """A trained student's linear-attention numerator reaches 6-7e4, past FP16's 65,504:
+    the FP32 -> FP16 -> FP32 round trip the converter leaves between two FP32 nodes turned
+    it into inf (NaN depth). The FP16 artifact must read the FP32 tensor directly."""
+    from distill.export.fp16 import to_fp16
+
+    class Main(torch.nn.Module):
+        def forward(self, q, kv):
+            num = q @ kv                               # 9e4: beyond FP16
+            return num[..., :-1] / (num[..., -1:] + 1e-3)
+
+    class Context(torch.nn.Module):   # the ONNX scope .../context_module/main/ of LiteMLA
+        def __init__(self):
+            super().__init__()
+            self.main = Main()
+
+        def forward(self, q, kv):
+            return self.main(q, kv)
+
+    class Net(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.conv = torch.nn.Conv2d(1, 1, 1)
+            self.context_module = Context()
+
+        def forward(self, x):
+            y = self.conv(x)[:, 0]                     # (1, 4, 4), FP16 in the artifact
+            q = y * 0 + 300.0
+            kv = torch.ones(4, 5) * 75.0
+            return self.context_module(q, kv)
+
+    net = Net().eval()
+    torch.onnx.export(net, (torch.ones(1, 1, 4, 4),), str(tmp_path / "m.onnx"),
+                      input_names=["x"], output_names=["y"], opset_version=17, dynamo=False)
+    dst, kept, _ = to_fp16(tmp_path / "m.onnx", tmp_path / "m16.onnx")
+    assert any("MatMul" in k for k in kept)
+    import onnxruntime as ort
+
+    sess = ort.InferenceSession(str(dst), providers=["CPUExecutionProvider"])
+    y = sess.run(None, {"x": np.ones((1, 1, 4, 4), np.float32)})[0]
+    assert np.isfinite(y).all() and np.allclose(y, 1.0, atol=1e-3)

@@ -8,6 +8,7 @@ scale:
     train: {max_epochs: 100, max_steps: 150, batch_size: 8}
     finetune: {max_epochs: 100, max_steps: 150, batch_size: 8}
     pretrain: {max_epochs: 100, max_steps: 100, batch_size: 8}
+    route: {max_epochs: 100, max_steps: 500, batch_size: 8}     # the route specialist
 dataset:
   size: [96, 128]
   loader:

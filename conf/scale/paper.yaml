@@ -8,6 +8,7 @@ scale:
     train: {max_epochs: 200, max_steps: null, batch_size: 16}
     finetune: {max_epochs: 50, max_steps: null, batch_size: 128}
     pretrain: {max_epochs: 50, max_steps: null, batch_size: 16}
+    route: {max_epochs: 50, max_steps: null, batch_size: 128}   # V9 on a route: V9's budget
 dataset:
   size: [240, 320]
 synthetic:                 # synthetic role stores (distill/data/roles.py), per scene

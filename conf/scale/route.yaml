@@ -9,6 +9,7 @@ scale:
     pretrain: {max_epochs: 100, max_steps: 1200, batch_size: 8}
     train: {max_epochs: 100, max_steps: 400, batch_size: 8}
     finetune: {max_epochs: 100, max_steps: 2000, batch_size: 8}
+    route: {max_epochs: 100, max_steps: 2000, batch_size: 8}
 dataset:
   size: [120, 160]
   loader:

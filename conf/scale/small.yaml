@@ -7,6 +7,7 @@ scale:
     train: {max_epochs: 8, max_steps: null, batch_size: 8}
     finetune: {max_epochs: 8, max_steps: null, batch_size: 8}
     pretrain: {max_epochs: 8, max_steps: null, batch_size: 8}
+    route: {max_epochs: 8, max_steps: null, batch_size: 8}
 dataset:
   size: [96, 128]
 trainer:

@@ -7,6 +7,7 @@ scale:
     train: {max_epochs: 1, max_steps: 3, batch_size: 4}
     finetune: {max_epochs: 1, max_steps: 3, batch_size: 4}
     pretrain: {max_epochs: 1, max_steps: 3, batch_size: 4}
+    route: {max_epochs: 1, max_steps: 3, batch_size: 4}
 dataset:
   size: [64, 96]
   loader:

@@ -7,7 +7,8 @@ of NaN and garbage depth in TensorRT FP16 builds (REFERENCE.md). timm computes i
 in PyTorch too. Here every non-convolution node of a LiteMLA block (ONNX scope
 ``.../context_module/main/...``) stays FP32; its convolutions (qkv, multi-scale
 aggregation, projection) run in FP16. Casts are inserted at the boundaries by
-``onnxconverter-common``.
+``onnxconverter-common``; the FP32 -> FP16 -> FP32 round trips it leaves between two FP32
+nodes are removed (the attention's numerator exceeds FP16's range in a trained student).
 """
 
 from __future__ import annotations
@@ -45,6 +46,41 @@ def _float_outputs(model: onnx.ModelProto) -> None:
         tt.elem_type = onnx.TensorProto.FLOAT
 
 
+def _drop_round_trips(model: onnx.ModelProto) -> int:
+    """Remove FP32 -> FP16 -> FP32 cast pairs; returns how many consumers were rewired.
+
+    onnxconverter-common casts the output of a node kept in FP32 to FP16 and, for a consumer
+    that is kept in FP32 too, back to FP32. The round trip loses range: the linear
+    attention's numerator reaches 6-7e4 in a trained student, past FP16's 65,504, and comes
+    back as inf (NaN depth). Consumers of such a pair read the FP32 tensor directly."""
+    nodes = list(model.graph.node)
+    to = {n.name: next((a.i for a in n.attribute if a.name == "to"), None)
+          for n in nodes if n.op_type == "Cast"}
+    producer = {o: n for n in nodes for o in n.output}
+    graph_out = {o.name for o in model.graph.output}
+    rename: dict[str, str] = {}
+    for n in nodes:
+        if n.op_type != "Cast" or to[n.name] != onnx.TensorProto.FLOAT:
+            continue
+        first = producer.get(n.input[0])
+        if first is None or first.op_type != "Cast" or to[first.name] != onnx.TensorProto.FLOAT16:
+            continue
+        if n.output[0] not in graph_out:
+            rename[n.output[0]] = first.input[0]   # the FP32 tensor before the round trip
+    for n in nodes:
+        for i, name in enumerate(n.input):
+            if name in rename:
+                n.input[i] = rename[name]
+    used = {i for n in model.graph.node for i in n.input} | graph_out
+    dead = [n for n in model.graph.node if n.op_type == "Cast" and n.output[0] not in used]
+    while dead:   # the now unused second casts, then first casts nobody reads any more
+        for n in dead:
+            model.graph.node.remove(n)
+        used = {i for n in model.graph.node for i in n.input} | graph_out
+        dead = [n for n in model.graph.node if n.op_type == "Cast" and n.output[0] not in used]
+    return len(rename)
+
+
 def to_fp16(src: str | Path, dst: str | Path, keep_fp32: list[str] | None = None
             ) -> tuple[Path, list[str], int]:
     """Convert ``src`` to ``dst``; returns (dst, the names of the nodes kept in FP32, the
@@ -59,6 +95,7 @@ def to_fp16(src: str | Path, dst: str | Path, keep_fp32: list[str] | None = None
                                                 node_block_list=keep, disable_shape_infer=False)
     truncated = sum("truncated" in str(w.message) for w in caught)
     _float_outputs(fp16)
+    _drop_round_trips(fp16)
     # the converter's own shape annotations give the two Resize outputs one symbolic shape
     # (1 vs 6 channels), which misleads ONNX Runtime's buffer reuse: infer them afresh
     del fp16.graph.value_info[:]
