@@ -237,9 +237,9 @@ def test_the_route_specialist_fine_tunes_on_a_recording_after_its_general_phases
     assert "| ROUTE |" in (exp / "report.md").read_text()
 
 
-def test_a_role_no_phase_uses_leaves_the_fingerprints_alone(tmp_path):
-    """Pointing the route role at data changes the specialist's route phase only, and no
-    phase of the main ablation (none trains or is evaluated on it)."""
+def test_a_role_or_budget_no_phase_uses_leaves_the_fingerprints_alone(tmp_path):
+    """Pointing the route role at data changes no phase of the main ablation (none trains or
+    is evaluated on it); another phase's budget changes nothing either."""
     base = ["scale=smoke", f"runs_root={tmp_path}/runs"]
     moved = [*base, f"roles.route.path={tmp_path}/drive"]
 
@@ -251,3 +251,6 @@ def test_a_role_no_phase_uses_leaves_the_fingerprints_alone(tmp_path):
     assert a["route"] != b["route"]      # the specialist evaluates every phase on route, too
     c = fps("specialist", [*base, f"roles.corridor.path={tmp_path}/c"])
     assert c == a                        # the corridor role is not in this graph
+    # a budget only the route phase uses changes the route phase only
+    d = fps("specialist", [*base, "scale.budgets.route.max_steps=7"])
+    assert d["v6"] == a["v6"] and d["route"] != a["route"]

@@ -164,12 +164,16 @@ def _neutral(cfg: DictConfig) -> dict[str, Any]:
 
 def fingerprint(cfg: DictConfig, deps: list[str], eval_roles: list[str] | None = None) -> str:
     """The phase's identity: its resolved config without :data:`NEUTRAL_KEYS`, with only the
-    data roles it trains or is evaluated on (pointing an unrelated role at data changes
+    data roles it trains or is evaluated on and only the scale budget it trains with
+    (pointing an unrelated role at data, or changing another phase's budget, changes
     nothing), and its dependencies' fingerprints."""
     config = _neutral(cfg)
     used = set(cfg.get("train_roles") or []) | set(eval_roles or [])
     if isinstance(config.get("roles"), dict):
         config["roles"] = {k: v for k, v in config["roles"].items() if k in used}
+    budgets = config.get("scale", {}).get("budgets")
+    if isinstance(budgets, dict):
+        config["scale"]["budgets"] = {k: v for k, v in budgets.items() if k == cfg.get("budget")}
     text = json.dumps({"config": config, "deps": deps}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
