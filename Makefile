@@ -21,23 +21,28 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install -e '.[dev]'
 	touch $(STAMP)
 
-# the end-to-end demo: the V3..V9 ablation at the demo scale (synthetic data rendered on first
-# use), the V9 bundle, the runtime over a live synthetic corridor, closed-loop episodes.
-# Every step reuses what an earlier run produced (phase fingerprints, an up-to-date bundle,
-# make's own timestamps for the replay and the simulation).
+# the end-to-end demo: a short recording of the closed-loop route, the V3..V9 ablation and the
+# route specialist at the demo scale (synthetic data rendered on first use), the V9 and route
+# bundles, the runtime over a live synthetic corridor, closed-loop episodes of the route
+# specialist. Every step reuses what an earlier run produced (the recording, phase
+# fingerprints, up-to-date bundles, make's own timestamps for the replay and the simulation).
 DEMO_EXP ?= demo
 DEMO_BUNDLE ?= export/demo_v9
+DEMO_ROUTE ?= export/demo_route
+DEMO_DRIVE ?= data/demo_drive
 DEMO_RUNS := runs/$(DEMO_EXP)
 
-demo: $(STAMP)
-	$(VENV)/bin/distill ablate scale=demo experiment=$(DEMO_EXP)
+demo: $(STAMP) $(DEMO_DRIVE)/dataset.yaml
+	$(VENV)/bin/distill ablate scale=demo experiment=$(DEMO_EXP) roles.route.path=$(DEMO_DRIVE)
 	$(VENV)/bin/distill export checkpoint=v9 experiment=$(DEMO_EXP) out=$(DEMO_BUNDLE)
+	$(VENV)/bin/distill export checkpoint=route experiment=$(DEMO_EXP) out=$(DEMO_ROUTE)
 	@$(MAKE) --no-print-directory $(DEMO_RUNS)/run/table.md $(DEMO_RUNS)/sim/table.md
 	@echo ""
 	@echo "demo outputs:"
 	@echo "  synthetic data    data/synthetic/ (a frame store per data role; look at one: $(VENV)/bin/distill data show data/synthetic/<store>)"
 	@echo "  ablation report   $(DEMO_RUNS)/report.md (+ report_metrics.png, report_near_range.png, report_error_maps.png)"
-	@echo "  export bundle     $(DEMO_BUNDLE)/README.md, $(DEMO_BUNDLE)/manifest.json (parity per artifact)"
+	@echo "  route recording   $(DEMO_DRIVE) (closed-loop episodes driven with ground truth)"
+	@echo "  export bundles    $(DEMO_BUNDLE)/, $(DEMO_ROUTE)/ (README.md, manifest.json: parity per artifact)"
 	@echo "  runtime replay    $(DEMO_RUNS)/run/table.md, $(DEMO_RUNS)/run/costmap_overlay.png, $(DEMO_RUNS)/run/costmap_overlay.gif"
 	@echo "  closed loop       $(DEMO_RUNS)/sim/table.md, $(DEMO_RUNS)/sim/episode.gif, $(DEMO_RUNS)/sim/sim.json"
 	@echo "  TensorBoard       $(VENV)/bin/tensorboard --logdir $(DEMO_RUNS)"
@@ -45,8 +50,14 @@ demo: $(STAMP)
 $(DEMO_RUNS)/run/table.md: $(DEMO_BUNDLE)/manifest.json
 	$(VENV)/bin/distill run synthetic.scenes=[corridor] configs=[L,L+S,L+D] backend.kind=onnx backend.path=$(DEMO_BUNDLE) out=$(DEMO_RUNS)/run
 
-$(DEMO_RUNS)/sim/table.md: $(DEMO_BUNDLE)/manifest.json
-	$(VENV)/bin/distill sim sources=[gt,student] bundle=$(DEMO_BUNDLE) seeds=3 out=$(DEMO_RUNS)/sim
+$(DEMO_RUNS)/sim/table.md: $(DEMO_ROUTE)/manifest.json
+	$(VENV)/bin/distill sim sources=[gt,student] bundle=$(DEMO_ROUTE) seeds=3 out=$(DEMO_RUNS)/sim
+
+# recorded into a temporary folder first, so an interrupted recording is never mistaken for one
+$(DEMO_DRIVE)/dataset.yaml: | $(STAMP)
+	rm -rf $(DEMO_DRIVE).partial
+	$(VENV)/bin/distill sim sources=[gt] seeds=8 seed_offset=2000 gif=false record=$(DEMO_DRIVE).partial out=$(DEMO_RUNS)/drive
+	rm -rf $(DEMO_DRIVE) && mv $(DEMO_DRIVE).partial $(DEMO_DRIVE)
 
 # the deployment-route specialist (docs/recipes.md, docs/sim.md): record the route by driving
 # it with ground-truth depth (40 episodes, seeds 1000..1039), train the specialist graph
@@ -90,4 +101,4 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_sim.py
 
 clean-demo:
-	rm -rf $(DEMO_RUNS) $(DEMO_BUNDLE)
+	rm -rf $(DEMO_RUNS) $(DEMO_BUNDLE) $(DEMO_ROUTE) $(DEMO_DRIVE)

@@ -14,9 +14,12 @@ phases:
   v7: {recipe: v7, after: [v5]}
   v8: {recipe: v8, after: [v5]}
   v9: {recipe: v9, after: [v6]}
+  # V9 on the deployment route (ours: the specialist that drives the closed loop; point
+  # roles.route.path at a recording of the route, docs/recipes.md)
+  route: {recipe: v9_route, after: [v6]}
 
 # every finished phase is evaluated on the validation split of each of these roles
-eval_roles: [general, pretrain, corridor, dynamic]
+eval_roles: [general, pretrain, corridor, dynamic, route]
 eval_split: val
 teacher: true                  # the teacher's own row in both tables
 
@@ -25,12 +28,13 @@ report:
   main:                        # Table "Student distillation ablation"
     phase_groups:
       "Phase 1: general-purpose student (cumulative)": [v3, v4, v5, v6]
-      "Phase 2: domain adaptation strategies": [v7, v8, v9]
+      "Phase 2: domain adaptation strategies": [v7, v8, v9, route]
     columns:                   # [header, role, metric]
       - [General RMSE, general, rmse]
       - [mIoU, general, miou]
       - [Dynamic RMSE, dynamic, rmse]
       - [Corridor RMSE, corridor, rmse]
+      - [Route RMSE, route, rmse]
   near_range:                  # Table "Near-range depth accuracy" on the corridor split
     role: corridor
     band: [0.3, 1.0]

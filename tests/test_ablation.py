@@ -18,7 +18,9 @@ from distill.config import ConfigError, compose
 from distill.data.roles import role_paths, roles_dataset
 from distill.train.ablation import load_graph, plan
 
-RECIPES = ["v3", "v4", "v5", "v6_pretrain", "v6", "v7", "v8", "v9"]
+RECIPES = ["v3", "v4", "v5", "v6_pretrain", "v6", "v7", "v8", "v9", "v9_route"]
+# the main graph's phases (a phase is named after its recipe, but for the route specialist)
+PHASES = [*RECIPES[:-1], "route"]
 
 
 def _logic(cfg) -> dict:
@@ -39,7 +41,9 @@ def test_recipes_follow_the_paper_and_the_scale_keeps_their_logic():
                for r in RECIPES[2:])
     assert {r: paper[r].init_from for r in RECIPES} == {
         "v3": None, "v4": None, "v5": None, "v6_pretrain": None, "v6": "v6_pretrain",
-        "v7": "v5", "v8": "v5", "v9": "v6"}
+        "v7": "v5", "v8": "v5", "v9": "v6", "v9_route": "v6"}
+    assert list(paper["v9_route"].train_roles) == ["route"]
+    assert paper["v9_route"].budget == "route" and paper["v9_route"].trainer.max_epochs == 50
     assert list(paper["v6_pretrain"].train_roles) == ["pretrain"]
     assert list(paper["v8"].train_roles) == ["general", "corridor"]
     assert list(paper["v7"].train_roles) == list(paper["v9"].train_roles) == ["corridor"]
@@ -53,11 +57,11 @@ def test_recipes_follow_the_paper_and_the_scale_keeps_their_logic():
 def test_the_graph_is_ordered_and_checked(tmp_path):
     g = load_graph("ablation")
     order = g.order()
-    assert set(order) == set(RECIPES)
+    assert set(order) == set(PHASES)
     for name, ph in g.phases.items():
         assert all(order.index(d) < order.index(name) for d in ph.after)
     assert g.downstream("v5") == {"v5", "v7", "v8"}
-    assert g.downstream("v6_pretrain") == {"v6_pretrain", "v6", "v9"}
+    assert g.downstream("v6_pretrain") == {"v6_pretrain", "v6", "v9", "route"}
 
     def graph(phases) -> str:
         p = tmp_path / f"g{len(list(tmp_path.iterdir()))}.yaml"
@@ -115,9 +119,9 @@ def smoke_ablation(tmp_path_factory):
 def test_smoke_ablation_runs_the_whole_graph_and_reports_both_tables(smoke_ablation):
     exp = smoke_ablation / "runs" / "ablation"
     rep = json.loads((exp / "report.json").read_text())
-    assert set(rep["phases"]) == set(RECIPES)
+    assert set(rep["phases"]) == set(PHASES)
     for name, p in rep["phases"].items():
-        assert set(p["eval"]) == {"general", "pretrain", "corridor", "dynamic"}, name
+        assert set(p["eval"]) == {"general", "pretrain", "corridor", "dynamic", "route"}, name
         assert json.loads((exp / name / "phase.json").read_text())["status"] == "done"
         gen = p["eval"]["general"]
         assert gen["depth"]["rmse"] > 0 and gen["miou"] is not None
@@ -126,7 +130,7 @@ def test_smoke_ablation_runs_the_whole_graph_and_reports_both_tables(smoke_ablat
         "general"]["depth"]["rmse"]  # the teacher is far better than a 3-step student
     text = (exp / "report.md").read_text()
     assert "## Student distillation ablation" in text and "## Near-range depth accuracy" in text
-    for name in RECIPES:
+    for name in PHASES:
         if name != "v6_pretrain":
             assert f"| {name.upper()} |" in text
     assert "| Teacher |" in text and "Corridor FT from V6 (V9)" in text
