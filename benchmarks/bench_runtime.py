@@ -47,13 +47,15 @@ from distill.runtime.pipeline import (  # noqa: E402
 
 
 class Replay:
-    """Serves precomputed predictions so inference costs nothing here."""
+    """Serves precomputed predictions (depth and the segmentation head's labels) so
+    inference costs nothing here."""
 
     def __init__(self):
         self.pred = None
+        self.labels = None
 
     def infer(self, rgb):
-        return Inference(self.pred, "metric_depth", None, 0.0)
+        return Inference(self.pred, "metric_depth", self.labels, 0.0)
 
 
 def naive_clear(cm: RollingCostmap, o: Observation) -> None:
@@ -118,15 +120,20 @@ def naive_step(frame: RuntimeFrame, pred: np.ndarray, cm: RollingCostmap) -> Non
     cm.costs()
 
 
-def speed(frames: list[tuple[RuntimeFrame, np.ndarray]]) -> None:
+def speed(frames: list[tuple[RuntimeFrame, np.ndarray, np.ndarray]]) -> None:
+    """The default L+D (its default safeguards and what it publishes) against the plain
+    NumPy version, plus the cost of the safeguards and of a full-resolution fused image."""
+    from distill.runtime.safeguards import SafeguardConfig
+
     rep = Replay()
     cfg = named_config("L+D")
-    pipe = FusionPipeline(replace(cfg, full_resolution=False), rep)
-    full = FusionPipeline(cfg, rep)
-    fast, slow, with_image = [], [], []
+    pipe = FusionPipeline(cfg, rep)
+    bare = FusionPipeline(replace(cfg, safeguards=SafeguardConfig()), rep)
+    full = FusionPipeline(replace(cfg, full_resolution=True), rep)
+    fast, slow, unguarded, with_image = [], [], [], []
     cm = RollingCostmap(pipe.cfg.costmap, frames[0][0].pose[:2])
-    for frame, pred in frames * 3:
-        rep.pred = pred
+    for frame, pred, labels in frames * 3:
+        rep.pred, rep.labels = pred, labels
         t0 = time.perf_counter()
         res = pipe.step(frame)
         fast.append(time.perf_counter() - t0)
@@ -134,16 +141,21 @@ def speed(frames: list[tuple[RuntimeFrame, np.ndarray]]) -> None:
         naive_step(frame, pred, cm)
         slow.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
+        bare.step(frame)
+        unguarded.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
         full.step(frame)
         with_image.append(time.perf_counter() - t0)
     n = len(frames)
     f, s = np.median(fast[n:]) * 1e3, np.median(slow[n:]) * 1e3
-    print(f"per frame (640x576 ToF, 240x320 prediction, 1 thread, inference excluded): "
+    print(f"per frame (640x576 ToF, 240x320 prediction and labels, 1 thread, inference "
+          f"excluded), the default L+D with its safeguards and its published fused image: "
           f"pipeline {f:.2f} ms median, straightforward NumPy {s:.2f} ms -> {s / f:.1f}x "
           f"(targets: <= 3 ms, >= 4x)")
     print("  last frame's stages (ms): " + ", ".join(f"{k} {v:.2f}" for k, v in
                                                     res.timings_ms.items()))
-    print(f"  with the full-resolution fused image as well (full_resolution=true): "
+    print(f"  without the safeguards: {np.median(unguarded[n:]) * 1e3:.2f} ms; with the "
+          f"fused image at full resolution as well (full_resolution=true): "
           f"{np.median(with_image[n:]) * 1e3:.2f} ms")
     print(f"  lethal cells: pipeline {(res.costmap == LETHAL).sum()}, straightforward "
           f"{(cm.costs() == LETHAL).sum()}")
@@ -216,11 +228,12 @@ def main() -> None:
     for i in range(args.frames):
         f = world.frame(i * 3)
         pred = cv2.resize(f.gt, (320, 240), interpolation=cv2.INTER_AREA)
+        labels = cv2.resize(f.seg, (320, 240), interpolation=cv2.INTER_NEAREST)
         frames.append((RuntimeFrame(f.stamp_ns * 1e-9, f.pose, world.camera.K,
                                     world.T_base_camera, f.rgb, f.tof.depth, f.tof.conf,
                                     f.scan, LidarSpec(lid.angle_min, lid.angle_increment,
                                                       lid.range_min, lid.range_max,
-                                                      lid.T_base_lidar)), pred))
+                                                      lid.T_base_lidar)), pred, labels))
     speed(frames)
     inflation()
     corridor = SyntheticWorld(world_config(compose("synth", ["scene=corridor", "out=x"])),

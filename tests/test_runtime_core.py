@@ -82,7 +82,7 @@ def test_max_samples_bounds_the_fit():
 
 def test_calibrator_filters_gates_holds_and_drops():
     cfg = CalibrationConfig(rule="median", smoothing=0.5, gate_ratio=1.5, gate_patience=3,
-                            min_coverage=0.05, max_hold_s=0.5)
+                            min_coverage=0.05, max_hold_s=0.5, metric_policy="median")
     cal = ScaleCalibrator(cfg)
     truth = np.linspace(0.5, 4.0, 2000).astype(np.float32)
     ok = np.ones(truth.shape, bool)

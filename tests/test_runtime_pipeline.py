@@ -20,7 +20,10 @@ from distill.runtime.pipeline import (
 
 
 class HalfTruth:
-    """A 'model' that predicts half the true depth at 48 x 64: calibration must find 2."""
+    """A relative-depth 'model' that predicts half the true depth at 48 x 64: calibration
+    (eq. 1, the bootstrap) must find 2."""
+
+    kind = "relative_depth"
 
     def __init__(self):
         self.gt = None
@@ -29,7 +32,7 @@ class HalfTruth:
         import cv2
 
         small = cv2.resize(self.gt, (64, 48), interpolation=cv2.INTER_NEAREST)
-        return Inference(0.5 * small, "metric_depth", None, 1e-4)
+        return Inference(0.5 * small, "relative_depth", None, 1e-4)
 
 
 @pytest.fixture(scope="module")

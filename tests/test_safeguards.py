@@ -39,11 +39,14 @@ def _frame(world, f, t):
                         tof=f.tof.depth, conf=f.tof.conf)
 
 
+OFF = {"floor_margin": None, "floor_labels": False, "edge_ratio": None, "persistence": None}
+
+
 def _pipe(backend, **guards):
-    # the learned depth alone builds the costmap (the closed loop's runtime=source); the ToF
-    # still calibrates the scale
+    """Learned depth alone builds the costmap (the closed loop's runtime=source; the ToF still
+    calibrates the scale), with only the safeguards named here."""
     cfg = PipelineConfig(use_lidar=False, use_tof=False, use_learned=True,
-                         full_resolution=False, safeguards=SafeguardConfig(**guards))
+                         safeguards=SafeguardConfig(**{**OFF, **guards}))
     return FusionPipeline(cfg, backend)
 
 
@@ -181,39 +184,8 @@ def test_yaml_defaults_equal_the_dataclass(group, cls_path):
         assert set(section.keys()) == {f.name for f in dataclasses.fields(cls)}, command
         assert to_dataclass(cls, section, group) == cls()
     # one key overrides from the command line
-    key, value = ("floor_margin", 0.3) if group == "safeguards" else ("metric_policy", "none")
+    key, value = ("floor_margin", 0.2) if group == "safeguards" else ("metric_policy", "none")
     assert compose("sim", [f"{group}.{key}={value}"])[group][key] == value
-
-
-def test_a_wandering_learned_surface_keeps_its_marks_with_a_clear_margin():
-    """A wall 2.02 m ahead, then 2.12 m the next frame (5 % of learned error): its rays erase
-    the earlier marks, unless learned rays clear only up to (1 - clear_margin) of their
-    length."""
-    from distill.runtime.calibrate import CalibrationConfig
-
-    h, w = 24, 32
-    K = np.array([[20.0, 0, w / 2], [0, 20.0, h / 2], [0, 0, 1]])
-    T = np.eye(4)
-    T[:3, :3] = [[0, 0, 1], [-1, 0, 0], [0, -1, 0]]   # optical z forward = base x
-    T[2, 3] = 0.35
-    be = Scripted()
-    kept = {}
-    for margin in (None, 0.1):
-        cfg = PipelineConfig(use_lidar=False, use_tof=False, use_learned=True,
-                             full_resolution=False,
-                             calibration=CalibrationConfig(metric_policy="none"),
-                             safeguards=SafeguardConfig(clear_margin=margin))
-        pipe = FusionPipeline(cfg, be)
-        counts = []
-        for t, d in enumerate((2.02, 2.12)):
-            be.depth = np.full((h, w), d, np.float32)
-            res = pipe.step(RuntimeFrame(0.1 * t, (0.0, 0.0, 0.0), K, T,
-                                         rgb=np.zeros((h, w, 3), np.uint8)))
-            cols = np.nonzero(res.costmap == LETHAL)[1]
-            x = (pipe.costmap.origin_cell[0] + cols + 0.5) * pipe.cfg.costmap.resolution
-            counts.append({round(v, 3): int(n) for v, n in zip(*np.unique(x, return_counts=True),
-                                                               strict=True)})
-        first, second = counts
-        assert set(first) == {2.025} and second[2.125] > 20   # the new wall marks
-        kept[margin] = second.get(2.025, 0) / first[2.025]
-    assert kept[None] < 0.5 and kept[0.1] == 1.0   # erased by the longer rays / all kept
+    if group == "safeguards":   # safeguards=off: the paper's pipeline, every switch off
+        assert to_dataclass(cls, compose("run", ["safeguards=off"]).safeguards, group) == \
+            cls(**OFF)

@@ -94,8 +94,9 @@ def test_the_student_source_runs_its_bundle(tmp_path, capsys):
         DepthSource("student")
     with pytest.raises(ValueError, match="not one of"):
         DepthSource("lidar")
-    # a "student" that sees nothing (constant 20 m, beyond learned_max): it must collide
-    # like the blind source, and its inference time is counted
+    # a "student" that sees nothing (constant 20 m, beyond learned_max; a metric model's
+    # bounded calibration cannot pull it in): it must collide like the blind source from the
+    # blind test's start, and its inference time is counted
     b = tmp_path / "bundle"
     b.mkdir()
 
@@ -110,7 +111,7 @@ def test_the_student_source_runs_its_bundle(tmp_path, capsys):
         "input": {"size": [24, 32], "mean": [0.0] * 3, "std": [1.0] * 3},
         "outputs": {"depth": {"kind": "metric_depth"}}}))
     assert main(["sim", *SHORT, "sources=[student]", f"bundle={b}", "seeds=1", "gif=false",
-                 f"out={tmp_path}/o"]) == 0
+                 "episode.pose_noise=[0.0,0.0,0.05]", f"out={tmp_path}/o"]) == 0
     out = capsys.readouterr().out
     assert "| Student (ONNX Runtime) | 0/1 |" in out and "collision 1" in out
     e = json.loads((tmp_path / "o" / "sim.json").read_text())["episodes"][0]

@@ -10,5 +10,5 @@ gate_ratio: 1.5          # a scale jump beyond this factor is an outlier (null: 
 gate_patience: 5
 tukey_c: 4.685
 iterations: 10
-metric_policy: median    # a metric model: median (the ToF's scale) | bounded | none
+metric_policy: bounded   # a metric model: median (the ToF's scale) | bounded | none
 max_correction: 0.1      # bounded: the applied scale stays within 1 +- this

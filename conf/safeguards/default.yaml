@@ -1,8 +1,8 @@
 # Safeguards on learned depth (distill/runtime/safeguards.py: SafeguardConfig; keys == fields).
-# Used by distill run and distill sim; each is a switch (null / false: off).
-floor_margin: null     # r: learned points lower than r x the camera height are dropped (a floor
+# Used by distill run and distill sim; each is a switch (null / false: off). The defaults were
+# chosen from the truth table (benchmarks/bench_truth.py; docs/runtime.md, "Safeguards").
+floor_margin: 0.3      # r: learned points lower than r x the camera height are dropped (a floor
                        # pixel whose depth is a fraction r short reaches that height)
-floor_labels: false    # drop learned pixels the segmentation calls floor
-edge_ratio: null       # drop learned pixels whose 3x3 neighbourhood spans more than this depth ratio
-persistence: null      # [k, n]: a cell only learned depth marks needs k of its last n updates
-clear_margin: null     # learned rays clear only up to (1 - margin) of their length (flicker)
+floor_labels: true     # drop learned pixels the segmentation calls floor
+edge_ratio: 1.15       # drop learned pixels whose 3x3 neighbourhood spans more than this depth ratio
+persistence: [3, 5]    # [k, n]: a cell only learned depth marks needs k of its last n updates

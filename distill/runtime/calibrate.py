@@ -67,7 +67,7 @@ class CalibrationConfig:
     gate_patience: int = 5            # outliers in a row that become the new scale
     tukey_c: float = 4.685            # robust rule: biweight cut-off in robust std units
     iterations: int = 10
-    metric_policy: str = "median"     # a metric model: median | bounded | none (see above)
+    metric_policy: str = "bounded"    # a metric model: median | bounded | none (see above)
     max_correction: float = 0.1       # bounded: the applied scale stays within 1 +- this
 
     def __post_init__(self) -> None:

@@ -72,8 +72,10 @@ class PipelineConfig:
     use_learned: bool = True    # learned depth fills the ToF holes
     learned_max: float = 10.0   # learned depth beyond this is not used (m)
     depth_clearing: bool = True  # depth points also clear along their rays
-    full_resolution: bool = True  # fused / source images at the depth grid's resolution
-                                  # (the costmap always uses the cloud's working grid)
+    full_resolution: bool = False  # fused / source images at the depth grid's resolution;
+                                   # False: on the working grid (every grid_stride-th pixel,
+                                   # intrinsics K / grid_stride), which is what the costmap
+                                   # uses and half the frame's cost at 640x576
     class_aware: bool = False     # depth points carry their class for class-aware inflation
     validity: ValidityConfig = field(default_factory=ValidityConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
@@ -345,30 +347,18 @@ class FusionPipeline:
     def _depth_observations(self, origin: np.ndarray, world: np.ndarray, src: np.ndarray,
                             cls: np.ndarray | None, marking: np.ndarray) -> list[Observation]:
         """The depth cloud as costmap observations: the points that mark (and clear their
-        rays); pending learned points (persistence) clear but do not mark yet; with
-        ``safeguards.clear_margin`` learned rays clear only up to ``1 - margin`` of their
-        length, so that a surface whose learned depth wanders from frame to frame does not
-        erase its own marks."""
-        margin = self.cfg.safeguards.clear_margin
+        rays), and pending learned points (persistence), which clear but do not mark yet."""
         clearing = self.cfg.depth_clearing
-        if margin is None:   # (points, mark, clear, shortened rays)
-            groups = [(marking, True, clearing, False), (~marking, False, clearing, False)]
-        else:
-            learned = src == SOURCE_LEARNED
-            groups = [(marking, True, False, False), (~learned, False, clearing, False),
-                      (learned, False, clearing, True)]
         out = []
-        for sel, mark, clear, short in groups:
-            if not sel.any() or not (mark or clear):
+        for sel, mark in ((marking, True), (~marking, False)):
+            if not sel.any() or not (mark or clearing):
                 continue
             pts, pcls = world[sel], None if cls is None else cls[sel]
-            if short:
-                pts = origin + (pts - origin) * (1.0 - margin)
             if pcls is not None:
                 pts, pcls = self.costmap.compact(origin, pts, pcls)
             else:
                 pts = self.costmap.compact(origin, pts)
-            out.append(Observation(origin, pts, np.ones(len(pts), bool), mark, clear, pcls))
+            out.append(Observation(origin, pts, np.ones(len(pts), bool), mark, clearing, pcls))
         return out
 
     def _labels(self, frame: RuntimeFrame, model_labels: np.ndarray | None,

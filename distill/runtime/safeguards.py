@@ -21,10 +21,6 @@ configuration) and touches learned depth only; ToF and LiDAR observations pass u
   An error redrawn every frame never gets there; a real obstacle first seen by learned
   depth alone marks ``k - 1`` updates late (at 10 Hz and k = 3: 0.2 s, 12 cm at 0.6 m/s).
   Pending points still clear along their rays.
-- ``clear_margin``: learned depth wanders by several per cent from frame to frame, so a
-  surface it marked is erased by the next frame's slightly longer rays and marked again a
-  cell further on (flicker). Learned rays then clear only up to ``1 - clear_margin`` of their
-  length; ToF and LiDAR rays clear in full.
 
 The pipeline counts every dropped pixel and point (``StepResult.counts``: ``guard_*``).
 """
@@ -41,13 +37,12 @@ from distill.data.classes import FLOOR
 
 @dataclass
 class SafeguardConfig:
-    floor_margin: float | None = None    # relative depth error r: learned points lower than
+    # the defaults: every safeguard on (benchmarks/bench_truth.py, docs/runtime.md)
+    floor_margin: float | None = 0.3     # relative depth error r: learned points lower than
                                          # r * camera height above the floor are dropped
-    floor_labels: bool = False           # drop learned pixels labelled floor
-    edge_ratio: float | None = None      # drop learned pixels on depth edges (3x3 max / min)
-    persistence: tuple[int, int] | None = None   # [k, n]: learned-only marks need k of n
-    clear_margin: float | None = None    # learned rays clear only up to (1 - margin) of their
-                                         # length: a wandering surface keeps its own marks
+    floor_labels: bool = True            # drop learned pixels labelled floor
+    edge_ratio: float | None = 1.15      # drop learned pixels on depth edges (3x3 max / min)
+    persistence: tuple[int, int] | None = (3, 5)   # [k, n]: learned-only marks need k of n
 
     def __post_init__(self) -> None:
         if self.floor_margin is not None and not 0.0 < self.floor_margin < 1.0:
@@ -56,9 +51,6 @@ class SafeguardConfig:
         if self.edge_ratio is not None and not self.edge_ratio > 1.0:
             raise ValueError(f"safeguards.edge_ratio must be > 1 (a depth ratio) or null, got "
                              f"{self.edge_ratio}")
-        if self.clear_margin is not None and not 0.0 < self.clear_margin < 1.0:
-            raise ValueError(f"safeguards.clear_margin must be in (0, 1) or null, got "
-                             f"{self.clear_margin}")
         if self.persistence is not None:
             p = tuple(int(v) for v in self.persistence)
             if len(p) != 2 or not 1 <= p[0] <= p[1] <= 8:

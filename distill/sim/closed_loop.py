@@ -42,10 +42,9 @@ def pipeline_config(runtime: str, robot_radius: float,
     and footprint radii are the robot's, so MPPI's collision test (inscribed cost) covers
     the footprint; ``costmap`` overrides come last."""
     if runtime == "source":
-        cfg = PipelineConfig(use_lidar=False, use_tof=False, use_learned=True,
-                             full_resolution=False)
+        cfg = PipelineConfig(use_lidar=False, use_tof=False, use_learned=True)
     else:
-        cfg = replace(named_config(runtime), full_resolution=False)
+        cfg = named_config(runtime)
     fields = {**vars(cfg.costmap), "inscribed_radius": robot_radius,
               "footprint_radius": robot_radius,
               "inflation_radius": max(cfg.costmap.inflation_radius, robot_radius)}

@@ -329,7 +329,8 @@ def evaluate_roles(predictor: Any, cfg: DictConfig, graph: Graph, out_root: Path
     from distill.data.roles import role_paths
     from distill.eval.evaluate import EvalConfig, eval_dataset, evaluate, write_outputs
 
-    ecfg = EvalConfig(bands=[list(graph.report.get("near_range", {}).get("band", [0.3, 1.0]))])
+    ecfg = EvalConfig(bands=[list(graph.report.get("near_range", {}).get("band", [0.3, 1.0]))],
+                      max_frames=OmegaConf.select(cfg, "scale.eval_max_frames"))
     hyb = HybridConfig(**OmegaConf.to_container(cfg.dataset.hybrid, resolve=True))
     results = {}
     data_cfg = OmegaConf.to_container(cfg.dataset, resolve=True)

@@ -1,0 +1,6 @@
+# Every safeguard off: learned depth enters the costmap as the paper's pipeline has it
+# (distill run safeguards=off; distill sim safeguards=off).
+floor_margin: null
+floor_labels: false
+edge_ratio: null
+persistence: null
