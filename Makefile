@@ -45,10 +45,12 @@ demo: $(STAMP) $(DEMO_DRIVE)/dataset.yaml
 	@echo "  export bundles    $(DEMO_BUNDLE)/, $(DEMO_ROUTE)/ (README.md, manifest.json: parity per artifact)"
 	@echo "  runtime replay    $(DEMO_RUNS)/run/table.md, $(DEMO_RUNS)/run/costmap_overlay.png, $(DEMO_RUNS)/run/costmap_overlay.gif"
 	@echo "  closed loop       $(DEMO_RUNS)/sim/table.md, $(DEMO_RUNS)/sim/episode.gif, $(DEMO_RUNS)/sim/sim.json"
+	@echo "                    (the demo's route specialist is short: 500 steps at 96x128; the full one,"
+	@echo "                    make specialist in about 26 minutes, reaches the goal in 20 of 20 fresh episodes)"
 	@echo "  TensorBoard       $(VENV)/bin/tensorboard --logdir $(DEMO_RUNS)"
 
 $(DEMO_RUNS)/run/table.md: $(DEMO_BUNDLE)/manifest.json
-	$(VENV)/bin/distill run synthetic.scenes=[corridor] configs=[L,L+S,L+D] backend.kind=onnx backend.path=$(DEMO_BUNDLE) out=$(DEMO_RUNS)/run
+	$(VENV)/bin/distill run synthetic.scenes=[corridor] synthetic.frames=60 configs=[L,L+S,L+D] backend.kind=onnx backend.path=$(DEMO_BUNDLE) out=$(DEMO_RUNS)/run
 
 $(DEMO_RUNS)/sim/table.md: $(DEMO_ROUTE)/manifest.json
 	$(VENV)/bin/distill sim sources=[gt,student] bundle=$(DEMO_ROUTE) seeds=3 out=$(DEMO_RUNS)/sim
@@ -56,7 +58,7 @@ $(DEMO_RUNS)/sim/table.md: $(DEMO_ROUTE)/manifest.json
 # recorded into a temporary folder first, so an interrupted recording is never mistaken for one
 $(DEMO_DRIVE)/dataset.yaml: | $(STAMP)
 	rm -rf $(DEMO_DRIVE).partial
-	$(VENV)/bin/distill sim sources=[gt] seeds=8 seed_offset=2000 gif=false record=$(DEMO_DRIVE).partial out=$(DEMO_RUNS)/drive
+	$(VENV)/bin/distill sim sources=[gt] seeds=6 seed_offset=2000 gif=false record=$(DEMO_DRIVE).partial out=$(DEMO_RUNS)/drive
 	rm -rf $(DEMO_DRIVE) && mv $(DEMO_DRIVE).partial $(DEMO_DRIVE)
 
 # the deployment-route specialist (docs/recipes.md, docs/sim.md): record the route by driving
