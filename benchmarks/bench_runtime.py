@@ -128,24 +128,27 @@ def speed(frames: list[tuple[RuntimeFrame, np.ndarray, np.ndarray]]) -> None:
     rep = Replay()
     cfg = named_config("L+D")
     pipe = FusionPipeline(cfg, rep)
-    bare = FusionPipeline(replace(cfg, safeguards=SafeguardConfig()), rep)
+    bare = FusionPipeline(replace(cfg, safeguards=SafeguardConfig.off()), rep)
     full = FusionPipeline(replace(cfg, full_resolution=True), rep)
-    fast, slow, unguarded, with_image = [], [], [], []
     cm = RollingCostmap(pipe.cfg.costmap, frames[0][0].pose[:2])
-    for frame, pred, labels in frames * 3:
-        rep.pred, rep.labels = pred, labels
-        t0 = time.perf_counter()
-        res = pipe.step(frame)
-        fast.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        naive_step(frame, pred, cm)
-        slow.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        bare.step(frame)
-        unguarded.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        full.step(frame)
-        with_image.append(time.perf_counter() - t0)
+
+    def timed(step) -> list[float]:
+        """One loop per variant (as one pipeline runs on the robot): interleaving them
+        would make each pay for the others' cache misses."""
+        out = []
+        for frame, pred, labels in frames * 3:
+            rep.pred, rep.labels = pred, labels
+            t0 = time.perf_counter()
+            step(frame, pred)
+            out.append(time.perf_counter() - t0)
+        return out
+
+    last = {}
+    fast = timed(lambda frame, pred: last.update(res=pipe.step(frame)))
+    slow = timed(lambda frame, pred: naive_step(frame, pred, cm))
+    unguarded = timed(lambda frame, pred: bare.step(frame))
+    with_image = timed(lambda frame, pred: full.step(frame))
+    res = last["res"]
     n = len(frames)
     f, s = np.median(fast[n:]) * 1e3, np.median(slow[n:]) * 1e3
     print(f"per frame (640x576 ToF, 240x320 prediction and labels, 1 thread, inference "

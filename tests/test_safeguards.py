@@ -39,7 +39,7 @@ def _frame(world, f, t):
                         tof=f.tof.depth, conf=f.tof.conf)
 
 
-OFF = {"floor_margin": None, "floor_labels": False, "edge_ratio": None, "persistence": None}
+OFF = vars(SafeguardConfig.off())
 
 
 def _pipe(backend, **guards):

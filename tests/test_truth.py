@@ -205,11 +205,12 @@ def test_the_false_cells_add_up_and_each_has_its_source_class_and_cause():
     assert got[where["persisted"]] == ("persisted", "persisted", "persisted")
     assert where["true"] not in got
     # a point that may not mark yet (the persistence safeguard) leaves its cell persisted
-    res.cloud_marking = np.array([False, True, True, True])
+    res.pending_cells = np.zeros(res.costmap.shape, bool)
+    res.pending_cells[where["floor"]] = True
     fc = decompose(res.costmap == LETHAL, ft, marks(res, frame, cm, 2.5, True, gt))
     i = [(int(r), int(c)) for r, c in zip(fc.rows, fc.cols, strict=True)].index(where["floor"])
     assert SOURCES[fc.source[i]] == "persisted"
-    res.cloud_marking = None
+    res.pending_cells = None
     # without labels or true depth: the same sources, classes unlabelled, no depth causes
     frame.labels = None
     counts = decompose(res.costmap == LETHAL, ft, marks(res, frame, cm, 2.5, True)).counts()

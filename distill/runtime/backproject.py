@@ -61,6 +61,7 @@ class BackProjector:
         self.dirs_z = np.ascontiguousarray(self.dirs[:, 2])   # the height test reads only z
         self.shape = (h, w)
         self.sel = (slice(0, h, s), slice(0, w, s))
+        self.raised_dropped = 0   # points the last call's ``raised`` test dropped
 
     def points(self, depth: np.ndarray, source: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -70,10 +71,12 @@ class BackProjector:
         return pts, src
 
     def points_with(self, depth: np.ndarray, *maps: np.ndarray | None,
-                    with_index: bool = False):
+                    with_index: bool = False,
+                    raised: tuple[np.ndarray, float] | None = None):
         """Like :meth:`points`, carrying any per-pixel maps (source, class labels) along:
         ``(points, maps)``, and with ``with_index`` also each point's pixel as a flat index
-        into the (strided) grid: ``(points, maps, index)``."""
+        into the (strided) grid: ``(points, maps, index)``. ``raised=(mask, z)``: the pixels
+        of ``mask`` need a height of at least ``z`` (the floor-plane test of learned depth)."""
         if depth.shape != self.shape:
             raise ValueError(f"depth {depth.shape} does not match the grid {self.shape}")
         z = depth[self.sel].reshape(-1)
@@ -81,6 +84,12 @@ class BackProjector:
         zk = z[keep]
         height = self.dirs_z[keep] * zk + self.origin[2]
         band = (height >= self.cfg.z_min) & (height <= self.cfg.z_max)
+        self.raised_dropped = 0
+        if raised is not None:
+            mask, z_raised = raised
+            low = mask[self.sel].reshape(-1)[keep] & (height < z_raised) & band
+            self.raised_dropped = int(np.count_nonzero(low))
+            band &= ~low
         idx, zk = keep[band], zk[band]
         pts = self.dirs[idx] * zk[:, None] + self.origin
         out = [None if m is None else m[self.sel].reshape(-1)[idx] for m in maps]

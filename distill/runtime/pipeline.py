@@ -31,7 +31,7 @@ import numpy as np
 
 from distill.runtime.backproject import BackProjector, CloudConfig, auto_stride
 from distill.runtime.calibrate import CalibrationConfig, ScaleCalibrator, ScaleEstimate, apply_scale
-from distill.runtime.costmap import CostmapConfig, Observation, RollingCostmap
+from distill.runtime.costmap import NO_CLASS, CostmapConfig, Observation, RollingCostmap
 from distill.runtime.fuse import SOURCE_LEARNED, fuse, resize_prediction
 from distill.runtime.safeguards import MarkPersistence, SafeguardConfig, pixel_drops
 from distill.runtime.validity import ValidityConfig, valid_mask
@@ -148,9 +148,9 @@ class StepResult:
     cloud_pixel: np.ndarray | None = None   # (N,) flat index of each point's pixel in the
                                             # working grid (None without depth)
     grid_stride: int = 1                    # working grid: every grid_stride-th pixel
-    cloud_marking: np.ndarray | None = None  # (N,) whether each point could mark this update
-                                             # (False: a learned point whose cell waits for
-                                             # persistence; it still clears its ray)
+    pending_cells: np.ndarray | None = None  # (rows, cols) window cells whose learned points
+                                             # wait for persistence this update (they clear
+                                             # their rays, they do not mark); None: none
 
     @property
     def learned_fraction(self) -> float:
@@ -232,7 +232,7 @@ class FusionPipeline:
         est = None
         coverage = 0.0
         cloud = np.zeros((0, 3), np.float32)
-        cloud_src = cloud_cls = cloud_pix = cloud_marking = None
+        cloud_src = cloud_cls = cloud_pix = pending_cells = None
         stride = 1
         if want_depth:
             t0 = time.perf_counter()
@@ -277,23 +277,21 @@ class FusionPipeline:
             guard = cfg.safeguards
             need_labels = cfg.class_aware or (guard.floor_labels and learned is not None)
             labels_w = self._labels(frame, inf_labels, tof_w.shape) if need_labels else None
+            learned_px = source == SOURCE_LEARNED
             drop = None if learned is None else pixel_drops(
-                guard, source == SOURCE_LEARNED, fused, labels_w, self.counts)
+                guard, learned_px, fused, labels_w, self.counts)
             depth_in = fused if drop is None else np.where(drop, np.float32(0.0), fused)
-            cloud, (cloud_src, cloud_cls), cloud_pix = self._projector_for(
-                frame, tof_w.shape, k).points_with(depth_in, source,
-                                                   labels_w if cfg.class_aware else None,
-                                                   with_index=True)
-            if guard.floor_margin is not None and learned is not None and len(cloud):
-                # the floor-plane test: a learned point lower than r * (camera height) may be
-                # a floor pixel whose depth came out a fraction r short
-                low = (cloud_src == SOURCE_LEARNED) & (
-                    cloud[:, 2] < guard.floor_margin * float(frame.T_base_camera[2][3]))
+            # the floor-plane test: a learned point lower than r * (camera height) may be a
+            # floor pixel whose depth came out a fraction r short
+            raised = None if guard.floor_margin is None or learned is None else (
+                learned_px, guard.floor_margin * float(np.asarray(frame.T_base_camera)[2, 3]))
+            projector = self._projector_for(frame, tof_w.shape, k)
+            cloud, (cloud_src, cloud_cls), cloud_pix = projector.points_with(
+                depth_in, source, labels_w if cfg.class_aware else None, with_index=True,
+                raised=raised)
+            if raised is not None:
                 self.counts["guard_floor_margin"] = \
-                    self.counts.get("guard_floor_margin", 0) + int(low.sum())
-                keep = ~low
-                cloud, cloud_src, cloud_pix = cloud[keep], cloud_src[keep], cloud_pix[keep]
-                cloud_cls = None if cloud_cls is None else cloud_cls[keep]
+                    self.counts.get("guard_floor_margin", 0) + projector.raised_dropped
             stride = k
             t["backprojection"] = (time.perf_counter() - t0) * 1e3
             if cfg.full_resolution and k > 1:
@@ -311,20 +309,12 @@ class FusionPipeline:
         if want_depth:
             world = np.stack([x + c * cloud[:, 0] - s * cloud[:, 1],
                               y + s * cloud[:, 0] + c * cloud[:, 1]], 1)
-            self.costmap.update_origin(x, y)   # compact() maps points to this window's cells
-            marking = np.ones(len(world), bool)
-            if self.persistence is not None:   # every update counts, with points or without
-                learned_pts = cloud_src == SOURCE_LEARNED if len(cloud) else marking
-                rows, cols, inside = self.costmap.world_to_cell(world[learned_pts])
-                marking[learned_pts] = self.persistence.filter(self.costmap.origin_cell,
-                                                               rows, cols, inside)
-                self.counts["guard_pending"] = \
-                    self.counts.get("guard_pending", 0) + int((~marking).sum())
-            cloud_marking = marking
-        if want_depth and len(cloud):
             cam = np.asarray(frame.T_base_camera)[:3, 3]
             origin = np.array([x + c * cam[0] - s * cam[1], y + s * cam[0] + c * cam[1]])
-            obs += self._depth_observations(origin, world, cloud_src, cloud_cls, marking)
+            self.costmap.update_origin(x, y)   # compact() maps points to this window's cells
+            depth_obs, pending_cells = self._depth_observations(origin, world, cloud_src,
+                                                                cloud_cls)
+            obs += depth_obs
         if cfg.use_lidar:
             if frame.scan is None or frame.lidar is None:
                 self.counts["no_scan"] += 1
@@ -342,24 +332,51 @@ class FusionPipeline:
         return StepResult(frame.stamp_s, est, fused, source, cloud, cloud_src, costs,
                           tuple(self.costmap.origin_xy), t, coverage,
                           {**self.counts, **self.costmap.stats}, cloud_pix, stride,
-                          cloud_marking)
+                          pending_cells)
 
-    def _depth_observations(self, origin: np.ndarray, world: np.ndarray, src: np.ndarray,
-                            cls: np.ndarray | None, marking: np.ndarray) -> list[Observation]:
-        """The depth cloud as costmap observations: the points that mark (and clear their
-        rays), and pending learned points (persistence), which clear but do not mark yet."""
-        clearing = self.cfg.depth_clearing
+    def _depth_observations(self, origin: np.ndarray, world: np.ndarray,
+                            src: np.ndarray | None, cls: np.ndarray | None
+                            ) -> tuple[list[Observation], np.ndarray | None]:
+        """The depth cloud as costmap observations, compacted to one point per ray end cell
+        (:meth:`RollingCostmap.compact`), and the cells whose learned points wait.
+
+        With persistence the points are compacted per source, so every cell that learned
+        points hit has a learned representative; the history (updated every frame, with
+        points or without) then decides which learned cells mark: those that do not yet
+        only clear their rays."""
+        cm, clearing = self.costmap, self.cfg.depth_clearing
+        if self.persistence is None:
+            if not len(world):
+                return [], None
+            pts, pcls = cm.compact(origin, world, cls) if cls is not None else \
+                (cm.compact(origin, world), None)
+            return [Observation(origin, pts, np.ones(len(pts), bool), True, clearing, pcls)], \
+                None
+        # one key per (class, source): class 0..5 or none (7), source 1 ToF / 2 learned
+        n = len(world)
+        klass = np.full(n, 7, np.uint8) if cls is None else \
+            np.where(cls == NO_CLASS, 7, cls).astype(np.uint8)
+        code = (klass << 2) | (np.zeros(0, np.uint8) if src is None else src.astype(np.uint8))
+        pts, code = cm.compact(origin, world, code) if n else (world, code)
+        learned = (code & 3) == SOURCE_LEARNED
+        rows, cols, inside = cm.world_to_cell(pts[learned])
+        ok = self.persistence.filter(cm.origin_cell, rows, cols, inside)
+        mark = np.ones(len(pts), bool)
+        mark[learned] = ok
+        self.counts["guard_pending"] = self.counts.get("guard_pending", 0) + int((~ok).sum())
         out = []
-        for sel, mark in ((marking, True), (~marking, False)):
-            if not sel.any() or not (mark or clearing):
-                continue
-            pts, pcls = world[sel], None if cls is None else cls[sel]
-            if pcls is not None:
-                pts, pcls = self.costmap.compact(origin, pts, pcls)
-            else:
-                pts = self.costmap.compact(origin, pts)
-            out.append(Observation(origin, pts, np.ones(len(pts), bool), mark, clearing, pcls))
-        return out
+        for sel, marks in ((mark, True), (~mark, False)):
+            if sel.any() and (marks or clearing):
+                k = code[sel] >> 2
+                pcls = None if cls is None else np.where(k == 7, NO_CLASS, k).astype(np.uint8)
+                out.append(Observation(origin, pts[sel], np.ones(int(sel.sum()), bool), marks,
+                                       clearing, pcls))
+        wait = inside & ~ok
+        if not wait.any():
+            return out, None
+        pending = np.zeros(cm.layer.shape, bool)
+        pending[rows[wait], cols[wait]] = True
+        return out, pending
 
     def _labels(self, frame: RuntimeFrame, model_labels: np.ndarray | None,
                 shape: tuple[int, int]) -> np.ndarray | None:

@@ -58,6 +58,11 @@ class SafeguardConfig:
                                  f"or null, got {self.persistence}")
             self.persistence = p
 
+    @classmethod
+    def off(cls) -> SafeguardConfig:
+        """Every safeguard off: learned depth enters the costmap as in the paper."""
+        return cls(floor_margin=None, floor_labels=False, edge_ratio=None, persistence=None)
+
     @property
     def any_pixel(self) -> bool:
         return self.floor_labels or self.edge_ratio is not None

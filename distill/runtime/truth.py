@@ -360,7 +360,8 @@ def marks(res: Any, frame: Any, costmap: Any, max_range: float, use_lidar: bool,
     """The cells each sensor marked in ``res`` (a StepResult of ``frame``), with the same
     arithmetic as the pipeline and the costmap (points in world coordinates relative to the
     sensor, strictly closer than ``max_range``, on the window of ``costmap`` after the
-    step; depth points only where ``res.cloud_marking`` lets them mark); per depth point its
+    step; learned points not in ``res.pending_cells``, which wait for persistence); per depth
+    point its
     pixel's true class and cause from ``frame.labels``, the true depth ``gt`` and its
     ``edges``."""
     shape = res.costmap.shape
@@ -392,9 +393,12 @@ def marks(res: Any, frame: Any, costmap: Any, max_range: float, use_lidar: bool,
     p = np.asarray(world, np.float64)
     d = p - origin
     near = d[:, 0] ** 2 + d[:, 1] ** 2 < max_range ** 2
-    if getattr(res, "cloud_marking", None) is not None:   # pending points only clear
-        near &= np.asarray(res.cloud_marking, bool)
     rows, cols, inside = costmap.world_to_cell(p[near])
+    pending = getattr(res, "pending_cells", None)
+    if pending is not None:   # learned points of cells that wait for persistence only clear
+        learned = np.asarray(res.cloud_source)[near] == SOURCE_LEARNED
+        inside = inside.copy()
+        inside[inside] &= ~(learned[inside] & pending[rows[inside], cols[inside]])
     sel = np.flatnonzero(near)[inside]
     src = np.asarray(res.cloud_source)[sel]
     cls = np.full(sel.size, _UNLABELLED, np.int64)
