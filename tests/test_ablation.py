@@ -242,15 +242,19 @@ def test_the_route_specialist_fine_tunes_on_a_recording_after_its_general_phases
 
 
 def test_a_role_or_budget_no_phase_uses_leaves_the_fingerprints_alone(tmp_path):
-    """Pointing the route role at data changes no phase of the main ablation (none trains or
-    is evaluated on it); another phase's budget changes nothing either."""
+    """A role that no phase trains or is evaluated on changes no fingerprint; a role every
+    phase is evaluated on changes all of them (their metrics depend on it); a budget only
+    one phase uses changes that phase only."""
     base = ["scale=smoke", f"runs_root={tmp_path}/runs"]
     moved = [*base, f"roles.route.path={tmp_path}/drive"]
 
     def fps(graph, overrides):
         return {s.phase.name: s.fingerprint for s in plan(load_graph(graph), overrides, "x")}
 
-    assert fps("ablation", base) == fps("ablation", moved)
+    main = fps("ablation", base)
+    assert fps("ablation", [*base, f"+roles.spare.path={tmp_path}/s"]) == main
+    main_moved = fps("ablation", moved)
+    assert all(main_moved[name] != fp for name, fp in main.items())   # eval_roles has route
     a, b = fps("specialist", base), fps("specialist", moved)
     assert a["route"] != b["route"]      # the specialist evaluates every phase on route, too
     c = fps("specialist", [*base, f"roles.corridor.path={tmp_path}/c"])
@@ -258,3 +262,5 @@ def test_a_role_or_budget_no_phase_uses_leaves_the_fingerprints_alone(tmp_path):
     # a budget only the route phase uses changes the route phase only
     d = fps("specialist", [*base, "scale.budgets.route.max_steps=7"])
     assert d["v6"] == a["v6"] and d["route"] != a["route"]
+    e = fps("ablation", [*base, "scale.budgets.route.max_steps=7"])
+    assert {k for k in main if e[k] != main[k]} == {"route"}
