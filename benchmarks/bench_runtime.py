@@ -146,7 +146,7 @@ def speed(frames: list[tuple[RuntimeFrame, np.ndarray, np.ndarray]]) -> None:
     last = {}
     fast = timed(lambda frame, pred: last.update(res=pipe.step(frame)))
     slow = timed(lambda frame, pred: naive_step(frame, pred, cm))
-    unguarded = timed(lambda frame, pred: bare.step(frame))
+    unguarded = timed(lambda frame, pred: last.update(bare=bare.step(frame)))
     with_image = timed(lambda frame, pred: full.step(frame))
     res = last["res"]
     n = len(frames)
@@ -160,8 +160,11 @@ def speed(frames: list[tuple[RuntimeFrame, np.ndarray, np.ndarray]]) -> None:
     print(f"  without the safeguards: {np.median(unguarded[n:]) * 1e3:.2f} ms; with the "
           f"fused image at full resolution as well (full_resolution=true): "
           f"{np.median(with_image[n:]) * 1e3:.2f} ms")
-    print(f"  lethal cells: pipeline {(res.costmap == LETHAL).sum()}, straightforward "
-          f"{(cm.costs() == LETHAL).sum()}")
+    # the straightforward version has no safeguards: it must agree with the pipeline
+    # without them (the default's glass rule and filters change the cells on purpose)
+    print(f"  lethal cells: pipeline without the safeguards {(last['bare'].costmap == LETHAL).sum()}"
+          f", straightforward {(cm.costs() == LETHAL).sum()}; the default "
+          f"{(res.costmap == LETHAL).sum()}")
 
 
 def inflation() -> None:

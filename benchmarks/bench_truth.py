@@ -44,6 +44,13 @@ from distill.runtime.truth import CAUSES, CLASS_KEYS, PERSISTED_ORIGINS, SOURCES
 
 REFERENCE = "L"
 VARIANT_GROUPS = ("safeguards.", "calibration.")
+# the safeguards that change a sensor's own points (L+S too): a variant with one of them
+# replays the configurations without learned depth as well
+SENSOR_KEYS = ("safeguards.tof_edge_ratio",)
+
+
+def sensor_variant(overrides: list[str]) -> bool:
+    return any(o.split("=", 1)[0].lstrip("+") in SENSOR_KEYS for o in overrides)
 # (key, what the table calls it, percent?) in the order of truth.md's tables
 SCALARS = (
     ("precision", "precision (lethal cells that are true cells)", True),
@@ -199,7 +206,8 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             backends[m] = build_backend("onnx", spec["path"])
     size = tuple(args.size) if args.size else None
     seeds = [int(s) for s in args.seeds]
-    runs_per = 1 + (1 if shared else 0) + (len(models) * len(variants) if learned else 0)
+    runs_per = 1 + (1 if shared else 0) + (len(models) * len(variants) if learned else 0) + \
+        (sum(sensor_variant(o) for o in variants.values()) if shared else 0)
     bar = tqdm(total=len(args.scenes) * len(seeds) * runs_per, desc="truth", unit="run",
                disable=args.no_progress or None)
     t0 = time.perf_counter()
@@ -225,6 +233,12 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             bar.update(1 if shared else 0)
             truth_mode[scene] = (ref_run or {}).get("truth_mode")
             runs = {}
+            sensor_runs = {}
+            for v in variants:
+                if shared and sensor_variant(variants[v]):
+                    bar.set_postfix_str(f"{scene} seed {seed}: {'+'.join(shared)} {v}")
+                    sensor_runs[v] = replay(src, shared, None, REFERENCE, base=bases[v])
+                    bar.update()
             for m in models if learned else ():
                 backend = LabelBackend(src.teacher_kind) if models[m]["kind"] == "labels" \
                     else MemoBackend(backends[m])
@@ -236,7 +250,8 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             for m in models:
                 for v in variants:
                     for c in configs:
-                        s = ref_run["configs"][c] if c in shared else runs[m, v]["configs"][c]
+                        s = runs[m, v]["configs"][c] if c not in shared else \
+                            sensor_runs.get(v, ref_run)["configs"][c]
                         raw[m][v][scene][c][str(seed)] = seed_metrics(s, ref)
             timing["replay_s"] += time.perf_counter() - t
             del src, runs
@@ -267,9 +282,10 @@ def _rows(res: dict[str, Any]):
     for m in res["models"]:
         for c in res["shared_configs"]:
             yield m, "(any)", c, "base"
-        for v in res["variants"]:
+        for v, over in res["variants"].items():
             for c in res["configs"]:
-                if c not in res["shared_configs"]:
+                if c not in res["shared_configs"] or (
+                        c != res["reference"] and sensor_variant(over)):
                     yield m, v, c, v
 
 
@@ -284,7 +300,8 @@ def table(res: dict[str, Any]) -> str:
                  for v, o in res["variants"].items()) + ". Models: " + "; ".join(
                  f"`{m}` " + (s.get("path") or "simulated teacher (backend labels)")
                  for m, s in res["models"].items()) + f". L and L+S do not depend on the "
-             f"model or the variant: one row each. Wall time {res['wall_s']:.0f} s."]
+             f"model or on a variant of learned depth: one row each (a variant with "
+             f"{', '.join(SENSOR_KEYS)} has its own L+S row). Wall time {res['wall_s']:.0f} s."]
     head = ["model", "variant", "config", *scenes]
     for key, title, pct in SCALARS:
         lines += ["", f"## {title}{' (%)' if pct else ''}", "",

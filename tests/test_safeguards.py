@@ -2,16 +2,25 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from distill.config import compose
-from distill.data.classes import FLOOR
+from distill.data.classes import FLOOR, GLASS, PERSON, WALL
 from distill.data.synthetic.world import SyntheticWorld, world_config
 from distill.runtime.backend import Inference
 from distill.runtime.costmap import LETHAL
 from distill.runtime.pipeline import FusionPipeline, PipelineConfig, RuntimeFrame
-from distill.runtime.safeguards import MarkPersistence, SafeguardConfig, edge_pixels
+from distill.runtime.backproject import BackProjector
+from distill.runtime.safeguards import (
+    GroundRays,
+    MarkPersistence,
+    SafeguardConfig,
+    edge_pixels,
+    glass_contact_depth,
+)
 
 
 class Scripted:
@@ -118,6 +127,88 @@ def test_a_lone_learned_mark_does_not_persist_and_a_real_one_marks_k_updates_lat
     assert lethal1[0] == lethal1[1] == 0          # k - 1 = 2 updates of latency
     assert lethal1[2] > 20 and lethal1[5] >= lethal1[2]
     assert r1.counts["guard_pending"] > 0
+
+
+def test_tof_flying_pixels_leave_the_cloud_and_learned_depth_is_untouched(world):
+    """A ToF pixel between a near and a far surface (a flying pixel) leaves the obstacle
+    cloud with tof_edge_ratio; learned pixels are not tested by it."""
+    f = world.frame(40)
+    tof = f.tof.depth.copy()
+    conf = np.ones_like(f.tof.conf)
+    h, w = tof.shape
+    tof[:, :] = 2.0
+    tof[:, w // 2:] = 4.0
+    tof[:, w // 2] = 3.0                          # the mixed column
+    cfg = PipelineConfig(use_lidar=False, use_tof=True, use_learned=False)
+    rs = {}
+    for name, ratio in (("plain", None), ("guarded", 1.15)):
+        pipe = FusionPipeline(replace(cfg, safeguards=SafeguardConfig(
+            **{**OFF, "tof_edge_ratio": ratio})))
+        rs[name] = pipe.step(RuntimeFrame(0.0, f.pose, world.camera.K, world.T_base_camera,
+                                          rgb=f.rgb, tof=tof, conf=conf))
+    assert rs["guarded"].counts["guard_tof_edges"] >= 2 * h
+    assert len(rs["guarded"].cloud) < len(rs["plain"].cloud)
+    with pytest.raises(ValueError, match="tof_edge_ratio"):
+        SafeguardConfig(tof_edge_ratio=0.9)
+
+
+def test_glass_takes_the_depth_of_its_floor_line_where_the_line_is_seen():
+    """Column 0: a pane on a sill above the floor (contact found); column 1: a person hides
+    the pane's foot; column 2: the pane runs out of the image; column 3: no glass. The
+    pane's pixels get depths that put them all at the floor line's horizontal range."""
+    h, w = 12, 4
+    lab = np.full((h, w), FLOOR, np.uint8)
+    lab[:6, :3] = GLASS
+    lab[6, 0] = WALL                       # the sill
+    lab[6, 1] = PERSON
+    lab[6:, 2] = GLASS
+    lab[:, 3] = WALL
+    K = np.array([[10.0, 0, 2], [0, 10.0, 2], [0, 0, 1]])
+    T = np.eye(4)
+    T[:3, :3] = [[0, 0, 1], [-1, 0, 0], [0, -1, 0]]   # optical z forward = base x
+    T[2, 3] = 0.35
+    proj = BackProjector(K, (h, w), T)
+    ground = GroundRays(proj.dirs, proj.origin, (h, w))
+    depth, mask = glass_contact_depth(lab, ground, np.ones((h, w), bool))
+    assert mask[:6, 0].all() and not mask[:, 1:].any() and not mask[6:, 0].any()
+    pts = proj.origin + depth[:6, 0, None] * proj.dirs.reshape(h, w, 3)[:6, 0]
+    reach = np.hypot(pts[:, 0] - proj.origin[0], pts[:, 1] - proj.origin[1])
+    # the floor line between rows 6 and 7: the ray of (u, v) = (0, 6.5) meets z = 0 at
+    # optical depth 0.35 / 0.45, with a lateral offset of (0 - 2) / 10 per metre of depth
+    expect = 0.35 / ((6.5 - 2) / 10.0) * np.hypot(1.0, (0 - 2) / 10.0)
+    assert np.allclose(reach, expect, rtol=1e-4)
+    blocked = np.ones((h, w), bool)
+    blocked[:3, 0] = False                 # e.g. the ToF has a valid return there
+    _, mask2 = glass_contact_depth(lab, ground, blocked)
+    assert not mask2[:3, 0].any() and mask2[3:6, 0].all()
+
+
+def test_glass_seen_through_is_put_back_on_its_pane():
+    """A model that puts every glass pixel at 1.8x its depth (the surface behind the pane):
+    with glass_contact the fused glass depth comes back to within a few per cent."""
+    from distill.data.synthetic.world import SyntheticWorld, world_config
+
+    cfg = compose("synth", ["scene=glass_corridor", "out=x", "rig.width=128",
+                            "rig.height=96"])
+    gw = SyntheticWorld(world_config(cfg), seed=3)
+    f = gw.frame(10)
+    be = Scripted()
+    be.depth = np.where(f.seg == GLASS, 1.8 * f.gt, f.gt).astype(np.float32)
+    be.labels = f.seg
+    err = {}
+    for on in (False, True):
+        guards = SafeguardConfig(**{**OFF, "glass_contact": on})
+        pipe = FusionPipeline(PipelineConfig(use_lidar=False, use_tof=True, use_learned=True,
+                                             safeguards=guards), be)
+        r = pipe.step(RuntimeFrame(0.0, f.pose, gw.camera.K, gw.T_base_camera, rgb=f.rgb,
+                                   tof=f.tof.depth, conf=f.tof.conf))
+        k = r.grid_stride          # the fused image is on the working grid
+        glass = (f.seg == GLASS)[::k, ::k] & (r.source == 2) & (f.gt[::k, ::k] > 0)
+        assert glass.sum() > 100
+        err[on] = np.median(np.abs(r.fused[glass] / f.gt[::k, ::k][glass] - 1))
+        if on:
+            assert r.counts["guard_glass_contact"] > 100
+    assert err[False] > 0.5 and err[True] < 0.1
 
 
 def test_edge_pixels_and_the_history_follow_the_window():

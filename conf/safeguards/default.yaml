@@ -6,3 +6,7 @@ floor_margin: 0.3      # r: learned points lower than r x the camera height are 
 floor_labels: true     # drop learned pixels the segmentation calls floor
 edge_ratio: 1.15       # drop learned pixels whose 3x3 neighbourhood spans more than this depth ratio
 persistence: [3, 5]    # [k, n]: a cell only learned depth marks needs k of its last n updates
+tof_edge_ratio: 1.15   # drop ToF pixels whose 3x3 neighbourhood spans more than this ratio (the
+                       # ToF's flying pixels) from the obstacle cloud; changes L+S too
+glass_contact: true    # glass pixels without a ToF return take the depth of their pane's floor
+                       # line (the segmentation's glass; the model's head, else the frame's)

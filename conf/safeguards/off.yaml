@@ -4,3 +4,5 @@ floor_margin: null
 floor_labels: false
 edge_ratio: null
 persistence: null
+tof_edge_ratio: null
+glass_contact: false

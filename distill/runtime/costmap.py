@@ -130,12 +130,14 @@ def _check_mask(lethal: npt.ArrayLike) -> BoolArray:
     return m.astype(bool, copy=False)
 
 
+@functools.lru_cache(maxsize=16)
 def _cost_lut(max_sq: int, resolution: float, inscribed_radius: float,
               inflation_radius: float, cost_scaling_factor: float) -> npt.NDArray[np.uint8]:
     """Cost for every squared cell distance 0..max_sq+1 (the last entry, 0, is 'beyond').
 
     Both inflation implementations read costs from this table, so they agree exactly whenever
-    they agree on the (integer) squared distance to the nearest lethal cell.
+    they agree on the (integer) squared distance to the nearest lethal cell. Cached per
+    setting (every costmap update reads it; treat the array as read-only).
     """
     sq = np.arange(max_sq + 2, dtype=np.float64)
     d_cells = np.sqrt(sq)
@@ -146,7 +148,9 @@ def _cost_lut(max_sq: int, resolution: float, inscribed_radius: float,
     lut = np.where(d_cells <= inscribed_radius / resolution + _RADIUS_EPS, INSCRIBED, lut)
     lut[0] = LETHAL
     lut[-1] = 0
-    return np.clip(lut, 0, LETHAL).astype(np.uint8)
+    out = np.clip(lut, 0, LETHAL).astype(np.uint8)
+    out.flags.writeable = False   # shared by the cache
+    return out
 
 
 def _max_sq(resolution: float, inflation_radius: float) -> int:
@@ -169,8 +173,9 @@ def inflation_costs(lethal: npt.ArrayLike, resolution: float, inscribed_radius: 
     dist = cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
     max_sq = _max_sq(resolution, inflation_radius)
     lut = _cost_lut(max_sq, resolution, inscribed_radius, inflation_radius, cost_scaling_factor)
-    d = np.minimum(dist.astype(np.float64), math.sqrt(max_sq + 1))
-    sq = np.minimum(np.rint(d * d).astype(np.int64), max_sq + 1)
+    # float32 is exact here: dist is the root of an integer below (max_sq + 1) ~ 10^2..10^4
+    d = np.minimum(dist, np.float32(math.sqrt(max_sq + 1)))
+    sq = np.minimum(np.rint(d * d), np.float32(max_sq + 1)).astype(np.intp)
     return lut[sq]
 
 
@@ -347,11 +352,18 @@ def _first_per_key(key: IntArray) -> IntArray:
     bits = max(1, int(n - 1).bit_length())
     if int(key.max()) < (1 << (62 - bits)):
         s = np.sort((key.astype(np.int64) << bits) | np.arange(n, dtype=np.int64))
-        g = s >> bits
-        return s[np.r_[True, g[1:] != g[:-1]]] & ((1 << bits) - 1)
+        return s[_group_starts(s >> bits)] & ((1 << bits) - 1)
     order = np.argsort(key, kind="stable")
-    k = key[order]
-    return order[np.r_[True, k[1:] != k[:-1]]]
+    return order[_group_starts(key[order])]
+
+
+def _group_starts(sorted_keys: IntArray) -> BoolArray:
+    """True where a run of equal keys begins (written into one array: ``np.r_`` costs more
+    than the comparison at the runtime's sizes)."""
+    starts = np.empty(sorted_keys.size, bool)
+    starts[0] = True
+    np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=starts[1:])
+    return starts
 
 
 class _RayTable:
@@ -567,7 +579,9 @@ class RollingCostmap:
         ocx, ocy = self._lattice(o)
         dc = np.floor((x + o[0]) / res + _CELL_EPS).astype(np.int64) - ocx
         dr = np.floor((y + o[1]) / res + _CELL_EPS).astype(np.int64) - ocy
-        return np.clip(dr, -reach, reach), np.clip(dc, -reach, reach), clipped, d2
+        # np.maximum / np.minimum: the same as np.clip without its Python-side dispatch
+        return (np.minimum(np.maximum(dr, -reach), reach),
+                np.minimum(np.maximum(dc, -reach), reach), clipped, d2)
 
     def clear_rays(self, origin_xy: npt.ArrayLike, end_xy: npt.ArrayLike,
                    hit: npt.ArrayLike) -> None:

@@ -14,8 +14,12 @@ SOURCE_NONE, SOURCE_TOF, SOURCE_LEARNED = 0, 1, 2
 
 
 def resize_prediction(pred: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """A prediction brought to the depth grid (bilinear); NaN-free float32."""
-    p = np.nan_to_num(np.asarray(pred, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+    """A prediction brought to the depth grid (bilinear); NaN-free float32 (NaN and inf
+    become 0, no depth). One sum tells a finite prediction, the usual case, from one that
+    needs the element-wise pass."""
+    p = np.asarray(pred, np.float32)
+    if not np.isfinite(p.sum(dtype=np.float64)):
+        p = np.nan_to_num(p, nan=0.0, posinf=0.0, neginf=0.0)
     if p.shape != tuple(shape):
         p = cv2.resize(p, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
     return p
@@ -34,4 +38,4 @@ def fuse(tof: np.ndarray, valid: np.ndarray, learned: np.ndarray | None, d_min: 
         fill = ~valid & (learned > d_min) & (learned < learned_max)
         fused = np.where(fill, learned, fused)
         source = np.where(fill, np.uint8(SOURCE_LEARNED), source)
-    return fused.astype(np.float32), source.astype(np.uint8)
+    return fused.astype(np.float32, copy=False), source.astype(np.uint8, copy=False)

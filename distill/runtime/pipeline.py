@@ -32,8 +32,14 @@ import numpy as np
 from distill.runtime.backproject import BackProjector, CloudConfig, auto_stride
 from distill.runtime.calibrate import CalibrationConfig, ScaleCalibrator, ScaleEstimate, apply_scale
 from distill.runtime.costmap import NO_CLASS, CostmapConfig, Observation, RollingCostmap
-from distill.runtime.fuse import SOURCE_LEARNED, fuse, resize_prediction
-from distill.runtime.safeguards import MarkPersistence, SafeguardConfig, pixel_drops
+from distill.runtime.fuse import SOURCE_LEARNED, SOURCE_TOF, fuse, resize_prediction
+from distill.runtime.safeguards import (
+    GroundRays,
+    MarkPersistence,
+    SafeguardConfig,
+    glass_contact_depth,
+    pixel_drops,
+)
 from distill.runtime.validity import ValidityConfig, valid_mask
 
 
@@ -189,6 +195,7 @@ class FusionPipeline:
         self.costmap: RollingCostmap | None = None
         self._projector: BackProjector | None = None
         self._projector_key: tuple | None = None
+        self._ground: tuple[BackProjector, GroundRays] | None = None
         self.last_stamp: float | None = None
         self.counts = {"frames": 0, "no_tof": 0, "no_confidence": 0, "no_scan": 0,
                        "out_of_order": 0, "all_invalid_tof": 0, "no_scale": 0}
@@ -275,17 +282,20 @@ class FusionPipeline:
             t["fusion"] = (time.perf_counter() - t0) * 1e3
             t0 = time.perf_counter()
             guard = cfg.safeguards
-            need_labels = cfg.class_aware or (guard.floor_labels and learned is not None)
+            need_labels = cfg.class_aware or (learned is not None and (
+                guard.floor_labels or guard.glass_contact))
             labels_w = self._labels(frame, inf_labels, tof_w.shape) if need_labels else None
+            projector = self._projector_for(frame, tof_w.shape, k)
+            if guard.glass_contact and learned is not None and labels_w is not None:
+                fused, source = self._glass_contact(labels_w, fused, source, projector)
             learned_px = source == SOURCE_LEARNED
-            drop = None if learned is None else pixel_drops(
-                guard, learned_px, fused, labels_w, self.counts)
+            drop = pixel_drops(guard, learned_px, source == SOURCE_TOF, fused, labels_w,
+                               self.counts)
             depth_in = fused if drop is None else np.where(drop, np.float32(0.0), fused)
             # the floor-plane test: a learned point lower than r * (camera height) may be a
             # floor pixel whose depth came out a fraction r short
             raised = None if guard.floor_margin is None or learned is None else (
                 learned_px, guard.floor_margin * float(np.asarray(frame.T_base_camera)[2, 3]))
-            projector = self._projector_for(frame, tof_w.shape, k)
             cloud, (cloud_src, cloud_cls), cloud_pix = projector.points_with(
                 depth_in, source, labels_w if cfg.class_aware else None, with_index=True,
                 raised=raised)
@@ -364,19 +374,42 @@ class FusionPipeline:
         mark = np.ones(len(pts), bool)
         mark[learned] = ok
         self.counts["guard_pending"] = self.counts.get("guard_pending", 0) + int((~ok).sum())
+        # every point clears its ray (one pass over all of them), the persistent ones mark
         out = []
-        for sel, marks in ((mark, True), (~mark, False)):
-            if sel.any() and (marks or clearing):
-                k = code[sel] >> 2
-                pcls = None if cls is None else np.where(k == 7, NO_CLASS, k).astype(np.uint8)
-                out.append(Observation(origin, pts[sel], np.ones(int(sel.sum()), bool), marks,
-                                       clearing, pcls))
+        if clearing and len(pts):
+            out.append(Observation(origin, pts, np.ones(len(pts), bool), False, True))
+        if mark.any():
+            k = code[mark] >> 2
+            pcls = None if cls is None else np.where(k == 7, NO_CLASS, k).astype(np.uint8)
+            out.append(Observation(origin, pts[mark], np.ones(int(mark.sum()), bool), True,
+                                   False, pcls))
         wait = inside & ~ok
         if not wait.any():
             return out, None
         pending = np.zeros(cm.layer.shape, bool)
         pending[rows[wait], cols[wait]] = True
         return out, pending
+
+    def _glass_contact(self, labels: np.ndarray, fused: np.ndarray, source: np.ndarray,
+                       projector: BackProjector) -> tuple[np.ndarray, np.ndarray]:
+        """Glass pixels without a valid ToF return take the depth of their pane's floor
+        line (:func:`~distill.runtime.safeguards.glass_contact_depth`) as learned depth."""
+        if self._ground is None or self._ground[0] is not projector:
+            self._ground = (projector, GroundRays(projector.dirs, projector.origin,
+                                                  projector.shape))
+        # learned depth is used below learned_max; a pane's depth is at most its floor
+        # line's horizontal range (for a level camera), so the test is per column
+        got = glass_contact_depth(labels, self._ground[1], source != SOURCE_TOF,
+                                  self.cfg.learned_max)
+        if got is None:
+            return fused, source
+        depth, mask = got
+        n = int(np.count_nonzero(mask))
+        self.counts["guard_glass_contact"] = self.counts.get("guard_glass_contact", 0) + n
+        if n:   # fuse() made both arrays for this frame: filled in place
+            np.copyto(fused, depth, where=mask)
+            np.copyto(source, np.uint8(SOURCE_LEARNED), where=mask)
+        return fused, source
 
     def _labels(self, frame: RuntimeFrame, model_labels: np.ndarray | None,
                 shape: tuple[int, int]) -> np.ndarray | None:

@@ -1,7 +1,9 @@
 """Safeguards on learned depth: where it fills the ToF's holes, its errors become obstacles.
 
 Every safeguard is a switch of :class:`SafeguardConfig` (``safeguards`` in a runtime
-configuration) and touches learned depth only; ToF and LiDAR observations pass unchanged.
+configuration). All but one touch learned depth only (``glass_contact`` gives glass pixels
+learned depth of its own); ``tof_edge_ratio`` filters the ToF's own flying pixels, and LiDAR
+observations pass unchanged.
 
 - ``floor_margin`` (a floor-plane test): a floor pixel whose depth comes out a fraction ``r``
   short lands ``r * h`` above the floor, ``h`` being the camera's height above it (the
@@ -21,6 +23,19 @@ configuration) and touches learned depth only; ToF and LiDAR observations pass u
   An error redrawn every frame never gets there; a real obstacle first seen by learned
   depth alone marks ``k - 1`` updates late (at 10 Hz and k = 3: 0.2 s, 12 cm at 0.6 m/s).
   Pending points still clear along their rays.
+- ``tof_edge_ratio`` (the ToF's own flying pixels): a ToF pixel on a depth edge (its 3x3
+  neighbourhood of valid ToF pixels spans more than this ratio) mixes foreground and
+  background returns and lands in the free space between them; it leaves the obstacle
+  cloud. The only safeguard on a sensor: it changes ``L+S`` too.
+- ``glass_contact``: depth models see through glass and the ToF gets no return from it, but
+  a pane stands on the floor and its floor line is in the image. Glass pixels (by the
+  segmentation) without a valid ToF return take the depth that puts them at the horizontal
+  range where their column's floor line meets the ground plane (:func:`glass_contact_depth`);
+  the glass becomes an obstacle where it is, not the room behind it.
+
+A contradiction test with the LiDAR (learned points on the scan plane nearer than its
+return) was measured and dropped: 3 % of learned points lie within 5 cm of the plane and
+the truth table did not move.
 
 The pipeline counts every dropped pixel and point (``StepResult.counts``: ``guard_*``).
 """
@@ -32,7 +47,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from distill.data.classes import FLOOR
+from distill.data.classes import FLOOR, GLASS, WALL
 
 
 @dataclass
@@ -43,6 +58,8 @@ class SafeguardConfig:
     floor_labels: bool = True            # drop learned pixels labelled floor
     edge_ratio: float | None = 1.15      # drop learned pixels on depth edges (3x3 max / min)
     persistence: tuple[int, int] | None = (3, 5)   # [k, n]: learned-only marks need k of n
+    tof_edge_ratio: float | None = 1.15  # drop ToF pixels on depth edges from the cloud
+    glass_contact: bool = True           # glass pixels get the depth of their pane's floor line
 
     def __post_init__(self) -> None:
         if self.floor_margin is not None and not 0.0 < self.floor_margin < 1.0:
@@ -57,44 +74,116 @@ class SafeguardConfig:
                 raise ValueError(f"safeguards.persistence must be [k, n] with 1 <= k <= n <= 8 "
                                  f"or null, got {self.persistence}")
             self.persistence = p
+        if self.tof_edge_ratio is not None and not self.tof_edge_ratio > 1.0:
+            raise ValueError(f"safeguards.tof_edge_ratio must be > 1 (a depth ratio) or null, "
+                             f"got {self.tof_edge_ratio}")
 
     @classmethod
     def off(cls) -> SafeguardConfig:
         """Every safeguard off: learned depth enters the costmap as in the paper."""
-        return cls(floor_margin=None, floor_labels=False, edge_ratio=None, persistence=None)
-
-    @property
-    def any_pixel(self) -> bool:
-        return self.floor_labels or self.edge_ratio is not None
+        return cls(floor_margin=None, floor_labels=False, edge_ratio=None, persistence=None,
+                   tof_edge_ratio=None, glass_contact=False)
 
 
-def edge_pixels(depth: np.ndarray, ratio: float) -> np.ndarray:
-    """Pixels whose 3x3 neighbourhood (pixels with depth > 0) spans more than ``ratio``."""
+_3X3 = np.ones((3, 3), np.uint8)
+
+
+def edge_pixels(depth: np.ndarray, ratio: float, among: np.ndarray | None = None
+                ) -> np.ndarray:
+    """Pixels whose 3x3 neighbourhood (pixels with depth > 0, and of ``among`` when given)
+    spans more than ``ratio``. Masking multiplies (a branch-free pass) rather than
+    ``np.where``: this runs twice per frame inside the runtime's 3 ms."""
     d = np.asarray(depth, np.float32)
-    big = np.float32(1e9)
-    hi = cv2.dilate(d, np.ones((3, 3), np.uint8))
-    lo = cv2.erode(np.where(d > 0, d, big), np.ones((3, 3), np.uint8))
+    if among is not None:
+        d = d * among
+    hi = cv2.dilate(d, _3X3)
+    lo = cv2.erode(d + np.float32(1e9) * (d <= 0), _3X3)
     return (d > 0) & (hi > np.float32(ratio) * lo)
 
 
-def pixel_drops(cfg: SafeguardConfig, learned: np.ndarray, depth: np.ndarray,
+def _bump(counts: dict[str, int], key: str, n: int) -> None:
+    counts[key] = counts.get(key, 0) + int(n)
+
+
+def pixel_drops(cfg: SafeguardConfig, learned: np.ndarray, tof: np.ndarray, depth: np.ndarray,
                 labels: np.ndarray | None, counts: dict[str, int]) -> np.ndarray | None:
-    """The learned pixels the pixel safeguards drop (None: none apply)."""
-    if not cfg.any_pixel or not learned.any():
-        return None
+    """The pixels the pixel safeguards take out of the obstacle cloud (None: none): learned
+    pixels on the floor or on depth edges, ToF pixels on depth edges."""
     drop = np.zeros(learned.shape, bool)
-    if cfg.floor_labels:
-        if labels is None:
-            counts["guard_no_labels"] = counts.get("guard_no_labels", 0) + 1
-        else:
-            floor = learned & (labels == FLOOR)
-            counts["guard_floor_labels"] = counts.get("guard_floor_labels", 0) + int(floor.sum())
-            drop |= floor
-    if cfg.edge_ratio is not None:
-        edge = learned & edge_pixels(np.where(learned, depth, 0.0), cfg.edge_ratio) & ~drop
-        counts["guard_edges"] = counts.get("guard_edges", 0) + int(edge.sum())
-        drop |= edge
-    return drop
+    if learned.any():
+        if cfg.floor_labels:
+            if labels is None:
+                _bump(counts, "guard_no_labels", 1)
+            else:
+                floor = learned & (labels == FLOOR)
+                _bump(counts, "guard_floor_labels", np.count_nonzero(floor))
+                drop |= floor
+        if cfg.edge_ratio is not None:
+            edge = edge_pixels(depth, cfg.edge_ratio, learned) & ~drop
+            _bump(counts, "guard_edges", np.count_nonzero(edge))
+            drop |= edge
+    if cfg.tof_edge_ratio is not None and tof.any():
+        flying = edge_pixels(depth, cfg.tof_edge_ratio, tof)
+        _bump(counts, "guard_tof_edges", np.count_nonzero(flying))
+        drop |= flying
+    return drop if drop.any() else None
+
+
+class GroundRays:
+    """What the glass rule needs of a grid's rays, computed once per intrinsics: per pixel,
+    the horizontal range at which the ray half-way between its row and the row above meets
+    the floor (base ``z = 0``; 0 where that ray does not point down), and one over its own
+    ray's horizontal length (depth per metre of horizontal range)."""
+
+    def __init__(self, dirs: np.ndarray, origin: np.ndarray, shape: tuple[int, int]):
+        h, w = shape
+        rays = np.asarray(dirs, np.float64).reshape(h, w, 3)
+        half = rays.copy()
+        half[1:] = 0.5 * (rays[1:] + rays[:-1])
+        horizontal = np.hypot(half[..., 0], half[..., 1])
+        down = half[..., 2] < -1e-6
+        t = np.where(down, -float(origin[2]) / np.where(down, half[..., 2], -1.0), 0.0)
+        self.reach = (t * horizontal).astype(np.float32)
+        self.inv_horizontal = (1.0 / np.maximum(np.hypot(rays[..., 0], rays[..., 1]), 1e-6)
+                               ).astype(np.float32)
+
+
+def glass_contact_depth(labels: np.ndarray, ground: GroundRays, allowed: np.ndarray,
+                        max_reach: float = np.inf) -> tuple[np.ndarray, np.ndarray] | None:
+    """Depth for the ``allowed`` glass pixels from where their pane meets the floor.
+
+    Depth models see through glass (half of the teacher's panes come out as the surface
+    behind them) and the ToF has no return from it, but a pane stands on the floor and the
+    floor line is in the image: per image column, the first floor pixel below the lowest
+    glass pixel (with only glass or wall, a frame or a sill, between them) gives the pane's
+    horizontal range from the camera through the ground plane; every glass pixel of that
+    column gets the depth that puts it at that range (a vertical pane). Columns whose floor
+    line is hidden (a person in front, the pane's foot out of view) keep what they had, and
+    so do panes whose floor line is ``max_reach`` or more away. Returns (depth, mask) on the
+    grid, or None when no column qualifies."""
+    h, w = labels.shape
+    glass = labels == GLASS
+    has = glass.any(0)
+    if not has.any():
+        return None
+    # whole-grid passes, one comparison each (a lookup table or per-column indexing costs
+    # several times more: this runs inside the runtime's 3 ms)
+    rows = np.arange(1, h + 1, dtype=np.int16)[:, None]        # 1-based; 0: no glass
+    lowest = (glass * rows).max(0)                             # the lowest glass row
+    below = rows > lowest
+    floor = labels == FLOOR
+    first_floor = np.where(below & floor, rows, np.int16(h + 1)).min(0)
+    # what lies between the pane and the floor may only be glass or wall (a frame, a sill)
+    other = below & ~floor & ~glass & (labels != WALL)
+    first_other = np.where(other, rows, np.int16(h + 1)).min(0)
+    ok = has & (first_floor <= h) & (first_floor < first_other)
+    reach = np.where(ok, ground.reach[np.minimum(first_floor, h) - 1, np.arange(w)], 0.0)
+    ok &= (reach > 0) & (reach < max_reach)
+    if not ok.any():
+        return None
+    mask = glass & allowed & ok[None, :]
+    depth = (reach.astype(np.float32)[None, :] * ground.inv_horizontal)
+    return depth, mask
 
 
 class MarkPersistence:
