@@ -209,3 +209,27 @@ def test_fp16_keeps_a_large_attention_numerator_in_fp32(tmp_path):
     sess = ort.InferenceSession(str(dst), providers=["CPUExecutionProvider"])
     y = sess.run(None, {"x": np.ones((1, 1, 4, 4), np.float32)})[0]
     assert np.isfinite(y).all() and np.allclose(y, 1.0, atol=1e-3)
+
+
+def test_an_uncertainty_head_travels_with_the_bundle_to_the_runtime(tmp_path):
+    """A student trained with model.uncertainty exports log_b in every ONNX artifact and the
+    manifest, and the runtime's ONNX backend hands it to the pipeline."""
+    from distill.runtime.backend import build_backend
+
+    cfg = compose("train", ["scale=smoke", f"runs_root={tmp_path}/runs",
+                            f"data_root={tmp_path}/data", "train_roles=[corridor]",
+                            "roles.corridor.scenes=[corridor]", "trainer.max_steps=2",
+                            "trainer.progress=false", "experiment=exp", "phase=u",
+                            "model=mobilenetv3_small", "model.uncertainty=true"])
+    train(cfg)
+    ckpt = tmp_path / "runs" / "exp" / "u" / "checkpoints" / "last.pt"
+    manifest = export_bundle(compose("export", [f"checkpoint={ckpt}", f"out={tmp_path}/b",
+                                                "parity_frames=2", "artifacts=[fp32,fp16]"]))
+    assert failed(manifest) == []
+    assert manifest["outputs"]["log_b"]["shape"][1] == 1
+    for name in ("model.onnx", "model.fp16.onnx"):
+        graph = onnx.load(str(tmp_path / "b" / name)).graph
+        assert [o.name for o in graph.output] == ["depth", "seg_logits", "log_b"], name
+    inf = build_backend("onnx", str(tmp_path / "b")).infer(np.zeros((64, 96, 3), np.uint8))
+    assert inf.log_b is not None and inf.log_b.shape == inf.depth.shape
+    assert np.isfinite(inf.log_b).all()

@@ -260,6 +260,31 @@ def test_objective_eq4_by_hand_and_grads_to_kendall_parameters():
     assert len(list(objective.parameters())) == 2
 
 
+def test_the_uncertainty_term_by_hand_and_it_leaves_the_depth_gradient_alone():
+    """With log_b in the output: + lambda * mean(exp(-s) rho + s) over the valid pixels,
+    rho detached; s's gradient is 1 - exp(-s) rho (zero at s = log rho); the depth head's
+    gradient is the one it gets without the head."""
+    cfg = compose("loss/default").loss
+    out, batch = _batch_and_out()
+    plain = DistillObjective(cfg)(out, batch)
+    plain.total.backward()
+    grad_plain = out.depth.grad.clone()
+    out2, batch = _batch_and_out()
+    log_b = torch.zeros_like(out2.depth, requires_grad=True)       # s = 0: b = 1 m
+    res = DistillObjective(cfg)(SimpleNamespace(depth=out2.depth, seg_logits=out2.seg_logits,
+                                                log_b=log_b), batch)
+    assert res.scalars()["uncertainty"] == pytest.approx(BERHU)     # exp(0) * rho + 0
+    assert res.total.item() == pytest.approx(plain.total.item() + BERHU)
+    res.total.backward()
+    assert torch.equal(out2.depth.grad, grad_plain)
+    g = log_b.grad
+    assert g[0, 0, 0, 0].item() == pytest.approx(1.0 - BERHU)      # the one valid pixel
+    assert g.abs().sum().item() == pytest.approx(abs(1.0 - BERHU))  # nothing elsewhere
+    assert plain.scalars()["uncertainty"] == 0.0
+    with pytest.raises(ConfigError, match="lambda_uncertainty"):
+        DistillObjective(compose("loss/default", ["loss.lambda_uncertainty=-1"]).loss)
+
+
 def test_objective_fixed_weights_ablation_and_class_weights():
     cfg = compose("loss/default", ["loss.kendall=false", "loss.depth_weight=2.0",
                                    "loss.seg_weight=3.0"]).loss

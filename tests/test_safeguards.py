@@ -31,9 +31,10 @@ class Scripted:
     def __init__(self):
         self.depth = None
         self.labels = None
+        self.log_b = None
 
     def infer(self, rgb):
-        return Inference(self.depth, "metric_depth", self.labels, 1e-4)
+        return Inference(self.depth, "metric_depth", self.labels, 1e-4, self.log_b)
 
 
 @pytest.fixture(scope="module")
@@ -209,6 +210,34 @@ def test_glass_seen_through_is_put_back_on_its_pane():
         if on:
             assert r.counts["guard_glass_contact"] > 100
     assert err[False] > 0.5 and err[True] < 0.1
+
+
+def test_the_uncertainty_gate_drops_what_the_model_doubts(world):
+    """A phantom wall in free space that the model's head marks as doubtful (expected error
+    0.5 m at 1 m) is dropped at uncertainty_ratio 0.2; the walls it is sure of (2 cm) stay;
+    a model without the head is counted and nothing is dropped."""
+    f = world.frame(40)
+    be = Scripted()
+    d = f.gt.copy()
+    h, w = d.shape
+    band = (slice(h // 3, h // 2), slice(w // 3, 2 * w // 3))
+    d[band] = 1.0
+    be.depth = d.astype(np.float32)
+    log_b = np.full(d.shape, np.log(0.02), np.float32)
+    log_b[band] = np.log(0.5)
+    plain = _pipe(be).step(_frame(world, f, 0.0))
+    be.log_b = log_b
+    gated = _pipe(be, uncertainty_ratio=0.2).step(_frame(world, f, 0.0))
+    near = _near_truth(_truth_cells(world, plain, _pipe(be)))
+    assert ((plain.costmap == LETHAL) & ~near).sum() > 5
+    assert ((gated.costmap == LETHAL) & ~near).sum() == 0
+    assert (gated.costmap == LETHAL).sum() > 30 and gated.counts["guard_uncertain"] > 0
+    be.log_b = None
+    blind = _pipe(be, uncertainty_ratio=0.2).step(_frame(world, f, 0.0))
+    assert blind.counts["guard_no_uncertainty"] == 1
+    assert (blind.costmap == LETHAL).sum() == (plain.costmap == LETHAL).sum()
+    with pytest.raises(ValueError, match="uncertainty_ratio"):
+        SafeguardConfig(uncertainty_ratio=0.0)
 
 
 def test_edge_pixels_and_the_history_follow_the_window():

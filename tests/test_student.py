@@ -4,6 +4,7 @@ optimizer groups, encoder freezing and local pretrained weights."""
 from __future__ import annotations
 
 import io
+import warnings
 
 import numpy as np
 import pytest
@@ -284,3 +285,33 @@ def test_autocast_forward_is_finite(evit):
     ref = evit(x)
     assert torch.isfinite(out.depth).all() and torch.isfinite(out.seg_logits).all()
     assert (out.depth.float() - ref.depth).abs().max() < 0.5
+
+
+def test_the_uncertainty_head_is_a_third_output_that_exports():
+    """model.uncertainty adds log_b (starting at an expected error of 0.1 m) and changes
+    nothing else; the traced / ONNX graph has it as a third output."""
+    from distill.export.onnx_export import export_onnx
+    from distill.models import UncertainStudentOutput
+
+    torch.manual_seed(0)
+    plain = build_student(model_section("mobilenetv3_small")).eval()
+    torch.manual_seed(0)
+    unsure = build_student(model_section("mobilenetv3_small", "model.uncertainty=true")).eval()
+    x = torch.randn(1, 3, 32, 48)
+    with torch.no_grad():
+        a, b = plain(x), unsure(x)
+    assert isinstance(b, UncertainStudentOutput) and not hasattr(a, "log_b")
+    assert b.log_b.shape == (1, 1, 32, 48)
+    assert torch.allclose(b.log_b.exp(), torch.full_like(b.log_b, 0.1), rtol=1e-5)
+    assert torch.equal(a.depth, b.depth) and torch.equal(a.seg_logits, b.seg_logits)
+    ort = pytest.importorskip("onnxruntime")
+    import tempfile
+    with tempfile.TemporaryDirectory() as d, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        path = export_onnx(unsure, (32, 48), f"{d}/m.onnx")
+        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        assert [o.name for o in session.get_outputs()] == ["depth", "seg_logits", "log_b"]
+        depth, _, log_b = session.run(None, {"image": x.numpy()})
+    np.testing.assert_allclose(log_b, b.log_b.numpy(), atol=1e-5)
+    with pytest.raises(ConfigError, match="uncertainty"):
+        build_student(model_section("mobilenetv3_small", "model.uncertainty=maybe"))

@@ -8,3 +8,4 @@ log_var_max: 2.0
 kendall: true          # false: fixed weights below (ablations)
 depth_weight: 1.0      # kendall=false only: depth_weight * berHu + seg_weight * CE + ...
 seg_weight: 1.0
+lambda_uncertainty: 1.0  # model.uncertainty only: weight of the log_b head's heteroscedastic berHu

@@ -9,3 +9,4 @@ num_classes: 6                 # floor, wall, person, furniture, glass, other
 max_depth: null                # metres; null = plain ReLU, a number clamps to [0, max_depth]
 init_depth: 2.0                # initial depth-head bias (metres): the ReLU starts active
 backbone_kwargs: {}            # more timm.create_model arguments, e.g. {drop_path_rate: 0.05}
+uncertainty: false             # a third head: log of the expected |depth error| (docs/student.md)

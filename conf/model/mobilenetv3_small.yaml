@@ -10,3 +10,4 @@ num_classes: 6                 # floor, wall, person, furniture, glass, other
 max_depth: null                # metres; null = plain ReLU
 init_depth: 2.0                # initial depth-head bias (metres)
 backbone_kwargs: {}
+uncertainty: false             # a third head: log of the expected |depth error| (docs/student.md)

@@ -24,7 +24,7 @@ from distill.data.dataset import IMAGENET_MEAN, IMAGENET_STD, FrameDataset
 from distill.export import tensorrt_engine
 from distill.export.fp16 import to_fp16
 from distill.export.int8 import Int8Config, to_int8
-from distill.export.onnx_export import INPUT, export_onnx
+from distill.export.onnx_export import INPUT, UNCERTAINTY, export_onnx, output_names
 from distill.export.parity import ParityThresholds, compare, reference_outputs, run_artifact
 
 FORMAT = "bootstrap-distill-export"
@@ -181,7 +181,11 @@ def export_bundle(cfg: DictConfig) -> dict[str, Any]:
                               "kind": "metric_depth",
                               "max_depth": train_cfg.model.get("max_depth")},
                     "seg_logits": {"shape": ["batch", len(CLASSES), *size],
-                                   "classes": list(CLASSES), "ignore_index": IGNORE_INDEX}},
+                                   "classes": list(CLASSES), "ignore_index": IGNORE_INDEX},
+                    **({UNCERTAINTY: {"shape": ["batch", 1, *size], "units": "log m",
+                                      "meaning": "log of the expected |depth error| (the "
+                                                 "Laplace scale b)"}}
+                       if UNCERTAINTY in output_names(pred.student) else {})},
         "source": {"checkpoint": str(ck_path), "sha256": ck_sha, "step": pred.step,
                    "weights": pred.weights, "backbone": str(train_cfg.model.backbone),
                    "recipe": train_cfg.get("phase"), "summary": train_cfg.get("summary"),

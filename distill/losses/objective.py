@@ -20,13 +20,13 @@ from torch import nn
 
 from distill.config import ConfigError, to_dataclass
 from distill.data.classes import NUM_CLASSES
-from distill.losses.berhu import berhu_loss
+from distill.losses.berhu import berhu_per_pixel, heteroscedastic_berhu
 from distill.losses.kendall import KendallWeights
 from distill.losses.segmentation import segmentation_ce
 from distill.losses.smoothness import edge_aware_smoothness
 
 TERM_KEYS = ("berhu", "ce", "smooth", "kendall_depth_weight", "kendall_seg_weight",
-             "log_var_depth", "log_var_seg")
+             "log_var_depth", "log_var_seg", "uncertainty")
 BATCH_KEYS = ("image", "target", "target_mask", "seg")
 
 
@@ -47,6 +47,7 @@ class LossConfig:
     kendall: bool = True
     depth_weight: float = 1.0        # fixed weights, kendall=False only
     seg_weight: float = 1.0
+    lambda_uncertainty: float = 1.0  # the uncertainty head's term (model.uncertainty only)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -77,8 +78,11 @@ class LossConfig:
                 raise ConfigError(f"loss.class_weights must be null or {NUM_CLASSES} finite "
                                   f"non-negative numbers, not all zero, got {weights!r}")
             self.class_weights = tuple(float(v) for v in weights)
+        if self.lambda_uncertainty < 0:
+            raise ConfigError(f"loss.lambda_uncertainty must be >= 0, got "
+                              f"{self.lambda_uncertainty}")
         for name in ("berhu_threshold", "lambda_smooth", "log_var_min", "log_var_max",
-                     "depth_weight", "seg_weight"):
+                     "depth_weight", "seg_weight", "lambda_uncertainty"):
             setattr(self, name, float(getattr(self, name)))
 
 
@@ -99,7 +103,9 @@ class LossResult:
 
 
 class DistillObjective(nn.Module):
-    """Eq. 4: ``0.5 e^{-s_d} berHu + e^{-s_s} CE + 0.5 s_d + 0.5 s_s + lambda_e smooth``.
+    """Eq. 4: ``0.5 e^{-s_d} berHu + e^{-s_s} CE + 0.5 s_d + 0.5 s_s + lambda_e smooth``,
+    plus ``lambda_uncertainty`` times the heteroscedastic berHu of an uncertainty head when
+    the output has ``log_b`` (its residuals detached: the depth head trains as without it).
 
     cfg: a :class:`LossConfig`, the ``loss`` config section (mapping), or None (defaults).
     The smoothness term uses the batch's ImageNet-normalised image for its edge weights.
@@ -120,8 +126,9 @@ class DistillObjective(nn.Module):
             raise KeyError(f"loss batch lacks {missing}: expected the dataset keys "
                            f"{list(BATCH_KEYS)} (distill.data.dataset)")
         depth, logits = out.depth, out.seg_logits
-        l_depth = berhu_loss(depth, batch["target"], batch["target_mask"],
-                             self.cfg.berhu_threshold)
+        per_pixel, count = berhu_per_pixel(depth, batch["target"], batch["target_mask"],
+                                           self.cfg.berhu_threshold)
+        l_depth = per_pixel.sum() / count.clamp_min(1.0)
         l_seg = segmentation_ce(logits, batch["seg"], self.class_weights)
         l_smooth = edge_aware_smoothness(depth, batch["image"])
         smooth = self.cfg.lambda_smooth * l_smooth
@@ -134,7 +141,12 @@ class DistillObjective(nn.Module):
             w_depth, w_seg = l_depth.new_tensor(self.cfg.depth_weight), \
                 l_depth.new_tensor(self.cfg.seg_weight)
             s_depth = s_seg = l_depth.new_zeros(())
-        terms = {"berhu": l_depth, "ce": l_seg, "smooth": l_smooth,
+        log_b = getattr(out, "log_b", None)   # a student with model.uncertainty
+        l_unc = l_depth.new_zeros(())
+        if log_b is not None:
+            l_unc = heteroscedastic_berhu(per_pixel, log_b, batch["target_mask"], count)
+            total = total + self.cfg.lambda_uncertainty * l_unc
+        terms = {"berhu": l_depth, "ce": l_seg, "smooth": l_smooth, "uncertainty": l_unc,
                  "kendall_depth_weight": w_depth, "kendall_seg_weight": w_seg,
                  "log_var_depth": s_depth, "log_var_seg": s_seg}
         return LossResult(total, {k: v.detach() for k, v in terms.items()})

@@ -11,6 +11,7 @@ from distill.models.student import (
     Student,
     StudentConfig,
     StudentOutput,
+    UncertainStudentOutput,
     build_student,
     feature_indices,
     freeze_encoder,
@@ -24,5 +25,5 @@ __all__ = [
     "FEATURE_STRIDES", "PretrainedMismatchWarning", "PretrainedReport", "Student",
     "StudentConfig", "StudentOutput", "build_student", "feature_indices", "freeze_encoder",
     "get_decoder", "list_decoders", "load_pretrained", "param_groups", "parameter_counts",
-    "read_state_dict", "register_decoder",
+    "read_state_dict", "register_decoder", "UncertainStudentOutput",
 ]

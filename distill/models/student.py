@@ -13,11 +13,17 @@ missing / unexpected keys are reported.
 
 The forward has no Python-side shape logic: it traces with ``torch.jit.trace`` and exports
 to ONNX (outputs ``depth``, ``seg_logits``) for any input size.
+
+``uncertainty=True`` adds a third head on the depth decoder: ``log_b``, the log of the
+expected absolute depth error in metres (the scale ``b`` of a Laplace distribution), trained
+with the heteroscedastic form of the berHu loss (:mod:`distill.losses.objective`) and
+exported as a third output for the runtime's gate (``safeguards.uncertainty_ratio``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -49,6 +55,18 @@ class StudentOutput(NamedTuple):
 
     depth: Tensor        # (B, 1, H, W) metres, >= 0 (and <= max_depth when set)
     seg_logits: Tensor   # (B, num_classes, H, W) unnormalised class scores
+
+
+class UncertainStudentOutput(NamedTuple):
+    """A student with ``uncertainty=True``: the two outputs and ``log_b`` (a third ONNX
+    output of that name)."""
+
+    depth: Tensor        # (B, 1, H, W) metres
+    seg_logits: Tensor   # (B, num_classes, H, W)
+    log_b: Tensor        # (B, 1, H, W) log of the expected |depth error| in metres
+
+# the initial expected error of the uncertainty head (metres)
+INIT_ERROR_M = 0.1
 
 
 class PretrainedMismatchWarning(UserWarning):
@@ -230,6 +248,11 @@ class Student(nn.Module):
         self.seg_head = nn.Conv2d(width, cfg.num_classes, kernel_size=3, padding=1)
         # start at a plausible depth so the ReLU passes gradient at (almost) every pixel
         nn.init.constant_(self.depth_head.bias, cfg.init_depth)
+        self.log_b_head = None
+        if cfg.uncertainty:
+            self.log_b_head = nn.Conv2d(width, 1, kernel_size=3, padding=1)
+            nn.init.zeros_(self.log_b_head.weight)
+            nn.init.constant_(self.log_b_head.bias, math.log(INIT_ERROR_M))
 
         self.max_depth = cfg.max_depth
         self.encoder_frozen = False
@@ -237,12 +260,13 @@ class Student(nn.Module):
         if cfg.pretrained is not None:
             self.pretrained_report = load_pretrained(self.encoder, cfg.pretrained)
 
-    def forward(self, image: Tensor) -> StudentOutput:
+    def forward(self, image: Tensor) -> StudentOutput | UncertainStudentOutput:
         """``image``: (B, 3, H, W) normalised RGB -> :class:`StudentOutput` at (H, W)."""
         features = self.encoder(image)
         if self._nhwc_features:
             features = [f.permute(0, 3, 1, 2) for f in features]
-        depth = self.depth_head(self.depth_decoder(features))
+        depth_features = self.depth_decoder(features)
+        depth = self.depth_head(depth_features)
         if self.max_depth is None:
             depth = torch.relu(depth)
         else:
@@ -252,6 +276,10 @@ class Student(nn.Module):
         size = image.shape[-2:]
         depth = F.interpolate(depth, size=size, mode="bilinear", align_corners=False)
         seg = F.interpolate(seg, size=size, mode="bilinear", align_corners=False)
+        if self.log_b_head is not None:
+            log_b = F.interpolate(self.log_b_head(depth_features), size=size, mode="bilinear",
+                                  align_corners=False)
+            return UncertainStudentOutput(depth, seg, log_b)
         return StudentOutput(depth, seg)
 
     def train(self, mode: bool = True) -> Student:
@@ -273,6 +301,7 @@ class StudentConfig:
     max_depth: float | None = None        # clamp the depth output to [0, max_depth] metres
     init_depth: float = 2.0               # initial depth-head bias, metres
     backbone_kwargs: dict[str, Any] = field(default_factory=dict)  # more timm arguments
+    uncertainty: bool = False             # a third head: log of the expected |depth error|
 
     def __post_init__(self) -> None:
         if not isinstance(self.backbone, str) or not timm.is_model(self.backbone):
@@ -297,6 +326,9 @@ class StudentConfig:
                               f"got {self.max_depth!r}")
         if not self.init_depth >= 0:
             raise ConfigError(f"model.init_depth: expected >= 0 metres, got {self.init_depth!r}")
+        if not isinstance(self.uncertainty, bool):
+            raise ConfigError(f"model.uncertainty: expected true or false, "
+                              f"got {self.uncertainty!r}")
         if not isinstance(self.backbone_kwargs, Mapping):
             raise ConfigError(f"model.backbone_kwargs: expected a mapping, "
                               f"got {self.backbone_kwargs!r}")

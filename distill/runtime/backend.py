@@ -38,6 +38,8 @@ class Inference:
     kind: str                          # metric_depth | relative_depth | relative_disparity
     labels: np.ndarray | None = None   # (h, w) uint8 class ids when the model segments
     seconds: float = 0.0
+    log_b: np.ndarray | None = None    # (h, w) log expected |depth error| (m), when the
+                                       # model has an uncertainty head (output ``log_b``)
 
 
 @dataclass
@@ -144,14 +146,20 @@ class OnnxBackend:
         names = [o.name for o in self.session.get_outputs()]
         self.depth_name = self.spec.depth_output or ("depth" if "depth" in names else names[0])
         self.seg_name = self.spec.seg_output if self.spec.seg_output in names else None
+        self.log_b_name = "log_b" if "log_b" in names else None
 
     def infer(self, rgb: np.ndarray) -> Inference:
         t0 = time.perf_counter()
-        wanted = [self.depth_name] + ([self.seg_name] if self.seg_name else [])
-        out = self.session.run(wanted, {self.input_name: self.spec.input.prepare(rgb)})
-        depth = np.asarray(out[0], np.float32).reshape(out[0].shape[-2:])
-        labels = np.asarray(out[1])[0].argmax(0).astype(np.uint8) if self.seg_name else None
-        return Inference(depth, self.spec.kind, labels, time.perf_counter() - t0)
+        wanted = [self.depth_name] + [n for n in (self.seg_name, self.log_b_name) if n]
+        out = dict(zip(wanted, self.session.run(
+            wanted, {self.input_name: self.spec.input.prepare(rgb)}), strict=True))
+        d = out[self.depth_name]
+        depth = np.asarray(d, np.float32).reshape(d.shape[-2:])
+        labels = np.asarray(out[self.seg_name])[0].argmax(0).astype(np.uint8) \
+            if self.seg_name else None
+        log_b = None if self.log_b_name is None else \
+            np.asarray(out[self.log_b_name], np.float32).reshape(d.shape[-2:])
+        return Inference(depth, self.spec.kind, labels, time.perf_counter() - t0, log_b)
 
 
 class TorchBackend:
@@ -178,9 +186,11 @@ class TorchBackend:
         with self.torch.no_grad():
             out = self.pred.student(self.torch.from_numpy(self.input.prepare(rgb)).to(
                 self.pred.device))
+        log_b = getattr(out, "log_b", None)
         return Inference(out.depth[0, 0].float().cpu().numpy(), "metric_depth",
                          out.seg_logits[0].argmax(0).byte().cpu().numpy(),
-                         time.perf_counter() - t0)
+                         time.perf_counter() - t0,
+                         None if log_b is None else log_b[0, 0].float().cpu().numpy())
 
 
 class TensorRTBackend:
@@ -204,9 +214,11 @@ class TensorRTBackend:
 
     def infer(self, rgb: np.ndarray) -> Inference:
         t0 = time.perf_counter()
-        d, s = self.runner.run(["depth", "seg_logits"], {"image": self.spec.input.prepare(rgb)})
-        return Inference(d[0, 0], self.spec.kind, s[0].argmax(0).astype(np.uint8),
-                         time.perf_counter() - t0)
+        names = ["depth", "seg_logits"] + (
+            ["log_b"] if "log_b" in (self.spec.extra.get("outputs") or {}) else [])
+        out = self.runner.run(names, {"image": self.spec.input.prepare(rgb)})
+        return Inference(out[0][0, 0], self.spec.kind, out[1][0].argmax(0).astype(np.uint8),
+                         time.perf_counter() - t0, out[2][0, 0] if len(out) > 2 else None)
 
 
 def build_backend(kind: str | None, path: str | None = None, **kw: Any):

@@ -39,6 +39,7 @@ from distill.runtime.safeguards import (
     SafeguardConfig,
     glass_contact_depth,
     pixel_drops,
+    uncertain_pixels,
 )
 from distill.runtime.validity import ValidityConfig, valid_mask
 
@@ -263,7 +264,7 @@ class FusionPipeline:
             if frame.tof is not None and not tof_valid.any():
                 self.counts["all_invalid_tof"] += 1
             t["validity"] = (time.perf_counter() - t0) * 1e3
-            learned = pred = inf_labels = None
+            learned = pred = inf_labels = uncertain = None
             if cfg.use_learned:
                 if frame.rgb is None:
                     raise ValueError("use_learned: the frame has no rgb image")
@@ -276,6 +277,10 @@ class FusionPipeline:
                 if est.scale is None:
                     self.counts["no_scale"] += 1
                 learned = apply_scale(pred, est, inf.kind)
+                if cfg.safeguards.uncertainty_ratio is not None:
+                    uncertain = uncertain_pixels(
+                        cfg.safeguards, None if inf.log_b is None else
+                        resize_prediction(inf.log_b, tof_w.shape), pred, self.counts)
                 t["calibration"] = (time.perf_counter() - t0) * 1e3
             t0 = time.perf_counter()
             fused, source = fuse(tof_w, valid, learned, cfg.validity.d_min, cfg.learned_max)
@@ -290,7 +295,7 @@ class FusionPipeline:
                 fused, source = self._glass_contact(labels_w, fused, source, projector)
             learned_px = source == SOURCE_LEARNED
             drop = pixel_drops(guard, learned_px, source == SOURCE_TOF, fused, labels_w,
-                               self.counts)
+                               self.counts, uncertain)
             depth_in = fused if drop is None else np.where(drop, np.float32(0.0), fused)
             # the floor-plane test: a learned point lower than r * (camera height) may be a
             # floor pixel whose depth came out a fraction r short

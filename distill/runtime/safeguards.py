@@ -32,6 +32,9 @@ observations pass unchanged.
   segmentation) without a valid ToF return take the depth that puts them at the horizontal
   range where their column's floor line meets the ground plane (:func:`glass_contact_depth`);
   the glass becomes an obstacle where it is, not the room behind it.
+- ``uncertainty_ratio`` (off by default): a student with an uncertainty head
+  (``model.uncertainty``) predicts the log of its expected absolute error, ``log_b``;
+  learned pixels whose expected error exceeds this fraction of their depth are dropped.
 
 A contradiction test with the LiDAR (learned points on the scan plane nearer than its
 return) was measured and dropped: 3 % of learned points lie within 5 cm of the plane and
@@ -60,6 +63,8 @@ class SafeguardConfig:
     persistence: tuple[int, int] | None = (3, 5)   # [k, n]: learned-only marks need k of n
     tof_edge_ratio: float | None = 1.15  # drop ToF pixels on depth edges from the cloud
     glass_contact: bool = True           # glass pixels get the depth of their pane's floor line
+    uncertainty_ratio: float | None = None   # drop learned pixels whose expected error
+                                             # (the model's log_b head) exceeds this x depth
 
     def __post_init__(self) -> None:
         if self.floor_margin is not None and not 0.0 < self.floor_margin < 1.0:
@@ -74,6 +79,9 @@ class SafeguardConfig:
                 raise ValueError(f"safeguards.persistence must be [k, n] with 1 <= k <= n <= 8 "
                                  f"or null, got {self.persistence}")
             self.persistence = p
+        if self.uncertainty_ratio is not None and not self.uncertainty_ratio > 0.0:
+            raise ValueError(f"safeguards.uncertainty_ratio must be > 0 (a fraction of the "
+                             f"depth) or null, got {self.uncertainty_ratio}")
         if self.tof_edge_ratio is not None and not self.tof_edge_ratio > 1.0:
             raise ValueError(f"safeguards.tof_edge_ratio must be > 1 (a depth ratio) or null, "
                              f"got {self.tof_edge_ratio}")
@@ -82,7 +90,7 @@ class SafeguardConfig:
     def off(cls) -> SafeguardConfig:
         """Every safeguard off: learned depth enters the costmap as in the paper."""
         return cls(floor_margin=None, floor_labels=False, edge_ratio=None, persistence=None,
-                   tof_edge_ratio=None, glass_contact=False)
+                   tof_edge_ratio=None, glass_contact=False, uncertainty_ratio=None)
 
 
 _3X3 = np.ones((3, 3), np.uint8)
@@ -105,12 +113,32 @@ def _bump(counts: dict[str, int], key: str, n: int) -> None:
     counts[key] = counts.get(key, 0) + int(n)
 
 
+def uncertain_pixels(cfg: SafeguardConfig, log_b: np.ndarray | None, pred: np.ndarray,
+                     counts: dict[str, int]) -> np.ndarray | None:
+    """Pixels whose expected depth error (``exp(log_b)``, the model's uncertainty head, on
+    the prediction's grid) exceeds ``uncertainty_ratio`` times the predicted depth. The ratio
+    does not depend on the calibrated scale. A model without the head is counted
+    (``guard_no_uncertainty``) and nothing is dropped."""
+    if cfg.uncertainty_ratio is None:
+        return None
+    if log_b is None:
+        _bump(counts, "guard_no_uncertainty", 1)
+        return None
+    return np.exp(np.minimum(log_b, np.float32(20.0))) > np.float32(cfg.uncertainty_ratio) \
+        * pred
+
+
 def pixel_drops(cfg: SafeguardConfig, learned: np.ndarray, tof: np.ndarray, depth: np.ndarray,
-                labels: np.ndarray | None, counts: dict[str, int]) -> np.ndarray | None:
+                labels: np.ndarray | None, counts: dict[str, int],
+                uncertain: np.ndarray | None = None) -> np.ndarray | None:
     """The pixels the pixel safeguards take out of the obstacle cloud (None: none): learned
-    pixels on the floor or on depth edges, ToF pixels on depth edges."""
+    pixels on the floor, on depth edges or uncertain, ToF pixels on depth edges."""
     drop = np.zeros(learned.shape, bool)
     if learned.any():
+        if uncertain is not None:
+            unsure = learned & uncertain
+            _bump(counts, "guard_uncertain", np.count_nonzero(unsure))
+            drop |= unsure
         if cfg.floor_labels:
             if labels is None:
                 _bump(counts, "guard_no_labels", 1)
