@@ -47,15 +47,22 @@ from distill.runtime.pipeline import (  # noqa: E402
 
 
 class Replay:
-    """Serves precomputed predictions (depth and the segmentation head's labels) so
-    inference costs nothing here."""
+    """Serves precomputed predictions (depth, the segmentation head's labels and an
+    uncertainty head's log_b, an expected error of 5 % of the depth, so the default's gate
+    runs) so inference costs nothing here. log_b is made once per prediction, on its first
+    frame (the timed loops leave the first pass out)."""
 
     def __init__(self):
         self.pred = None
         self.labels = None
+        self._log_b: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def infer(self, rgb):
-        return Inference(self.pred, "metric_depth", self.labels, 0.0)
+        hit = self._log_b.get(id(self.pred))
+        if hit is None or hit[0] is not self.pred:
+            hit = (self.pred, np.log(np.maximum(0.05 * self.pred, 1e-3)).astype(np.float32))
+            self._log_b[id(self.pred)] = hit
+        return Inference(self.pred, "metric_depth", self.labels, 0.0, hit[1])
 
 
 def naive_clear(cm: RollingCostmap, o: Observation) -> None:

@@ -6,4 +6,4 @@ edge_ratio: null
 persistence: null
 tof_edge_ratio: null
 glass_contact: false
-uncertainty_ratio: null # drop learned pixels whose expected error (a model's log_b head) exceeds this x depth
+uncertainty_ratio: null

@@ -16,9 +16,9 @@ SOURCE_NONE, SOURCE_TOF, SOURCE_LEARNED = 0, 1, 2
 def resize_prediction(pred: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """A prediction brought to the depth grid (bilinear); NaN-free float32 (NaN and inf
     become 0, no depth). One sum tells a finite prediction, the usual case, from one that
-    needs the element-wise pass."""
+    needs the element-wise pass (a float32 sum: one that overflows takes that pass too)."""
     p = np.asarray(pred, np.float32)
-    if not np.isfinite(p.sum(dtype=np.float64)):
+    if not np.isfinite(p.sum()):
         p = np.nan_to_num(p, nan=0.0, posinf=0.0, neginf=0.0)
     if p.shape != tuple(shape):
         p = cv2.resize(p, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)

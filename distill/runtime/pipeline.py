@@ -278,9 +278,8 @@ class FusionPipeline:
                     self.counts["no_scale"] += 1
                 learned = apply_scale(pred, est, inf.kind)
                 if cfg.safeguards.uncertainty_ratio is not None:
-                    uncertain = uncertain_pixels(
-                        cfg.safeguards, None if inf.log_b is None else
-                        resize_prediction(inf.log_b, tof_w.shape), pred, self.counts)
+                    uncertain = uncertain_pixels(cfg.safeguards, inf.log_b, pred,
+                                                 self.counts)
                 t["calibration"] = (time.perf_counter() - t0) * 1e3
             t0 = time.perf_counter()
             fused, source = fuse(tof_w, valid, learned, cfg.validity.d_min, cfg.learned_max)

@@ -32,9 +32,10 @@ observations pass unchanged.
   segmentation) without a valid ToF return take the depth that puts them at the horizontal
   range where their column's floor line meets the ground plane (:func:`glass_contact_depth`);
   the glass becomes an obstacle where it is, not the room behind it.
-- ``uncertainty_ratio`` (off by default): a student with an uncertainty head
-  (``model.uncertainty``) predicts the log of its expected absolute error, ``log_b``;
-  learned pixels whose expected error exceeds this fraction of their depth are dropped.
+- ``uncertainty_ratio`` (0.2): a student with an uncertainty head (``model.uncertainty``)
+  predicts the log of its expected absolute error, ``log_b``; learned pixels whose expected
+  error exceeds this fraction of their depth are dropped. A model without the head is
+  counted (``guard_no_uncertainty``) and passes unchanged.
 
 A contradiction test with the LiDAR (learned points on the scan plane nearer than its
 return) was measured and dropped: 3 % of learned points lie within 5 cm of the plane and
@@ -63,7 +64,7 @@ class SafeguardConfig:
     persistence: tuple[int, int] | None = (3, 5)   # [k, n]: learned-only marks need k of n
     tof_edge_ratio: float | None = 1.15  # drop ToF pixels on depth edges from the cloud
     glass_contact: bool = True           # glass pixels get the depth of their pane's floor line
-    uncertainty_ratio: float | None = None   # drop learned pixels whose expected error
+    uncertainty_ratio: float | None = 0.2    # drop learned pixels whose expected error
                                              # (the model's log_b head) exceeds this x depth
 
     def __post_init__(self) -> None:
@@ -115,17 +116,20 @@ def _bump(counts: dict[str, int], key: str, n: int) -> None:
 
 def uncertain_pixels(cfg: SafeguardConfig, log_b: np.ndarray | None, pred: np.ndarray,
                      counts: dict[str, int]) -> np.ndarray | None:
-    """Pixels whose expected depth error (``exp(log_b)``, the model's uncertainty head, on
-    the prediction's grid) exceeds ``uncertainty_ratio`` times the predicted depth. The ratio
-    does not depend on the calibrated scale. A model without the head is counted
+    """Pixels of ``pred``'s grid whose expected depth error (``exp(log_b)``, the model's
+    uncertainty head, resized to that grid by nearest neighbour: a gate, not a depth) exceeds ``uncertainty_ratio`` times
+    the predicted depth; the ratio does not depend on the calibrated scale. NaN in ``log_b``
+    drops nothing, +inf drops. A model without the head is counted
     (``guard_no_uncertainty``) and nothing is dropped."""
     if cfg.uncertainty_ratio is None:
         return None
     if log_b is None:
         _bump(counts, "guard_no_uncertainty", 1)
         return None
-    return np.exp(np.minimum(log_b, np.float32(20.0))) > np.float32(cfg.uncertainty_ratio) \
-        * pred
+    lb = np.asarray(log_b, np.float32)
+    if lb.shape != pred.shape:
+        lb = cv2.resize(lb, (pred.shape[1], pred.shape[0]), interpolation=cv2.INTER_NEAREST)
+    return cv2.exp(lb) > np.float32(cfg.uncertainty_ratio) * pred
 
 
 def pixel_drops(cfg: SafeguardConfig, learned: np.ndarray, tof: np.ndarray, depth: np.ndarray,
