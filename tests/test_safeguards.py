@@ -210,6 +210,14 @@ def test_glass_seen_through_is_put_back_on_its_pane():
         if on:
             assert r.counts["guard_glass_contact"] > 100
     assert err[False] > 0.5 and err[True] < 0.1
+    be.labels = None                       # no segmentation: the rule is skipped, counted
+    pipe = FusionPipeline(PipelineConfig(use_lidar=False, use_tof=True, use_learned=True,
+                                         safeguards=SafeguardConfig(**{**OFF,
+                                                                       "glass_contact": True})),
+                          be)
+    r = pipe.step(RuntimeFrame(0.0, f.pose, gw.camera.K, gw.T_base_camera, rgb=f.rgb,
+                               tof=f.tof.depth, conf=f.tof.conf))
+    assert r.counts["guard_glass_no_labels"] == 1 and "guard_glass_contact" not in r.counts
 
 
 def test_the_uncertainty_gate_drops_what_the_model_doubts(world):

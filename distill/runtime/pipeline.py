@@ -290,8 +290,12 @@ class FusionPipeline:
                 guard.floor_labels or guard.glass_contact))
             labels_w = self._labels(frame, inf_labels, tof_w.shape) if need_labels else None
             projector = self._projector_for(frame, tof_w.shape, k)
-            if guard.glass_contact and learned is not None and labels_w is not None:
-                fused, source = self._glass_contact(labels_w, fused, source, projector)
+            if guard.glass_contact and learned is not None:
+                if labels_w is None:   # the rule needs to know the glass: counted, skipped
+                    self.counts["guard_glass_no_labels"] = \
+                        self.counts.get("guard_glass_no_labels", 0) + 1
+                else:
+                    fused, source = self._glass_contact(labels_w, fused, source, projector)
             learned_px = source == SOURCE_LEARNED
             drop = pixel_drops(guard, learned_px, source == SOURCE_TOF, fused, labels_w,
                                self.counts, uncertain)
