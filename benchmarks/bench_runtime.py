@@ -169,9 +169,9 @@ def speed(frames: list[tuple[RuntimeFrame, np.ndarray, np.ndarray]]) -> None:
           f"{np.median(with_image[n:]) * 1e3:.2f} ms")
     # the straightforward version has no safeguards: it must agree with the pipeline
     # without them (the default's glass rule and filters change the cells on purpose)
-    print(f"  lethal cells: pipeline without the safeguards {(last['bare'].costmap == LETHAL).sum()}"
-          f", straightforward {(cm.costs() == LETHAL).sum()}; the default "
-          f"{(res.costmap == LETHAL).sum()}")
+    bare_cells = (last["bare"].costmap == LETHAL).sum()
+    print(f"  lethal cells: pipeline without the safeguards {bare_cells}, straightforward "
+          f"{(cm.costs() == LETHAL).sum()}; the default {(res.costmap == LETHAL).sum()}")
 
 
 def inflation() -> None:

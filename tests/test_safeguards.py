@@ -11,9 +11,9 @@ from distill.config import compose
 from distill.data.classes import FLOOR, GLASS, PERSON, WALL
 from distill.data.synthetic.world import SyntheticWorld, world_config
 from distill.runtime.backend import Inference
+from distill.runtime.backproject import BackProjector
 from distill.runtime.costmap import LETHAL
 from distill.runtime.pipeline import FusionPipeline, PipelineConfig, RuntimeFrame
-from distill.runtime.backproject import BackProjector
 from distill.runtime.safeguards import (
     GroundRays,
     MarkPersistence,

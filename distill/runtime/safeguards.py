@@ -56,7 +56,8 @@ from distill.data.classes import FLOOR, GLASS, WALL
 
 @dataclass
 class SafeguardConfig:
-    # the defaults: every safeguard on (benchmarks/bench_truth.py, docs/runtime.md)
+    # the defaults: every safeguard on (benchmarks/bench_truth.py, docs/runtime.md); the
+    # uncertainty gate acts only on a model with the log_b head
     floor_margin: float | None = 0.3     # relative depth error r: learned points lower than
                                          # r * camera height above the floor are dropped
     floor_labels: bool = True            # drop learned pixels labelled floor
@@ -117,10 +118,10 @@ def _bump(counts: dict[str, int], key: str, n: int) -> None:
 def uncertain_pixels(cfg: SafeguardConfig, log_b: np.ndarray | None, pred: np.ndarray,
                      counts: dict[str, int]) -> np.ndarray | None:
     """Pixels of ``pred``'s grid whose expected depth error (``exp(log_b)``, the model's
-    uncertainty head, resized to that grid by nearest neighbour: a gate, not a depth) exceeds ``uncertainty_ratio`` times
-    the predicted depth; the ratio does not depend on the calibrated scale. NaN in ``log_b``
-    drops nothing, +inf drops. A model without the head is counted
-    (``guard_no_uncertainty``) and nothing is dropped."""
+    uncertainty head, resized to that grid by nearest neighbour: a gate, not a depth)
+    exceeds ``uncertainty_ratio`` times the predicted depth; the ratio does not depend on the
+    calibrated scale. NaN in ``log_b`` drops nothing, +inf drops. A model without the head
+    is counted (``guard_no_uncertainty``) and nothing is dropped."""
     if cfg.uncertainty_ratio is None:
         return None
     if log_b is None:
