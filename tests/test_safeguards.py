@@ -253,6 +253,10 @@ def test_edge_pixels_and_the_history_follow_the_window():
     d[:, 4:] = 4.0
     edge = edge_pixels(d, 1.2)
     assert edge[:, 3:5].all() and not edge[:, :3].any() and not edge[:, 5:].any()
+    wide = edge_pixels(d, 1.2, window=5)           # two pixels either side of the step
+    assert wide[:, 2:6].all() and not wide[:, :2].any() and not wide[:, 6:].any()
+    with pytest.raises(ValueError, match="edge_window"):
+        SafeguardConfig(edge_window=4)
     d[0, 0] = 0.0                                  # no depth is not an edge by itself
     assert not edge_pixels(d, 1.2)[1, 1]
     hist = MarkPersistence(2, 3, (4, 4))

@@ -4,7 +4,8 @@
 floor_margin: 0.3      # r: learned points lower than r x the camera height are dropped (a floor
                        # pixel whose depth is a fraction r short reaches that height)
 floor_labels: true     # drop learned pixels the segmentation calls floor
-edge_ratio: 1.15       # drop learned pixels whose 3x3 neighbourhood spans more than this depth ratio
+edge_ratio: 1.15       # drop learned pixels whose neighbourhood spans more than this depth ratio
+edge_window: 5         # the edge test's neighbourhood (3, 5 or 7 pixels of the working grid)
 persistence: [3, 5]    # [k, n]: a cell only learned depth marks needs k of its last n updates
 tof_edge_ratio: 1.15   # drop ToF pixels whose 3x3 neighbourhood spans more than this ratio (the
                        # ToF's flying pixels) from the obstacle cloud; changes L+S too

@@ -3,6 +3,7 @@
 floor_margin: null
 floor_labels: false
 edge_ratio: null
+edge_window: 5
 persistence: null
 tof_edge_ratio: null
 glass_contact: false

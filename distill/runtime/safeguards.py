@@ -61,7 +61,8 @@ class SafeguardConfig:
     floor_margin: float | None = 0.3     # relative depth error r: learned points lower than
                                          # r * camera height above the floor are dropped
     floor_labels: bool = True            # drop learned pixels labelled floor
-    edge_ratio: float | None = 1.15      # drop learned pixels on depth edges (3x3 max / min)
+    edge_ratio: float | None = 1.15      # drop learned pixels on depth edges (max / min over
+    edge_window: int = 5                 # an edge_window x edge_window neighbourhood)
     persistence: tuple[int, int] | None = (3, 5)   # [k, n]: learned-only marks need k of n
     tof_edge_ratio: float | None = 1.15  # drop ToF pixels on depth edges from the cloud
     glass_contact: bool = True           # glass pixels get the depth of their pane's floor line
@@ -84,6 +85,9 @@ class SafeguardConfig:
         if self.uncertainty_ratio is not None and not self.uncertainty_ratio > 0.0:
             raise ValueError(f"safeguards.uncertainty_ratio must be > 0 (a fraction of the "
                              f"depth) or null, got {self.uncertainty_ratio}")
+        if self.edge_window not in (3, 5, 7):
+            raise ValueError(f"safeguards.edge_window must be 3, 5 or 7 (pixels of the "
+                             f"working grid), got {self.edge_window}")
         if self.tof_edge_ratio is not None and not self.tof_edge_ratio > 1.0:
             raise ValueError(f"safeguards.tof_edge_ratio must be > 1 (a depth ratio) or null, "
                              f"got {self.tof_edge_ratio}")
@@ -98,16 +102,17 @@ class SafeguardConfig:
 _3X3 = np.ones((3, 3), np.uint8)
 
 
-def edge_pixels(depth: np.ndarray, ratio: float, among: np.ndarray | None = None
-                ) -> np.ndarray:
+def edge_pixels(depth: np.ndarray, ratio: float, among: np.ndarray | None = None,
+                window: int = 3) -> np.ndarray:
     """Pixels whose 3x3 neighbourhood (pixels with depth > 0, and of ``among`` when given)
     spans more than ``ratio``. Masking multiplies (a branch-free pass) rather than
     ``np.where``: this runs twice per frame inside the runtime's 3 ms."""
     d = np.asarray(depth, np.float32)
     if among is not None:
         d = d * among
-    hi = cv2.dilate(d, _3X3)
-    lo = cv2.erode(d + np.float32(1e9) * (d <= 0), _3X3)
+    kernel = _3X3 if window == 3 else np.ones((window, window), np.uint8)
+    hi = cv2.dilate(d, kernel)
+    lo = cv2.erode(d + np.float32(1e9) * (d <= 0), kernel)
     return (d > 0) & (hi > np.float32(ratio) * lo)
 
 
@@ -152,7 +157,7 @@ def pixel_drops(cfg: SafeguardConfig, learned: np.ndarray, tof: np.ndarray, dept
                 _bump(counts, "guard_floor_labels", np.count_nonzero(floor))
                 drop |= floor
         if cfg.edge_ratio is not None:
-            edge = edge_pixels(depth, cfg.edge_ratio, learned) & ~drop
+            edge = edge_pixels(depth, cfg.edge_ratio, learned, cfg.edge_window) & ~drop
             _bump(counts, "guard_edges", np.count_nonzero(edge))
             drop |= edge
     if cfg.tof_edge_ratio is not None and tof.any():
