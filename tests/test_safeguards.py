@@ -184,6 +184,47 @@ def test_glass_takes_the_depth_of_its_floor_line_where_the_line_is_seen():
     assert not mask2[:3, 0].any() and mask2[3:6, 0].all()
 
 
+def test_an_oblique_pane_seen_by_a_pitched_camera_is_put_on_its_plane():
+    """A pane along the robot's left (base y = 0.8 m), seen obliquely by a camera pitched 5
+    degrees down, labelled exactly. The plane fitted through the feet of the neighbouring
+    columns puts its pixels on the pane; the plane facing the camera (glass_span=0) puts
+    them about 3 % short, which on a 5 cm grid moves the pane a cell towards the robot."""
+    import math
+
+    h, w = 60, 80
+    K = np.array([[40.0, 0, 39.5], [0, 40.0, 29.5], [0, 0, 1]])
+    p = math.radians(5.0)
+    level = np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]], float)   # optical z = base x
+    pitch = np.array([[math.cos(p), 0, math.sin(p)], [0, 1, 0],
+                      [-math.sin(p), 0, math.cos(p)]])
+    T = np.eye(4)
+    T[:3, :3] = pitch @ level
+    T[2, 3] = 0.35
+    proj = BackProjector(K, (h, w), T)
+    d = proj.dirs.reshape(h, w, 3).astype(np.float64)
+    o = proj.origin.astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_pane = np.where(d[..., 1] > 1e-9, (0.8 - o[1]) / d[..., 1], np.inf)
+        t_floor = np.where(d[..., 2] < -1e-9, -o[2] / d[..., 2], np.inf)
+    pane = np.isfinite(t_pane) & (t_pane < t_floor) & (o[2] + t_pane * d[..., 2] < 2.0)
+    lab = np.full((h, w), WALL, np.uint8)
+    lab[pane] = GLASS
+    lab[~pane & np.isfinite(t_floor)] = FLOOR
+    ground = GroundRays(proj.dirs, proj.origin, (h, w))
+    err = {}
+    for span in (0, 4):
+        depth, mask = glass_contact_depth(lab, ground, np.ones((h, w), bool), 2.5, span)
+        assert not (mask & ~pane).any()
+        horizontal = depth * np.hypot(d[..., 0], d[..., 1])
+        assert mask.sum() > 0.5 * (pane & (t_pane * np.hypot(d[..., 0], d[..., 1]) < 2.5)).sum()
+        assert (horizontal[mask] < 2.5).all()
+        err[span] = depth[mask] / t_pane[mask] - 1.0
+    assert abs(np.median(err[4])) < 0.005 and np.percentile(np.abs(err[4]), 95) < 0.03
+    assert np.median(err[0]) < -0.015
+    with pytest.raises(ValueError, match="glass_span"):
+        SafeguardConfig(glass_span=-1)
+
+
 def test_glass_seen_through_is_put_back_on_its_pane():
     """A model that puts every glass pixel at 1.8x its depth (the surface behind the pane):
     with glass_contact the fused glass depth comes back to within a few per cent."""

@@ -11,6 +11,8 @@ tof_edge_ratio: 1.15   # drop ToF pixels whose 3x3 neighbourhood spans more than
                        # ToF's flying pixels) from the obstacle cloud; changes L+S too
 glass_contact: true    # glass pixels without a ToF return take the depth of their pane's floor
                        # line (the segmentation's glass; the model's head, else the frame's)
+glass_span: 4          # the pane is the vertical plane through the floor-line feet of the columns
+                       # this far to either side (0: the plane facing the camera)
 uncertainty_ratio: 0.2 # drop learned pixels whose expected error (the log_b head of a model
                        # trained with model.uncertainty) exceeds this x their depth; a model
                        # without the head passes unchanged

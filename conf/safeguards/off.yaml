@@ -7,4 +7,5 @@ edge_window: 5
 persistence: null
 tof_edge_ratio: null
 glass_contact: false
+glass_span: 4
 uncertainty_ratio: null

@@ -253,9 +253,11 @@ class FusionPipeline:
             conf = frame.conf
             if conf is None and frame.tof is not None:
                 self.counts["no_confidence"] += 1
-            # the working grid: every k-th pixel (k = 1 keeps them all)
-            tof_w = tof[::k, ::k]
-            conf_w = None if conf is None else np.asarray(conf)[::k, ::k]
+            # the working grid: every k-th pixel (k = 1 keeps them all), copied once into
+            # contiguous arrays: every stage below reads them, and strided reads cost more
+            # than the copy
+            tof_w = np.ascontiguousarray(tof[::k, ::k])
+            conf_w = None if conf is None else np.ascontiguousarray(np.asarray(conf)[::k, ::k])
             valid, _ = valid_mask(tof_w, conf_w, cfg.validity)
             tof_valid = valid
             if not cfg.use_tof:
@@ -405,10 +407,10 @@ class FusionPipeline:
         if self._ground is None or self._ground[0] is not projector:
             self._ground = (projector, GroundRays(projector.dirs, projector.origin,
                                                   projector.shape))
-        # learned depth is used below learned_max; a pane's depth is at most its floor
-        # line's horizontal range (for a level camera), so the test is per column
+        # learned depth is used below learned_max: a pane's foot or point that far or
+        # farther keeps what it had
         got = glass_contact_depth(labels, self._ground[1], source != SOURCE_TOF,
-                                  self.cfg.learned_max)
+                                  self.cfg.learned_max, self.cfg.safeguards.glass_span)
         if got is None:
             return fused, source
         depth, mask = got
