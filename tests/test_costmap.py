@@ -70,6 +70,75 @@ def test_inflation_hand_values_for_the_diagonal():
     assert inflation_costs(m, **NAV2)[2, 3] == 253  # sqrt(13) * 0.05 = 0.180 m
 
 
+def nav2_transcription(lethal, resolution, inscribed_radius, inflation_radius,
+                       cost_scaling_factor):
+    """Nav2's inflation rules transcribed cell by cell (nav2_costmap_2d: the cost of a cell
+    from its nearest lethal cell, found here by brute force):
+
+    - ``Costmap2D::cellDistance(r)`` = ``max(0, ceil(r / resolution))`` cells;
+    - ``InflationLayer::enqueue``: a cell is inflated only if ``hypot(dx, dy) <=
+      cell_inflation_radius_``;
+    - ``InflationLayer::computeCost(distance)``: 254 at 0; 253 if ``distance * resolution <=
+      inscribed_radius``; else ``(unsigned char)(252 * exp(-k * (distance * resolution -
+      inscribed_radius)))``.
+    """
+    h, w = lethal.shape
+    src = np.argwhere(lethal)
+    cell_radius = int(max(0.0, math.ceil(inflation_radius / resolution)))
+    out = np.zeros((h, w), np.uint8)
+    for r in range(h):
+        for c in range(w):
+            if not len(src):
+                continue
+            distance = min(math.hypot(r - sr, c - sc) for sr, sc in src)
+            if distance > cell_radius:
+                continue
+            if distance == 0:
+                cost = 254
+            elif distance * resolution <= inscribed_radius:
+                cost = 253
+            else:
+                factor = math.exp(-1.0 * cost_scaling_factor
+                                  * (distance * resolution - inscribed_radius))
+                cost = int(252 * factor)
+            out[r, c] = cost
+    return out
+
+
+NON_DEFAULT = [
+    # a whole-number inscribed radius whose product comes out above it (6 * 0.05 > 0.30)
+    dict(resolution=0.05, inscribed_radius=0.3, inflation_radius=0.55, cost_scaling_factor=10.0),
+    dict(resolution=0.05, inscribed_radius=0.35, inflation_radius=0.6, cost_scaling_factor=5.0),
+    dict(resolution=0.05, inscribed_radius=0.15, inflation_radius=0.45, cost_scaling_factor=3.0),
+    # an inflation radius between rings: Nav2 inflates out to ceil(r / res) cells
+    dict(resolution=0.05, inscribed_radius=0.2, inflation_radius=0.53, cost_scaling_factor=10.0),
+    dict(resolution=0.1, inscribed_radius=0.3, inflation_radius=0.75, cost_scaling_factor=2.0),
+    dict(resolution=0.025, inscribed_radius=0.175, inflation_radius=0.33,
+         cost_scaling_factor=8.0),
+]
+
+
+def test_inflation_matches_the_nav2_repros():
+    """The two settings the review reproduced: the ring 6 cells out at a 0.30 m inscribed
+    radius is 251 (6 * 0.05 > 0.30 in double precision), and at a 0.53 m inflation radius
+    the ring 11 cells out (0.55 m) still gets 252 * exp(-10 * 0.35) = 7."""
+    m = np.zeros((120, 120), bool)
+    m[60, 60] = True
+    assert inflation_costs(m, 0.05, 0.3, 0.55, 10.0)[60, 66] == 251
+    assert inflation_costs(m, 0.05, 0.2, 0.53, 10.0)[60, 71] == 7
+    assert inflation_costs(m, 0.05, 0.2, 0.53, 10.0)[60, 72] == 0
+
+
+@pytest.mark.parametrize("params", NON_DEFAULT)
+def test_inflation_equals_a_transcription_of_nav2_at_non_default_settings(params):
+    rng = np.random.default_rng(11)
+    m = rng.random((36, 36)) < 0.01
+    m[18, 18] = True
+    want = nav2_transcription(m, **params)
+    assert np.array_equal(inflation_costs(m, **params), want)
+    assert np.array_equal(inflation_costs_wavefront(m, **params), want)
+
+
 @pytest.mark.parametrize("params", [NAV2, dict(resolution=0.1, inscribed_radius=0.25,
                                                 inflation_radius=1.0, cost_scaling_factor=3.0)])
 def test_edt_inflation_equals_wavefront_and_brute_force_on_random_grids(params):
@@ -79,18 +148,8 @@ def test_edt_inflation_equals_wavefront_and_brute_force_on_random_grids(params):
         m = rng.random((60, 60)) < 0.05
         edt = inflation_costs(m, **params)
         assert np.array_equal(edt, inflation_costs_wavefront(m, **params))
-        if not lut_checked:  # brute force nearest distance, the cost formula written out
-            src = np.argwhere(m)
-            rr, cc = np.mgrid[:60, :60]
-            sq = ((rr[..., None] - src[:, 0]) ** 2 + (cc[..., None] - src[:, 1]) ** 2).min(-1)
-            d = np.sqrt(sq) * params["resolution"]
-            k, rin, rinf = (params["cost_scaling_factor"], params["inscribed_radius"],
-                            params["inflation_radius"])
-            want = np.where(d <= rinf + 1e-9,
-                            np.floor(252 * np.exp(-k * (d - rin))), 0)
-            want = np.where(d <= rin + 1e-9, 253, want)
-            want[sq == 0] = 254
-            assert np.array_equal(edt, want.astype(np.uint8))
+        if not lut_checked:  # brute force nearest distance, Nav2's rules written out
+            assert np.array_equal(edt, nav2_transcription(m, **params))
             lut_checked = True
     empty = np.zeros((8, 8), bool)
     assert not inflation_costs(empty, **params).any()

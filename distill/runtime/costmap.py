@@ -52,7 +52,7 @@ NO_INFORMATION = 255
 NO_CLASS = 255        # a cell without a semantic class (class-aware inflation)
 
 _CELL_EPS = 1e-6  # cells: a coordinate on a cell edge goes to the cell it names
-_RADIUS_EPS = 1e-9  # cells: a radius that is a whole number of cells includes that ring
+_RADIUS_EPS = 1e-9  # cells: the reference wavefront's tolerance on distances between sources
 
 BoolArray = npt.NDArray[np.bool_]
 IntArray = npt.NDArray[np.int64]
@@ -130,31 +130,44 @@ def _check_mask(lethal: npt.ArrayLike) -> BoolArray:
     return m.astype(bool, copy=False)
 
 
+def cell_radius(radius: float, resolution: float) -> int:
+    """Nav2's ``Costmap2D::cellDistance``: ``ceil(radius / resolution)`` cells, in double
+    precision (0.53 m at 0.05 m cells: 11 cells, not 10.6)."""
+    return int(max(0.0, math.ceil(radius / resolution)))
+
+
 @functools.lru_cache(maxsize=16)
 def _cost_lut(max_sq: int, resolution: float, inscribed_radius: float,
-              inflation_radius: float, cost_scaling_factor: float) -> npt.NDArray[np.uint8]:
+              cost_scaling_factor: float) -> npt.NDArray[np.uint8]:
     """Cost for every squared cell distance 0..max_sq+1 (the last entry, 0, is 'beyond').
+
+    Nav2's ``InflationLayer::computeCost`` entry by entry, in double precision as Nav2 has
+    it: ``d`` the distance in cells (the square root of an integer, correctly rounded, as
+    Nav2's ``hypot`` of the cell offsets), 254 at ``d == 0``, 253 where ``d * resolution <=
+    inscribed_radius`` (no tolerance: at 0.30 m and 0.05 m cells, 6 * 0.05 is just above
+    0.30 and that ring gets 251), else ``(unsigned char) (252 * exp(-k (d * resolution -
+    inscribed_radius)))``. Only squared distances up to ``max_sq`` (``cell_radius**2``) are
+    inflated, as Nav2 enqueues a cell only when ``d <= cellDistance(inflation_radius)``.
 
     Both inflation implementations read costs from this table, so they agree exactly whenever
     they agree on the (integer) squared distance to the nearest lethal cell. Cached per
     setting (every costmap update reads it; treat the array as read-only).
     """
-    sq = np.arange(max_sq + 2, dtype=np.float64)
-    d_cells = np.sqrt(sq)
-    d_m = d_cells * resolution
-    inflated = np.floor(MAX_NON_OBSTACLE * np.exp(-cost_scaling_factor
-                                                  * (d_m - inscribed_radius)))
-    lut = np.where(d_cells <= inflation_radius / resolution + _RADIUS_EPS, inflated, 0.0)
-    lut = np.where(d_cells <= inscribed_radius / resolution + _RADIUS_EPS, INSCRIBED, lut)
+    lut = np.zeros(max_sq + 2, np.uint8)
     lut[0] = LETHAL
-    lut[-1] = 0
-    out = np.clip(lut, 0, LETHAL).astype(np.uint8)
-    out.flags.writeable = False   # shared by the cache
-    return out
+    for sq in range(1, max_sq + 1):
+        d_m = math.sqrt(sq) * resolution
+        if d_m <= inscribed_radius:
+            lut[sq] = INSCRIBED
+        else:
+            lut[sq] = int(MAX_NON_OBSTACLE * math.exp(-cost_scaling_factor
+                                                      * (d_m - inscribed_radius)))
+    lut.flags.writeable = False   # shared by the cache
+    return lut
 
 
 def _max_sq(resolution: float, inflation_radius: float) -> int:
-    return int(math.floor((inflation_radius / resolution + _RADIUS_EPS) ** 2))
+    return cell_radius(inflation_radius, resolution) ** 2
 
 
 def inflation_costs(lethal: npt.ArrayLike, resolution: float, inscribed_radius: float,
@@ -162,7 +175,8 @@ def inflation_costs(lethal: npt.ArrayLike, resolution: float, inscribed_radius: 
     """Nav2 inflation costs (uint8) of every cell from an exact Euclidean distance transform.
 
     254 on lethal cells, 253 within ``inscribed_radius``, ``int(252 * exp(-k (d - r_ins)))``
-    up to ``inflation_radius``, 0 beyond; ``d`` is the distance between cell centres in metres.
+    out to ``ceil(inflation_radius / resolution)`` cells, 0 beyond; ``d`` is the distance
+    between cell centres in metres (Nav2's exact comparisons: :func:`_cost_lut`).
     OpenCV's ``DIST_MASK_PRECISE`` is exact; its float32 distance is turned back into the
     integer squared distance, which indexes a cost table.
     """
@@ -172,7 +186,7 @@ def inflation_costs(lethal: npt.ArrayLike, resolution: float, inscribed_radius: 
         return out
     dist = cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
     max_sq = _max_sq(resolution, inflation_radius)
-    lut = _cost_lut(max_sq, resolution, inscribed_radius, inflation_radius, cost_scaling_factor)
+    lut = _cost_lut(max_sq, resolution, inscribed_radius, cost_scaling_factor)
     # float32 is exact here: dist is the root of an integer below (max_sq + 1) ~ 10^2..10^4
     d = np.minimum(dist, np.float32(math.sqrt(max_sq + 1)))
     sq = np.minimum(np.rint(d * d), np.float32(max_sq + 1)).astype(np.intp)
@@ -232,7 +246,7 @@ def inflation_costs_wavefront(lethal: npt.ArrayLike, resolution: float,
             if nsq > reach_sq or (nidx, src) in done or not wanted(nsq, best[nidx]):
                 continue
             heapq.heappush(heap, (nsq, nidx, src))
-    lut = _cost_lut(max_sq, resolution, inscribed_radius, inflation_radius, cost_scaling_factor)
+    lut = _cost_lut(max_sq, resolution, inscribed_radius, cost_scaling_factor)
     sq_map = np.minimum(np.asarray(best, np.int64), max_sq + 1).reshape(h, w)
     return lut[sq_map]
 
