@@ -12,7 +12,7 @@ import scipy.io
 import yaml
 
 from distill.config import ConfigError, compose
-from distill.data.classes import CLASS_ID, IGNORE_INDEX
+from distill.core.classes import CLASS_ID, IGNORE_INDEX
 from distill.data.convert import nyu
 from distill.data.convert.nyu_classes import NYU_CLASS_TABLE, class_of, normalise_name
 from distill.data.framestore import FrameRef, FrameStore, FrameStoreError

@@ -14,7 +14,8 @@ from conftest import H, W, frame_arrays, make_meta
 
 from distill.cli.main import main
 from distill.config import ConfigError, compose
-from distill.data.dataset import IMAGENET_MEAN, IMAGENET_STD, FrameDataset
+from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
+from distill.data.dataset import FrameDataset
 from distill.data.framestore import FrameStoreWriter
 from distill.eval.evaluate import (
     EvalConfig,

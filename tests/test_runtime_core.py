@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from distill.core.validity import ValidityConfig, valid_mask
 from distill.runtime.backproject import BackProjector, CloudConfig, pointcloud2
 from distill.runtime.calibrate import (
     CalibrationConfig,
@@ -16,7 +17,6 @@ from distill.runtime.calibrate import (
     fit_scale,
 )
 from distill.runtime.fuse import SOURCE_LEARNED, SOURCE_NONE, SOURCE_TOF, fuse, resize_prediction
-from distill.runtime.validity import ValidityConfig, valid_mask
 
 
 def test_validity_rejects_nan_inf_negative_and_low_confidence():

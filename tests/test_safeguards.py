@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from distill.config import compose
-from distill.data.classes import FLOOR, GLASS, PERSON, WALL
+from distill.core.classes import FLOOR, GLASS, PERSON, WALL
 from distill.data.synthetic.world import SyntheticWorld, world_config
 from distill.runtime.backend import Inference
 from distill.runtime.backproject import BackProjector

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from distill.config import compose
+from distill.core.classes import CLASSES, IGNORE_INDEX
 from distill.data import colorize as cz
 from distill.data import show
-from distill.data.classes import CLASSES, IGNORE_INDEX
 from distill.data.framestore import (
     Camera,
     FrameRef,
@@ -78,8 +78,9 @@ def test_depth_invalid_pixels_get_exact_marker_and_valid_never_do():
     assert not (cz.TURBO_LUT == MAGENTA).all(axis=1).any()
     with pytest.raises(ValueError, match="max_depth"):
         cz.colorize_depth(d, max_depth=0.0)
-    # a sensor's valid range: beyond max_valid is invalid too (ToF: the paper's 5 m)
-    tof = cz.colorize_depth(np.array([[0.01, 5.0, 5.001, 60.0]], np.float32), 6.0,
+    # a sensor's valid range: at or beyond max_valid is invalid too (ToF: eq. 2's 5 m,
+    # exclusive)
+    tof = cz.colorize_depth(np.array([[0.01, 4.999, 5.0, 60.0]], np.float32), 6.0,
                             max_valid=5.0)
     assert (tof[0] == MAGENTA).all(axis=-1).tolist() == [False, False, True, True]
     assert not hasattr(cz, "invalid_fraction")   # one definition: distill.data.depth

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from distill.config import compose
-from distill.data.classes import GLASS, PERSON
+from distill.core.classes import GLASS, PERSON
 from distill.data.occupancy_map import OCCUPIED
 from distill.data.synthetic.occupancy import static_map
 from distill.data.synthetic.rig import RigConfig

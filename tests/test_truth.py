@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from distill.data.classes import CLASSES, FLOOR, WALL
+from distill.core.classes import CLASSES, FLOOR, WALL
 from distill.data.occupancy_map import FREE, OCCUPIED, OccupancyMap
 from distill.runtime.costmap import LETHAL, CostmapConfig, RollingCostmap
 from distill.runtime.fuse import SOURCE_LEARNED, SOURCE_TOF

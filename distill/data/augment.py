@@ -40,7 +40,7 @@ from torchvision.transforms.v2 import InterpolationMode
 from torchvision.transforms.v2 import functional as F
 
 from distill.config import ConfigError, conf_dir, to_dataclass
-from distill.data.classes import IGNORE_INDEX
+from distill.core.classes import IGNORE_INDEX
 from distill.data.resize import resize_image, resize_nearest
 
 IMAGE_KEY = "image"

@@ -14,7 +14,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from distill.data.classes import CLASSES, IGNORE_INDEX
+from distill.core.classes import CLASSES, IGNORE_INDEX
 from distill.data.depth import invalid_mask
 
 INVALID_COLOR: tuple[int, int, int] = (255, 0, 255)
@@ -45,7 +45,7 @@ CLASS_PALETTE: np.ndarray = np.array([
     (0, 210, 240),    # glass: cyan
     (250, 150, 20),   # other: orange
 ], np.uint8)
-"""(6, 3) uint8 RGB, one row per class in :data:`distill.data.classes.CLASSES` order."""
+"""(6, 3) uint8 RGB, one row per class in :data:`distill.core.classes.CLASSES` order."""
 IGNORE_COLOR: tuple[int, int, int] = (0, 0, 0)
 """Colour of the ignore label (255)."""
 
@@ -75,7 +75,7 @@ def colorize_depth(depth: np.ndarray, max_depth: float = DEFAULT_MAX_DEPTH,
                    max_valid: float = float("inf")) -> np.ndarray:
     """Depth (H, W) metres -> RGB on a fixed turbo scale [min_depth, max_depth].
 
-    Pixels that are 0, negative, not finite or beyond ``max_valid`` (the sensor's valid
+    Pixels that are 0, negative, not finite or at or beyond ``max_valid`` (the sensor's valid
     range, e.g. the ToF's 5 m; inf: no limit) are invalid and get ``invalid_color``; valid
     values outside the scale saturate at the end colours.
     """

@@ -56,8 +56,9 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from distill.config import ConfigError, to_dataclass
+from distill.core.classes import IGNORE_INDEX
+from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
 from distill.data.augment import AugConfig, JointAugment, resize_sample
-from distill.data.classes import IGNORE_INDEX
 from distill.data.framestore import Frame, FrameRef, FrameStore, FrameStoreError, skip_reason
 from distill.data.hybrid import (
     SOURCE_TEACHER,
@@ -67,8 +68,6 @@ from distill.data.hybrid import (
     build_target,
 )
 
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
 _READ = ("rgb", "tof", "conf", "gt", "teacher", "seg")
 
 

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-TOF_MAX_RANGE = 5.0  # metres: the paper counts d > 5 m as invalid (indoor validity cutoff)
+from distill.core.validity import in_range
+
+TOF_MAX_RANGE = 5.0  # metres: eq. 2's d_max (exclusive), the indoor validity cutoff
 
 
 def clean_depth(depth: np.ndarray) -> np.ndarray:
@@ -19,9 +21,10 @@ def clean_depth(depth: np.ndarray) -> np.ndarray:
 
 
 def invalid_mask(depth: np.ndarray, max_range: float = TOF_MAX_RANGE) -> np.ndarray:
-    """Pixels with no usable depth: 0, negative, non-finite, or beyond ``max_range``."""
-    d = np.asarray(depth)
-    return ~(np.isfinite(d) & (d > 0) & (d <= max_range))
+    """Pixels with no usable depth: 0, negative, non-finite, or at or beyond ``max_range``
+    (eq. 2's range test, :func:`distill.core.validity.in_range`: ``max_range`` itself is
+    invalid)."""
+    return ~in_range(depth, 0.0, max_range)
 
 
 def invalid_fraction(depth: np.ndarray, max_range: float = TOF_MAX_RANGE) -> float:

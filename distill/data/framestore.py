@@ -36,7 +36,7 @@ import cv2
 import numpy as np
 import yaml
 
-from distill.data.classes import CLASSES, IGNORE_INDEX
+from distill.core.classes import CLASSES, IGNORE_INDEX
 from distill.data.depth import depth_to_mm, mm_to_depth
 
 FORMAT_VERSION = 1

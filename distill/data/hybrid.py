@@ -1,7 +1,7 @@
 """Hybrid depth targets: ToF validity, teacher-to-metric alignment and the target rule.
 
-The paper's three equations, in NumPy (no torch) so that the stats code, the contact-sheet
-tool and runtime-like places can use them:
+The paper's three equations as the training targets use them (the fits of eq. 1 and the
+test of eq. 2 live in ``distill.core``, which the runtime imports too):
 
 * eq. 1 (scale calibration): relative *depth* is made metric by ``s = median(d_ref / d_hat)``
   over valid reference pixels with ``d_hat > eps``. Relative *disparity* (Depth Anything V2
@@ -23,6 +23,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from distill.core.scale import affine_fit, median_scale
+from distill.core.validity import ValidityConfig, in_range, valid_mask
 from distill.data.framestore import TEACHER_KINDS, Frame
 
 SOURCE_NONE, SOURCE_TOF, SOURCE_TEACHER = 0, 1, 2
@@ -122,28 +124,10 @@ class HybridTarget:
 
 def tof_valid_mask(tof: np.ndarray, conf: np.ndarray | None, tau: float, d_min: float,
                    d_max: float) -> np.ndarray:
-    """Eq. 2: ``conf >= tau`` and ``d_min < tof < d_max``; NaN/inf/negative are invalid.
-
-    ``conf=None`` (a store without confidence, or true depth) passes the confidence test
-    everywhere. ``tau`` is compared in ``conf``'s precision so ``conf == tau`` is valid.
-    """
-    d = np.asarray(tof)
-    with np.errstate(invalid="ignore"):
-        ok = np.isfinite(d) & (d > d_min) & (d < d_max)
-        if conf is not None:
-            c = np.asarray(conf)
-            if c.shape != d.shape:
-                raise ValueError(f"conf has shape {c.shape}, expected the depth's {d.shape}")
-            c_dtype = c.dtype if np.issubdtype(c.dtype, np.floating) else np.float64
-            ok &= c.astype(c_dtype, copy=False) >= np.asarray(tau, dtype=c_dtype)
-    return ok
-
-
-def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
-    """Smallest x with at least half the total weight at or below it."""
-    order = np.argsort(x, kind="stable")
-    cw = np.cumsum(w[order])
-    return float(x[order][np.searchsorted(cw, 0.5 * cw[-1])])
+    """Eq. 2 (:func:`distill.core.validity.valid_mask`, the runtime's own test):
+    ``conf >= tau`` and ``d_min < tof < d_max``; ``conf=None`` (a store without confidence,
+    or true depth) passes the confidence test everywhere."""
+    return valid_mask(tof, conf, ValidityConfig(tau, d_min, d_max))[0]
 
 
 def _apply(raw: np.ndarray, kind: str, scale: float, shift: float,
@@ -221,19 +205,12 @@ def align_teacher(raw: np.ndarray, kind: str, ref_depth: np.ndarray | None,
     pv, dv = p[sel], d[sel]
     wv = w[sel] if w is not None else None
     if kind == "relative_depth":
-        ratio = dv / pv
-        scale = float(np.median(ratio)) if wv is None else _weighted_median(ratio, wv)
-        shift, rule = 0.0, "median"
+        scale, shift, rule = median_scale(dv, pv, wv), 0.0, "median"
     else:
-        q = 1.0 / dv
-        wv = np.ones_like(pv) if wv is None else wv
-        sw = wv.sum()
-        pm, qm = (wv * pv).sum() / sw, (wv * q).sum() / sw
-        var = (wv * (pv - pm) ** 2).sum() / sw
-        if not var > 1e-12 * max(pm * pm, 1e-12):
+        fit = affine_fit(pv, 1.0 / dv, wv)
+        if fit is None:
             return _fallback(p, kind, cfg, prev, n, frac, "degenerate_fit")
-        scale = float((wv * (pv - pm) * (q - qm)).sum() / sw / var)
-        shift, rule = float(qm - scale * pm), "lsq_disparity"
+        (scale, shift), rule = fit, "lsq_disparity"
     if not (np.isfinite(scale) and scale > 0 and np.isfinite(shift)):
         return _fallback(p, kind, cfg, prev, n, frac, "nonpositive_scale")
     metric, n_bad = _apply(p, kind, scale, shift, cfg.eps)
@@ -276,8 +253,7 @@ def hybrid_target(tof: np.ndarray, conf: np.ndarray | None, teacher_metric: np.n
         t = np.asarray(teacher_metric, dtype=np.float32)
         if t.shape != d.shape:
             raise ValueError(f"teacher has shape {t.shape}, measured depth {d.shape}")
-        with np.errstate(invalid="ignore"):
-            use = ~valid & np.isfinite(t) & (t > cfg.d_min) & (t < cfg.d_max_teacher)
+        use = ~valid & in_range(t, cfg.d_min, cfg.d_max_teacher)
         depth[use] = t[use]
         source[use] = SOURCE_TEACHER
     return HybridTarget(depth, source != SOURCE_NONE, source)

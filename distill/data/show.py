@@ -22,8 +22,8 @@ import numpy as np
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from distill.config import ConfigError, to_dataclass
+from distill.core.classes import CLASSES, IGNORE_INDEX
 from distill.data import colorize as cz
-from distill.data.classes import CLASSES, IGNORE_INDEX
 from distill.data.depth import invalid_fraction
 from distill.data.framestore import (
     Frame,

@@ -36,7 +36,7 @@ from torch.utils.data import ConcatDataset, DataLoader, Dataset
 from tqdm import tqdm
 
 from distill.config import ConfigError, to_dataclass
-from distill.data.classes import FLOOR
+from distill.core.classes import FLOOR
 from distill.data.colorize import colorize_depth
 from distill.data.dataset import DatasetConfig, FrameDataset, denormalize_image
 from distill.data.hybrid import HybridConfig, tof_valid_mask

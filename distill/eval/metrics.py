@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from distill.data.classes import CLASSES, IGNORE_INDEX
+from distill.core.classes import CLASSES, IGNORE_INDEX
 
 DEPTH_KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "silog", "mae",
               "delta1", "delta2", "delta3", "rel10")

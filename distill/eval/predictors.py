@@ -30,7 +30,7 @@ import torch
 import yaml
 
 from distill.config import ConfigError, to_dataclass
-from distill.data.dataset import IMAGENET_MEAN, IMAGENET_STD
+from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
 
 
 @dataclass

@@ -19,8 +19,9 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from distill.config import ConfigError, to_dataclass
-from distill.data.classes import CLASSES, IGNORE_INDEX
-from distill.data.dataset import IMAGENET_MEAN, IMAGENET_STD, FrameDataset
+from distill.core.classes import CLASSES, IGNORE_INDEX
+from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
+from distill.data.dataset import FrameDataset
 from distill.export import tensorrt_engine
 from distill.export.fp16 import to_fp16
 from distill.export.int8 import Int8Config, to_int8

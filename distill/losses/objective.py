@@ -19,7 +19,7 @@ import torch
 from torch import nn
 
 from distill.config import ConfigError, to_dataclass
-from distill.data.classes import NUM_CLASSES
+from distill.core.classes import NUM_CLASSES
 from distill.losses.berhu import berhu_per_pixel, heteroscedastic_berhu
 from distill.losses.kendall import KendallWeights
 from distill.losses.segmentation import segmentation_ce

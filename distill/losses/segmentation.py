@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import torch
 import torch.nn.functional as F
 
-from distill.data.classes import IGNORE_INDEX
+from distill.core.classes import IGNORE_INDEX
 
 
 def segmentation_ce(logits: torch.Tensor, labels: torch.Tensor,

@@ -36,7 +36,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from distill.config import ConfigError, to_dataclass
-from distill.data.classes import CLASSES
+from distill.core.classes import CLASSES
 from distill.models.registry import get_decoder
 
 FEATURE_STRIDES = (4, 8, 16, 32)

@@ -25,10 +25,8 @@ import cv2
 import numpy as np
 import yaml
 
-# the same statistics as distill.data.dataset, repeated so that the runtime does not import
-# the training data stack (torch)
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
+from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
+
 KINDS = ("metric_depth", "relative_depth", "relative_disparity")
 
 

@@ -49,6 +49,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from distill.core.scale import affine_fit, median_scale
+
 RULES = ("median", "lsq", "robust")
 KINDS = ("metric_depth", "relative_depth", "relative_disparity")
 METRIC_POLICIES = ("median", "bounded", "none")
@@ -139,7 +141,7 @@ def fit_scale(tof: np.ndarray, pred: np.ndarray, valid: np.ndarray, cfg: Calibra
     if not is_affine(cfg):
         depthlike = 1.0 / p if cfg.kind == "relative_disparity" else p
         if cfg.rule == "median":
-            s = float(np.median(t / depthlike))
+            s = median_scale(t, depthlike)
         else:  # robust, scale only: IRLS on log ratios
             r = np.log(t) - np.log(depthlike)
             m = float(np.median(r))
@@ -155,13 +157,10 @@ def fit_scale(tof: np.ndarray, pred: np.ndarray, valid: np.ndarray, cfg: Calibra
     w = np.ones_like(p)
     s = sh = float("nan")
     for it in range(cfg.iterations if cfg.rule == "robust" else 1):
-        sw = w.sum()
-        pm, ym = (w * p).sum() / sw, (w * y).sum() / sw
-        var = (w * (p - pm) ** 2).sum() / sw
-        if not var > 1e-12 * max(pm * pm, 1e-12):
+        fit = affine_fit(p, y, w)
+        if fit is None:
             return None
-        s = float((w * (p - pm) * (y - ym)).sum() / sw / var)
-        sh = float(ym - s * pm)
+        s, sh = fit
         if cfg.rule == "robust" and it + 1 < cfg.iterations:
             w = _tukey_weights(y - (s * p + sh), cfg.tukey_c)
             if w.sum() <= 0:

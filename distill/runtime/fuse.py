@@ -10,6 +10,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from distill.core.validity import in_range
+
 SOURCE_NONE, SOURCE_TOF, SOURCE_LEARNED = 0, 1, 2
 
 
@@ -35,7 +37,7 @@ def fuse(tof: np.ndarray, valid: np.ndarray, learned: np.ndarray | None, d_min: 
         if learned.shape != tof.shape:
             raise ValueError(f"learned depth {learned.shape} is not on the depth grid "
                              f"{tof.shape}; resize it first")
-        fill = ~valid & (learned > d_min) & (learned < learned_max)
+        fill = ~valid & in_range(learned, d_min, learned_max)   # eq. 3's range, as in training
         fused = np.where(fill, learned, fused)
         source = np.where(fill, np.uint8(SOURCE_LEARNED), source)
     return fused.astype(np.float32, copy=False), source.astype(np.uint8, copy=False)

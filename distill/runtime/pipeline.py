@@ -29,6 +29,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from distill.core.classes import FURNITURE, GLASS, OTHER, PERSON, WALL
+from distill.core.validity import ValidityConfig, valid_mask
 from distill.runtime.backproject import BackProjector, CloudConfig, auto_stride
 from distill.runtime.calibrate import CalibrationConfig, ScaleCalibrator, ScaleEstimate, apply_scale
 from distill.runtime.costmap import NO_CLASS, CostmapConfig, Observation, RollingCostmap
@@ -41,7 +43,6 @@ from distill.runtime.safeguards import (
     pixel_drops,
     uncertain_pixels,
 )
-from distill.runtime.validity import ValidityConfig, valid_mask
 
 
 @dataclass
@@ -91,9 +92,9 @@ class PipelineConfig:
     safeguards: SafeguardConfig = field(default_factory=SafeguardConfig)
 
 
-# class ids: floor 0, wall 1, person 2, furniture 3, glass 4, other 5 (distill.data.classes);
+# inflation radius per class (distill.core.classes; floor marks nothing);
 # the paper's order of radii: person > glass > furniture > wall
-CLASS_RADII = {1: 0.15, 2: 0.35, 3: 0.20, 4: 0.25, 5: 0.15}
+CLASS_RADII = {WALL: 0.15, PERSON: 0.35, FURNITURE: 0.20, GLASS: 0.25, OTHER: 0.15}
 FIXED_RADIUS = 0.09   # the paper's fixed inflation of the corridor ablation (m)
 DYNAMIC_RADIUS = 0.8  # people in L+D+dyn (m): room for a walking person's next second
 
@@ -103,7 +104,7 @@ _LD = {"use_lidar": True, "use_tof": True, "use_learned": True}
 _LLEARNED = {"use_lidar": True, "use_tof": False, "use_learned": True}   # no hardware depth
 _FIXED = {"inflation_radius": FIXED_RADIUS}
 _CORRIDOR = {"corridor_inflation": True}
-_CLASS = {"class_radii": CLASS_RADII, "inflation_radius": CLASS_RADII[1]}  # unlabelled: wall
+_CLASS = {"class_radii": CLASS_RADII, "inflation_radius": CLASS_RADII[WALL]}  # unlabelled: wall
 CONFIGS: dict[str, dict[str, Any]] = {
     "L": _L,
     "S": {"use_lidar": False, "use_tof": True, "use_learned": False},

@@ -52,7 +52,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from distill.data.classes import FLOOR, GLASS, WALL
+from distill.core.classes import FLOOR, GLASS, WALL
 
 # the glass rule: the least |cos| between a fitted pane's normal and the line of sight (75
 # degrees); a pane seen more edge-on than that takes the plane facing the camera

@@ -42,7 +42,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from distill.data.classes import CLASSES, IGNORE_INDEX
+from distill.core.classes import CLASSES, IGNORE_INDEX
 from distill.data.occupancy_map import OccupancyMap
 from distill.data.true_occupancy import Grid, true_grid
 from distill.runtime.costmap import LETHAL

@@ -31,7 +31,7 @@ from omegaconf import DictConfig
 from tqdm import tqdm
 
 from distill.config import ConfigError, to_dataclass
-from distill.data.classes import CLASSES, IGNORE_INDEX
+from distill.core.classes import CLASSES, IGNORE_INDEX
 from distill.data.convert import (
     REPORT_FILE,
     ConvertReport,

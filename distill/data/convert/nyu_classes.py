@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import re
 
-from distill.data.classes import CLASS_ID, CLASSES, IGNORE_INDEX, OTHER
+from distill.core.classes import CLASS_ID, CLASSES, IGNORE_INDEX, OTHER
 
 FLOOR_NAMES = ("floor", "floor mat", "rug", "carpet", "bath mat", "door mat", "doormat")
 

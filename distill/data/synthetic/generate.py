@@ -31,7 +31,7 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
-from distill.data.classes import CLASSES
+from distill.core.classes import CLASSES
 from distill.data.depth import TOF_MAX_RANGE, invalid_mask
 from distill.data.framestore import (
     Frame,

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from distill.data.classes import FLOOR, FURNITURE, GLASS, OTHER, PERSON, WALL
+from distill.core.classes import FLOOR, FURNITURE, GLASS, OTHER, PERSON, WALL
 from distill.data.synthetic.materials import TABLE
 from distill.data.synthetic.raycast import Primitives
 from distill.data.synthetic.surface import Light

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from distill.data.classes import FURNITURE, GLASS, OTHER, WALL
+from distill.core.classes import FURNITURE, GLASS, OTHER, WALL
 from distill.data.synthetic.scene import Pedestrian, Scene, SceneBuilder
 
 _CLOTHES = ("clothes_light", "clothes_dark", "clothes_colour")
