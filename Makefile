@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo specialist test test-slow lint bench clean-demo help
+.PHONY: demo specialist test test-slow lint bench clean-demo help runtime
 
 help:
 	@echo "make demo       end to end on the synthetic world: ablation V3..V9, export, runtime replay, closed loop"
@@ -12,6 +12,7 @@ help:
 	@echo "make test       run the test suite (fast tests; 'make test-slow' runs the slow ones)"
 	@echo "make lint       ruff"
 	@echo "make bench      speed measurements (benchmarks/, ratios measured in one run)"
+	@echo "make runtime    the robot's install in .venv-runtime: the runtime alone (no torch, timm, tensorboard, matplotlib, Hydra)"
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -20,6 +21,20 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --upgrade pip
 	$(PY) -m pip install -e '.[dev]'
 	touch $(STAMP)
+
+# the robot's install: the fusion runtime and the ROS 2 node need NumPy, OpenCV, ONNX Runtime
+# and PyYAML only; the package goes in without its (training) dependencies. rosbags (the
+# runtime's bag sink) and rclpy (the node, from the ROS install) are optional.
+RUNTIME_VENV ?= .venv-runtime
+RUNTIME_DEPS := numpy opencv-python-headless onnxruntime pyyaml
+
+runtime: $(RUNTIME_VENV)/.installed
+
+$(RUNTIME_VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(RUNTIME_VENV)
+	$(RUNTIME_VENV)/bin/python -m pip install --quiet $(RUNTIME_DEPS)
+	$(RUNTIME_VENV)/bin/python -m pip install --quiet --no-deps -e .
+	touch $@
 
 # the end-to-end demo: a short recording of the closed-loop route, the V3..V9 ablation and the
 # route specialist at the demo scale (synthetic data rendered on first use), the V9 and route

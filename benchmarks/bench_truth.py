@@ -32,15 +32,15 @@ from typing import Any
 from tqdm import tqdm
 
 from distill.config import compose
-from distill.runtime.pipeline import CONFIGS
-from distill.runtime.replay import (
+from distill.eval.replay import (
     FrameListSource,
     LabelBackend,
     SyntheticSource,
     base_config,
     replay,
 )
-from distill.runtime.truth import CAUSES, CLASS_KEYS, PERSISTED_ORIGINS, SOURCES
+from distill.eval.truth import CAUSES, CLASS_KEYS, PERSISTED_ORIGINS, SOURCES
+from distill.runtime.pipeline import CONFIGS
 
 REFERENCE = "L"
 VARIANT_GROUPS = ("safeguards.", "calibration.")

@@ -14,6 +14,7 @@ from conftest import H, W, frame_arrays, make_meta
 
 from distill.cli.main import main
 from distill.config import ConfigError, compose
+from distill.core.metrics import DEPTH_KEYS
 from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
 from distill.data.dataset import FrameDataset
 from distill.data.framestore import FrameStoreWriter
@@ -26,7 +27,6 @@ from distill.eval.evaluate import (
     markdown,
     write_outputs,
 )
-from distill.eval.metrics import DEPTH_KEYS
 from distill.eval.predictors import (
     CheckpointPredictor,
     OnnxPredictor,

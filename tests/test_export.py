@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import onnx
@@ -233,3 +234,61 @@ def test_an_uncertainty_head_travels_with_the_bundle_to_the_runtime(tmp_path):
     inf = build_backend("onnx", str(tmp_path / "b")).infer(np.zeros((64, 96, 3), np.uint8))
     assert inf.log_b is not None and inf.log_b.shape == inf.depth.shape
     assert np.isfinite(inf.log_b).all()
+
+
+RUNTIME_PYTHON = Path(__file__).resolve().parents[1] / ".venv-runtime" / "bin" / "python"
+NO_TRAINING_STACK = r'''
+import importlib.abc, json, sys
+BLOCKED = ("torch", "torchvision", "timm", "tensorboard", "matplotlib", "hydra", "omegaconf")
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            raise ImportError(f"{name} is not installed (runtime-only environment)")
+        return None
+sys.meta_path.insert(0, Block())
+import numpy as np
+from distill.runtime.backend import build_backend
+from distill.runtime.pipeline import FusionPipeline, LidarSpec, RuntimeFrame, named_config
+be = build_backend("onnx", sys.argv[1])
+pipe = FusionPipeline(named_config("L+D"), be)
+rng = np.random.default_rng(0)
+h, w = 48, 64
+K = np.array([[40.0, 0, 31.5], [0, 40.0, 23.5], [0, 0, 1]])
+T = np.eye(4); T[:3, :3] = [[0, 0, 1], [-1, 0, 0], [0, -1, 0]]; T[2, 3] = 0.35
+tof = np.full((h, w), 1.5, np.float32); tof[:, : w // 2] = 0.0     # half the ToF lost
+conf = np.where(tof > 0, 0.9, 0.0).astype(np.float32)
+scan = np.full(360, 2.0, np.float32)
+for i in range(3):
+    res = pipe.step(RuntimeFrame(0.1 * i, (0.0, 0.0, 0.0), K, T,
+                                 rng.integers(0, 255, (h, w, 3), dtype=np.uint8), tof, conf,
+                                 scan, LidarSpec(-np.pi, np.pi / 180, 0.05, 10.0, np.eye(4))))
+print(json.dumps({"torch_loaded": any(m.split(".")[0] in BLOCKED for m in sys.modules),
+                  "learned": int((res.source == 2).sum()), "costmap": list(res.costmap.shape),
+                  "health": res.scale.health, "backend": be.name}))
+'''
+
+
+def test_a_bundle_runs_through_the_runtime_without_the_training_stack(trained, tmp_path):
+    """The robot's install: a bundle exported by the full install runs through
+    FusionPipeline in a process where torch, timm, tensorboard, matplotlib, Hydra and
+    OmegaConf cannot be imported, and, where `make runtime` has built it (CI does), in the
+    runtime-only environment itself."""
+    import json as _json
+    import subprocess
+    import sys
+
+    root, ckpt = trained
+    out = tmp_path / "robot_bundle"
+    export_bundle(_export_cfg(root, ckpt, "artifacts=[fp32]", f"out={out}"))
+    pythons = [sys.executable]
+    if RUNTIME_PYTHON.exists():       # `make runtime` (CI builds it): the real robot install
+        probe = subprocess.run([str(RUNTIME_PYTHON), "-c", "import torch"], capture_output=True)
+        assert probe.returncode != 0, "the runtime-only environment has torch"
+        pythons.append(str(RUNTIME_PYTHON))
+    for py in pythons:
+        run = subprocess.run([py, "-c", NO_TRAINING_STACK, str(out)], capture_output=True,
+                             text=True, timeout=300)
+        assert run.returncode == 0, f"{py}: {run.stderr[-3000:]}"
+        got = _json.loads(run.stdout.strip().splitlines()[-1])
+        assert got["torch_loaded"] is False and got["backend"] == "onnxruntime"
+        assert got["learned"] > 0 and got["costmap"] == [120, 120]

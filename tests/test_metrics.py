@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from distill.eval.metrics import DepthMetrics, SegMetrics
+from distill.core.metrics import DepthMetrics, SegMetrics
 
 
 def test_depth_metrics_by_hand():

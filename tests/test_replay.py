@@ -10,7 +10,7 @@ import pytest
 from distill.cli.main import main
 from distill.config import compose
 from distill.data.synthetic.generate import generate, job_from_config
-from distill.runtime.replay import LabelBackend, StoreSource, replay, table
+from distill.eval.replay import LabelBackend, StoreSource, replay, table
 
 
 @pytest.fixture(scope="module")
@@ -164,7 +164,7 @@ def test_a_ros_bag_replays_directly_like_its_frame_store(glass, tmp_path, capsys
 
 
 def test_a_live_synthetic_replay_can_start_later_in_the_trajectory():
-    from distill.runtime.replay import SyntheticSource
+    from distill.eval.replay import SyntheticSource
 
     src = SyntheticSource("corridor", frames=2, start=45, size=(48, 64))
     stamps = [f.stamp_s for f, _, _ in src.frames()]
@@ -208,7 +208,7 @@ def test_truth_metrics_count_what_the_sensors_could_see(glass):
 
 
 def test_frames_held_in_memory_replay_like_the_live_world():
-    from distill.runtime.replay import FrameListSource, SyntheticSource
+    from distill.eval.replay import FrameListSource, SyntheticSource
 
     live = SyntheticSource("glass_corridor", frames=3, seed=3, size=(48, 64))
     held = FrameListSource.of(live)

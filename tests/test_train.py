@@ -16,7 +16,7 @@ import torch
 
 from distill.config import ConfigError, compose
 from distill.data.synthetic.generate import generate, job_from_config
-from distill.train import checkpoint as ckpt
+from distill.models import checkpoint as ckpt
 from distill.train.trainer import Hooks, TrainingError, train
 
 TINY = ["dataset.size=[48,64]", "dataset.loader.batch_size=4", "model=mobilenetv3_small",

@@ -1,4 +1,4 @@
-"""Truth metrics of the replay harness (distill/runtime/truth.py) on tiny constructed grids."""
+"""Truth metrics of the replay harness (distill/eval/truth.py) on tiny constructed grids."""
 
 from __future__ import annotations
 
@@ -9,17 +9,7 @@ import pytest
 
 from distill.core.classes import CLASSES, FLOOR, WALL
 from distill.data.occupancy_map import FREE, OCCUPIED, OccupancyMap
-from distill.runtime.costmap import LETHAL, CostmapConfig, RollingCostmap
-from distill.runtime.fuse import SOURCE_LEARNED, SOURCE_TOF
-from distill.runtime.pipeline import (
-    FusionPipeline,
-    LidarSpec,
-    PipelineConfig,
-    RuntimeFrame,
-    StepResult,
-    named_config,
-)
-from distill.runtime.truth import (
+from distill.eval.truth import (
     CAUSES,
     CLASS_KEYS,
     PERSISTED_ORIGINS,
@@ -39,6 +29,16 @@ from distill.runtime.truth import (
     marks,
     observable,
     score,
+)
+from distill.runtime.costmap import LETHAL, CostmapConfig, RollingCostmap
+from distill.runtime.fuse import SOURCE_LEARNED, SOURCE_TOF
+from distill.runtime.pipeline import (
+    FusionPipeline,
+    LidarSpec,
+    PipelineConfig,
+    RuntimeFrame,
+    StepResult,
+    named_config,
 )
 
 RES = 0.05
@@ -272,7 +272,7 @@ def test_seen_recall_has_one_denominator_and_credits_what_only_the_camera_sees()
     frame = _frame(pose=pose, tof=np.zeros((8, 64), np.float32),
                    scan=np.full(n, np.inf, np.float32), lidar=spec)
     base = PipelineConfig(costmap=CostmapConfig(width_cells=N, height_cells=N))
-    from distill.runtime.replay import LabelBackend
+    from distill.eval.replay import LabelBackend
 
     pipes = {c: FusionPipeline(named_config(c, base), LabelBackend("metric_depth"))
              for c in ("L", "L+D")}

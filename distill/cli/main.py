@@ -83,7 +83,7 @@ COMMANDS: dict[str, dict[str, Command]] = {
     },
     "run": {
         "": Command(
-            "run", "distill.runtime.replay:run",
+            "run", "distill.eval.replay:run",
             "replay a frame store through the fusion runtime (L, L+S, L+D, ...): costmap metrics",
             (), "distill run store=data/glass configs=[L,L+S,L+D] backend.kind=labels"),
     },

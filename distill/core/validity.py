@@ -28,6 +28,13 @@ class ValidityConfig:
             raise ValueError(f"validity.tau must be in [0, 1], got {self.tau}")
 
 
+def clean_depth(depth: np.ndarray) -> np.ndarray:
+    """float32 metres with NaN, +-inf and values <= 0 set to 0: the convention of every
+    stage (0 = no depth)."""
+    d = np.asarray(depth, dtype=np.float32)
+    return np.where(np.isfinite(d) & (d > 0), d, np.float32(0)).astype(np.float32)
+
+
 def in_range(depth: np.ndarray, d_min: float, d_max: float) -> np.ndarray:
     """``d_min < depth < d_max`` (False for NaN; +-inf fail the range)."""
     d = np.asarray(depth)

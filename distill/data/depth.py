@@ -9,15 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from distill.core.validity import in_range
+from distill.core.validity import clean_depth, in_range
+
+__all__ = ["clean_depth", "invalid_mask", "invalid_fraction", "TOF_MAX_RANGE"]
 
 TOF_MAX_RANGE = 5.0  # metres: eq. 2's d_max (exclusive), the indoor validity cutoff
-
-
-def clean_depth(depth: np.ndarray) -> np.ndarray:
-    """float32 metres with NaN, +-inf and values <= 0 set to 0 (invalid)."""
-    d = np.asarray(depth, dtype=np.float32)
-    return np.where(np.isfinite(d) & (d > 0), d, np.float32(0)).astype(np.float32)
 
 
 def invalid_mask(depth: np.ndarray, max_range: float = TOF_MAX_RANGE) -> np.ndarray:

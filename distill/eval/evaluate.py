@@ -2,7 +2,7 @@
 
 The truth of a frame is its true depth (``gt``) when the store has it, else (``truth=auto``)
 the valid ToF pixels (confidence >= tau, d_min < d < d_max: what a real recording such as
-the Femto Bolt corridor offers). Metrics (:mod:`distill.eval.metrics`) are computed per image
+the Femto Bolt corridor offers). Metrics (:mod:`distill.core.metrics`) are computed per image
 and averaged; images without a valid truth pixel are skipped and counted. Range bands (the
 0.3-1.0 m near range by default) restrict the truth to ``[lo, hi)`` metres.
 
@@ -37,10 +37,7 @@ from tqdm import tqdm
 
 from distill.config import ConfigError, to_dataclass
 from distill.core.classes import FLOOR
-from distill.data.colorize import colorize_depth
-from distill.data.dataset import DatasetConfig, FrameDataset, denormalize_image
-from distill.data.hybrid import HybridConfig, tof_valid_mask
-from distill.eval.metrics import (
+from distill.core.metrics import (
     ALIGNMENTS,
     DEPTH_KEYS,
     DepthMetrics,
@@ -48,6 +45,9 @@ from distill.eval.metrics import (
     align,
     image_depth_metrics,
 )
+from distill.data.colorize import colorize_depth
+from distill.data.dataset import DatasetConfig, FrameDataset, denormalize_image
+from distill.data.hybrid import HybridConfig, tof_valid_mask
 from distill.eval.predictors import Prediction, Predictor
 
 TRUTHS = ("auto", "gt", "tof")

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 import yaml
 
-from distill.config import ConfigError, to_dataclass
+from distill.config import ConfigError
 from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
 
 
@@ -62,41 +62,14 @@ class CheckpointPredictor:
     """A student from a training checkpoint; ``weights`` auto = EMA if saved, else model."""
 
     def __init__(self, path: str | Path, device: str = "cpu", weights: str = "auto"):
-        from omegaconf import OmegaConf
-
-        from distill.models import StudentConfig, build_student
-        from distill.train import checkpoint as ckpt
+        from distill.models.checkpoint import load_student
 
         self.path = Path(path)
-        state = ckpt.load(self.path)
-        if not state.get("config"):
-            raise ckpt.CheckpointError(f"{self.path}: holds no training config, so the "
-                                       f"student cannot be rebuilt")
-        cfg = OmegaConf.create(state["config"])
-        self.config = cfg
-        self.student = build_student(to_dataclass(StudentConfig, cfg.model, f"{self.path}: model"))
-        if weights not in ("auto", "model", "ema"):
-            raise ConfigError(f"weights: expected auto, model or ema, got {weights!r}")
-        use_ema = weights == "ema" or (weights == "auto" and state.get("ema") is not None)
-        if use_ema:
-            if state.get("ema") is None:
-                raise ckpt.CheckpointError(f"{self.path}: holds no EMA weights (weights=ema)")
-            ema = {k.removeprefix("module."): v for k, v in state["ema"].items()
-                   if k.startswith("module.")}
-            missing, _ = ckpt.load_weights(self.student, {"model": ema}, self.path)
-        else:
-            missing, _ = ckpt.load_weights(self.student, state, self.path)
-        if missing:
-            raise ckpt.CheckpointError(f"{self.path}: {len(missing)} weights missing for "
-                                       f"{cfg.model.backbone}, e.g. {missing[:3]}")
-        self.weights = "ema" if use_ema else "model"
-        self.device = torch.device(device)
-        self.student.to(self.device).eval()
-        self.input_size = _as_size(cfg.get("dataset", {}).get("size"), f"{self.path}: "
-                                   f"dataset.size")
+        loaded = load_student(self.path, device, weights)
+        self.config, self.student, self.weights = loaded.config, loaded.student, loaded.weights
+        self.device, self.step, self.input_size = loaded.device, loaded.step, loaded.input_size
         self.name = f"{self.path.parent.parent.name}/{self.path.name}" \
             if self.path.parent.name == "checkpoints" else self.path.name
-        self.step = int((state.get("state") or {}).get("step", 0))
 
     @torch.no_grad()
     def predict(self, batch: dict[str, Any]) -> Prediction:

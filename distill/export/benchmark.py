@@ -57,7 +57,7 @@ def measure(backend: str, path: str, h: int, w: int, warmup: int, runs: int
         sess = ort.InferenceSession(path, opts, providers=["CPUExecutionProvider"])
         times = _time(lambda a: sess.run(None, {"image": a}), x, warmup, runs)
     elif backend == "tensorrt":
-        from distill.export.tensorrt_engine import EngineRunner
+        from distill.runtime.tensorrt_runner import EngineRunner
 
         runner = EngineRunner(path)
         times = _time(lambda a: runner.run(["depth"], {"image": a}), x, warmup, runs)

@@ -170,20 +170,20 @@ class TorchBackend:
         try:
             import torch
 
-            from distill.eval.predictors import CheckpointPredictor
+            from distill.models.checkpoint import load_student
         except ImportError as e:
             raise ValueError("backend=torch needs PyTorch and the training extras") from e
         self.torch = torch
-        self.pred = CheckpointPredictor(checkpoint, device)
-        if self.pred.input_size is None:
+        self.loaded = load_student(checkpoint, device)
+        if self.loaded.input_size is None:
             raise ValueError(f"{checkpoint}: no input size in its config")
-        self.input = InputSpec(self.pred.input_size)
+        self.input = InputSpec(self.loaded.input_size)
 
     def infer(self, rgb: np.ndarray) -> Inference:
         t0 = time.perf_counter()
         with self.torch.no_grad():
-            out = self.pred.student(self.torch.from_numpy(self.input.prepare(rgb)).to(
-                self.pred.device))
+            out = self.loaded.student(self.torch.from_numpy(self.input.prepare(rgb)).to(
+                self.loaded.device))
         log_b = getattr(out, "log_b", None)
         return Inference(out.depth[0, 0].float().cpu().numpy(), "metric_depth",
                          out.seg_logits[0].argmax(0).byte().cpu().numpy(),
@@ -201,7 +201,7 @@ class TensorRTBackend:
         return self.spec.kind
 
     def __init__(self, bundle: str | Path):
-        from distill.export.tensorrt_engine import EngineRunner
+        from distill.runtime.tensorrt_runner import EngineRunner
 
         self.spec = read_spec(bundle)
         engine = Path(bundle) / "model.engine"

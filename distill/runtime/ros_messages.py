@@ -1,6 +1,10 @@
-"""Runtime results as ROS 2 messages, shared by the bag sink and the ROS 2 node.
+"""ROS 2 messages in and out of the runtime, shared by the bag sink, the ROS 2 node and the
+bag converter.
 
-Built with a ``rosbags`` typestore (ROS 2 Humble), so no ROS install is needed to write
+In: image messages (``sensor_msgs/Image`` and ``CompressedImage``) decoded to RGB, depth in
+metres and confidence in [0, 1], and quaternions as rotation matrices; a message that cannot
+be decoded raises :class:`MessageError` naming the message and the field. Out:
+built with a ``rosbags`` typestore (ROS 2 Humble), so no ROS install is needed to write
 them: fused depth as ``sensor_msgs/Image`` (32FC1 metres, NaN where there is no depth, as
 depth_image_proc reads it), the obstacle cloud as ``sensor_msgs/PointCloud2`` (xyz float32,
 point_step 12) and the costmap as ``nav_msgs/OccupancyGrid`` (Nav2's cost -> occupancy
@@ -9,12 +13,122 @@ mapping, row-major from cell (0, 0), origin at the corner of that cell).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
+import cv2
 import numpy as np
 
+from distill.core.validity import clean_depth
 from distill.runtime.backproject import pointcloud2
 from distill.runtime.costmap import to_occupancy_grid
+
+IMAGE = "sensor_msgs/msg/Image"
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
+
+
+class MessageError(ValueError):
+    """A message that cannot be decoded (the text names the message and the field)."""
+
+
+def quaternion_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """3x3 rotation of a quaternion (normalised first)."""
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if n == 0:
+        raise ValueError("zero-length quaternion")
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+# encoding -> (numpy dtype, channels)
+_ENCODINGS = {"rgb8": (np.uint8, 3), "bgr8": (np.uint8, 3), "rgba8": (np.uint8, 4),
+              "bgra8": (np.uint8, 4), "mono8": (np.uint8, 1), "8UC1": (np.uint8, 1),
+              "8UC3": (np.uint8, 3), "mono16": (np.uint16, 1), "16UC1": (np.uint16, 1),
+              "32FC1": (np.float32, 1)}
+_RGB_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8", "8UC3")
+_DEPTH_ENCODINGS = ("16UC1", "mono16", "32FC1")
+_CONF_ENCODINGS = ("8UC1", "mono8", "16UC1", "mono16", "32FC1")
+_CONF_RANGE = {np.dtype(np.uint8): (0.0, 255.0), np.dtype(np.uint16): (0.0, 65535.0),
+               np.dtype(np.float32): (0.0, 1.0)}
+
+
+def raw_image(msg: Any, msgtype: str, where: str) -> tuple[np.ndarray, str]:
+    """(array (H, W) or (H, W, C) in its encoding's dtype, encoding) of an image message."""
+    if msgtype == COMPRESSED_IMAGE:
+        return decode_compressed(msg, where)
+    enc = str(msg.encoding)
+    if enc not in _ENCODINGS:
+        raise MessageError(f"{where}: field 'encoding' is {enc!r}, expected one of "
+                              f"{sorted(_ENCODINGS)}")
+    dtype, ch = _ENCODINGS[enc]
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    row = w * ch * np.dtype(dtype).itemsize
+    buf = np.asarray(msg.data, dtype=np.uint8).reshape(-1)
+    if step < row or buf.size < h * step:
+        raise MessageError(f"{where}: {buf.size} data bytes with step {step} do not hold "
+                              f"{h}x{w} {enc} pixels ({row} bytes per row expected)")
+    rows = buf[: h * step].reshape(h, step)[:, :row].copy()
+    order = ">" if msg.is_bigendian else "<"
+    arr = rows.view(np.dtype(dtype).newbyteorder(order)).reshape(h, w, ch)
+    arr = arr.astype(np.dtype(dtype).newbyteorder("="))
+    return (arr[..., 0] if ch == 1 else arr), enc
+
+
+def decode_compressed(msg: Any, where: str) -> tuple[np.ndarray, str]:
+    fmt = str(msg.format)
+    data = bytes(np.asarray(msg.data, dtype=np.uint8))
+    if "compresseddepth" in fmt.lower().replace(" ", ""):
+        if fmt.strip().startswith("32FC1"):
+            raise MessageError(f"{where}: compressedDepth 32FC1 (quantised inverse depth) "
+                                  f"is not supported; record 16UC1 or raw 32FC1 depth")
+        data = data[12:]  # compressed_depth_image_transport's 12-byte config header
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise MessageError(f"{where}: CompressedImage (format {fmt!r}) could not be decoded")
+    if img.ndim == 2:
+        return img, ("mono16" if img.dtype == np.uint16 else "mono8")
+    if img.dtype != np.uint8:
+        raise MessageError(f"{where}: CompressedImage decodes to {img.dtype} colour, "
+                              f"expected 8-bit")
+    return img, ("bgra8" if img.shape[2] == 4 else "bgr8")  # OpenCV decodes to BGR
+
+
+def to_rgb(arr: np.ndarray, enc: str, where: str) -> np.ndarray:
+    """(H, W, 3) uint8 RGB from a decoded image."""
+    if enc not in _RGB_ENCODINGS:
+        raise MessageError(f"{where}: rgb encoding {enc!r}, expected one of "
+                              f"{list(_RGB_ENCODINGS)} (or a jpeg/png CompressedImage)")
+    if enc in ("mono8",):
+        return np.repeat(arr[..., None], 3, axis=2)
+    if enc in ("bgr8", "bgra8", "8UC3"):
+        return np.ascontiguousarray(arr[..., 2::-1])
+    return np.ascontiguousarray(arr[..., :3])
+
+
+def to_depth(arr: np.ndarray, enc: str, depth_scale: float, where: str) -> np.ndarray:
+    """(H, W) float32 metres, 0 = invalid (16-bit: 0 invalid; float: NaN, inf, <= 0)."""
+    if enc in ("16UC1", "mono16"):
+        return clean_depth(arr.astype(np.float32) * np.float32(depth_scale))
+    if enc == "32FC1":
+        return clean_depth(arr)
+    raise MessageError(f"{where}: depth encoding {enc!r}, expected one of "
+                          f"{list(_DEPTH_ENCODINGS)} (16-bit millimetres or float metres)")
+
+
+def to_confidence(arr: np.ndarray, enc: str, value_range: list[float] | None,
+                  where: str) -> np.ndarray:
+    """(H, W) float32 in [0, 1]: clip((v - low) / (high - low)); default range by dtype."""
+    if enc not in _CONF_ENCODINGS:
+        raise MessageError(f"{where}: confidence encoding {enc!r}, expected one of "
+                              f"{list(_CONF_ENCODINGS)}")
+    low, high = value_range if value_range is not None else _CONF_RANGE[arr.dtype]
+    v = np.nan_to_num(arr.astype(np.float32), nan=low)
+    return np.clip((v - np.float32(low)) / np.float32(high - low), 0, 1).astype(np.float32)
+
 
 
 def image_fields(depth: np.ndarray) -> dict[str, Any]:

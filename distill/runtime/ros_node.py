@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from distill.runtime.ros_messages import quaternion_matrix
+
 PARAMS = {
     "bundle": "", "config": "L+D", "rgb_topic": "/camera/color/image_raw",
     "depth_topic": "/camera/depth/image_raw", "confidence_topic": "",
@@ -31,9 +33,7 @@ PARAMS = {
 
 
 def _matrix(tf: Any) -> np.ndarray:
-    """A geometry_msgs/TransformStamped as a 4x4 matrix (the bag converter's helper)."""
-    from distill.data.convert import quaternion_matrix
-
+    """A geometry_msgs/TransformStamped as a 4x4 matrix."""
     t, q = tf.transform.translation, tf.transform.rotation
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = quaternion_matrix(q.x, q.y, q.z, q.w), (t.x, t.y, t.z)
@@ -49,11 +49,10 @@ def build_node():
     from sensor_msgs.msg import CameraInfo, Image, LaserScan, PointCloud2, PointField
     from tf2_ros import Buffer, TransformListener
 
-    from distill.data.convert.rosbag import _raw_image, to_confidence, to_depth, to_rgb
     from distill.runtime.backend import build_backend
     from distill.runtime.backproject import pointcloud2
     from distill.runtime.pipeline import FusionPipeline, LidarSpec, RuntimeFrame, named_config
-    from distill.runtime.ros_messages import grid_fields
+    from distill.runtime.ros_messages import grid_fields, raw_image, to_confidence, to_depth, to_rgb
 
     class FusionNode(Node):
         def __init__(self) -> None:
@@ -80,7 +79,7 @@ def build_node():
             self.pub_grid = self.create_publisher(OccupancyGrid, p["costmap_topic"], 2)
             self.PointCloud2, self.PointField, self.OccupancyGrid = \
                 PointCloud2, PointField, OccupancyGrid
-            self.decode = (_raw_image, to_rgb, to_depth, to_confidence)
+            self.decode = (raw_image, to_rgb, to_depth, to_confidence)
             self.pointcloud2, self.grid_fields = pointcloud2, grid_fields
             self.RuntimeFrame, self.LidarSpec = RuntimeFrame, LidarSpec
 

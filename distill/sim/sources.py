@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from distill.eval.replay import LabelBackend
 from distill.runtime.backend import build_backend
-from distill.runtime.replay import LabelBackend
 
 SOURCES = ("gt", "student", "teacher", "blind")
 

@@ -35,11 +35,11 @@ from tqdm import tqdm
 
 from distill import __version__
 from distill.config import ConfigError, to_dataclass
+from distill.core.metrics import DepthMetrics, SegMetrics
 from distill.data.dataset import FrameDataset, LoaderConfig, MixedDataset, build_dataset
-from distill.eval.metrics import DepthMetrics, SegMetrics
 from distill.losses.objective import DistillObjective, LossConfig
+from distill.models import checkpoint as ckpt
 from distill.models.student import StudentConfig, build_student, freeze_encoder, param_groups
-from distill.train import checkpoint as ckpt
 from distill.train.distributed import DistInfo, all_reduce_sum, barrier, cleanup, setup
 from distill.train.schedule import warmup_cosine
 

@@ -244,19 +244,6 @@ def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-def quaternion_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
-    """3x3 rotation of a quaternion (normalised first)."""
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    if n == 0:
-        raise ValueError("zero-length quaternion")
-    x, y, z, w = x / n, y / n, z / n, w / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 def target_size(resize_to: Any, rgb_hw: tuple[int, int], depth_hw: tuple[int, int],
                 where: str) -> tuple[int, int]:
     """Output (H, W): rgb and depth must agree unless ``resize_to`` is rgb, depth or [H, W].

@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 from omegaconf import DictConfig
 from tqdm import tqdm
@@ -38,34 +37,31 @@ from distill.data.convert import (
     check_common_options,
     check_required,
     options_dict,
-    quaternion_matrix,
     skew_ns,
     target_size,
     thin_frames,
     yaw_from_quaternion,
 )
 from distill.data.convert.sync import StreamMatch, match_nearest
-from distill.data.depth import clean_depth
 from distill.data.framestore import Camera, FrameStoreError, FrameStoreWriter, Lidar, StoreMeta
 from distill.data.resize import resize_image, resize_nearest, scale_camera
+from distill.runtime.ros_messages import (
+    COMPRESSED_IMAGE,
+    IMAGE,
+    MessageError,
+    quaternion_matrix,
+    raw_image,
+    to_confidence,
+    to_depth,
+    to_rgb,
+)
 
-IMAGE = "sensor_msgs/msg/Image"
-COMPRESSED = "sensor_msgs/msg/CompressedImage"
+COMPRESSED = COMPRESSED_IMAGE
 CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
 ODOMETRY = "nav_msgs/msg/Odometry"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 
-# encoding -> (numpy dtype, channels)
-_ENCODINGS = {"rgb8": (np.uint8, 3), "bgr8": (np.uint8, 3), "rgba8": (np.uint8, 4),
-              "bgra8": (np.uint8, 4), "mono8": (np.uint8, 1), "8UC1": (np.uint8, 1),
-              "8UC3": (np.uint8, 3), "mono16": (np.uint16, 1), "16UC1": (np.uint16, 1),
-              "32FC1": (np.float32, 1)}
-_RGB_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8", "8UC3")
-_DEPTH_ENCODINGS = ("16UC1", "mono16", "32FC1")
-_CONF_ENCODINGS = ("8UC1", "mono8", "16UC1", "mono16", "32FC1")
-_CONF_RANGE = {np.dtype(np.uint8): (0.0, 255.0), np.dtype(np.uint16): (0.0, 65535.0),
-               np.dtype(np.float32): (0.0, 1.0)}
 
 
 @dataclass
@@ -138,80 +134,6 @@ def _stamp(msg: Any, bag_ns: int, mode: str, counts: Counter[str]) -> int:
         counts["header_stamp_zero_used_bag_time"] += 1
         return int(bag_ns)
     return ns
-
-
-def _raw_image(msg: Any, msgtype: str, where: str) -> tuple[np.ndarray, str]:
-    """(array (H, W) or (H, W, C) in its encoding's dtype, encoding) of an image message."""
-    if msgtype == COMPRESSED:
-        return _decode_compressed(msg, where)
-    enc = str(msg.encoding)
-    if enc not in _ENCODINGS:
-        raise FrameStoreError(f"{where}: field 'encoding' is {enc!r}, expected one of "
-                              f"{sorted(_ENCODINGS)}")
-    dtype, ch = _ENCODINGS[enc]
-    h, w, step = int(msg.height), int(msg.width), int(msg.step)
-    row = w * ch * np.dtype(dtype).itemsize
-    buf = np.asarray(msg.data, dtype=np.uint8).reshape(-1)
-    if step < row or buf.size < h * step:
-        raise FrameStoreError(f"{where}: {buf.size} data bytes with step {step} do not hold "
-                              f"{h}x{w} {enc} pixels ({row} bytes per row expected)")
-    rows = buf[: h * step].reshape(h, step)[:, :row].copy()
-    order = ">" if msg.is_bigendian else "<"
-    arr = rows.view(np.dtype(dtype).newbyteorder(order)).reshape(h, w, ch)
-    arr = arr.astype(np.dtype(dtype).newbyteorder("="))
-    return (arr[..., 0] if ch == 1 else arr), enc
-
-
-def _decode_compressed(msg: Any, where: str) -> tuple[np.ndarray, str]:
-    fmt = str(msg.format)
-    data = bytes(np.asarray(msg.data, dtype=np.uint8))
-    if "compresseddepth" in fmt.lower().replace(" ", ""):
-        if fmt.strip().startswith("32FC1"):
-            raise FrameStoreError(f"{where}: compressedDepth 32FC1 (quantised inverse depth) "
-                                  f"is not supported; record 16UC1 or raw 32FC1 depth")
-        data = data[12:]  # compressed_depth_image_transport's 12-byte config header
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise FrameStoreError(f"{where}: CompressedImage (format {fmt!r}) could not be decoded")
-    if img.ndim == 2:
-        return img, ("mono16" if img.dtype == np.uint16 else "mono8")
-    if img.dtype != np.uint8:
-        raise FrameStoreError(f"{where}: CompressedImage decodes to {img.dtype} colour, "
-                              f"expected 8-bit")
-    return img, ("bgra8" if img.shape[2] == 4 else "bgr8")  # OpenCV decodes to BGR
-
-
-def to_rgb(arr: np.ndarray, enc: str, where: str) -> np.ndarray:
-    """(H, W, 3) uint8 RGB from a decoded image."""
-    if enc not in _RGB_ENCODINGS:
-        raise FrameStoreError(f"{where}: rgb encoding {enc!r}, expected one of "
-                              f"{list(_RGB_ENCODINGS)} (or a jpeg/png CompressedImage)")
-    if enc in ("mono8",):
-        return np.repeat(arr[..., None], 3, axis=2)
-    if enc in ("bgr8", "bgra8", "8UC3"):
-        return np.ascontiguousarray(arr[..., 2::-1])
-    return np.ascontiguousarray(arr[..., :3])
-
-
-def to_depth(arr: np.ndarray, enc: str, depth_scale: float, where: str) -> np.ndarray:
-    """(H, W) float32 metres, 0 = invalid (16-bit: 0 invalid; float: NaN, inf, <= 0)."""
-    if enc in ("16UC1", "mono16"):
-        return clean_depth(arr.astype(np.float32) * np.float32(depth_scale))
-    if enc == "32FC1":
-        return clean_depth(arr)
-    raise FrameStoreError(f"{where}: depth encoding {enc!r}, expected one of "
-                          f"{list(_DEPTH_ENCODINGS)} (16-bit millimetres or float metres)")
-
-
-def to_confidence(arr: np.ndarray, enc: str, value_range: list[float] | None,
-                  where: str) -> np.ndarray:
-    """(H, W) float32 in [0, 1]: clip((v - low) / (high - low)); default range by dtype."""
-    if enc not in _CONF_ENCODINGS:
-        raise FrameStoreError(f"{where}: confidence encoding {enc!r}, expected one of "
-                              f"{list(_CONF_ENCODINGS)}")
-    low, high = value_range if value_range is not None else _CONF_RANGE[arr.dtype]
-    v = np.nan_to_num(arr.astype(np.float32), nan=low)
-    return np.clip((v - np.float32(low)) / np.float32(high - low), 0, 1).astype(np.float32)
 
 
 def _transform(tf: Any) -> np.ndarray:
@@ -444,7 +366,10 @@ def _first_pass(reader, conns: dict[str, list], opt: RosbagOptions,
         st.stamps.append(stamp)
         st.keys.append(key)
         if role in ("rgb", "depth") and info[f"{role}_hw"] is None:
-            arr, _ = _raw_image(msg, conn.msgtype, where)
+            try:
+                arr, _ = raw_image(msg, conn.msgtype, where)
+            except MessageError as e:
+                raise FrameStoreError(str(e)) from None
             info[f"{role}_hw"] = arr.shape[:2]
         elif role == "camera_info" and info["camera_info_msg"] is None:
             info["camera_info_msg"] = (msg, conn.topic)
@@ -671,7 +596,17 @@ def _second_pass(reader, conns: dict[str, list], frames: list[dict[str, Any]],
 
 def _decode_role(msg: Any, msgtype: str, role: str, hw: tuple[int, int], opt: RosbagOptions,
                  where: str) -> np.ndarray:
-    arr, enc = _raw_image(msg, msgtype, where)
+    """One image message of a role as the frame store holds it (a message that cannot be
+    decoded is the frame's FrameStoreError)."""
+    try:
+        return _decode(msg, msgtype, role, hw, opt, where)
+    except MessageError as e:
+        raise FrameStoreError(str(e)) from None
+
+
+def _decode(msg: Any, msgtype: str, role: str, hw: tuple[int, int], opt: RosbagOptions,
+            where: str) -> np.ndarray:
+    arr, enc = raw_image(msg, msgtype, where)
     if role == "rgb":
         rgb = to_rgb(arr, enc, where)
         if opt.resize_to is None and rgb.shape[:2] != tuple(hw):

@@ -2,7 +2,7 @@
 sensors could have seen.
 
 Harness code around the runtime (NumPy and OpenCV only); the runtime never imports it, and
-:func:`distill.runtime.replay.replay` calls it per frame only when the source has truth
+:func:`distill.eval.replay.replay` calls it per frame only when the source has truth
 (the jitter split needs no truth and runs always). Per frame and configuration, on the
 costmap window:
 

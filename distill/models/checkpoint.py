@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import random
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -124,3 +125,61 @@ def keep_top_k(folder: Path, scores: list[tuple[float, str]], k: int, mode: str
     for _, name in ranked[k:]:
         (folder / name).unlink(missing_ok=True)
     return ranked[:k]
+
+
+@dataclass
+class LoadedStudent:
+    """A student rebuilt from a checkpoint, in eval mode on ``device``."""
+
+    student: torch.nn.Module
+    config: Any                  # the run's resolved config (an OmegaConf DictConfig)
+    weights: str                 # "ema" or "model": which weights were loaded
+    step: int                    # the training step it was saved at
+    input_size: tuple[int, int] | None   # dataset.size of the run: what the model saw
+    device: torch.device
+
+
+def load_student(path: str | os.PathLike, device: str = "cpu", weights: str = "auto"
+                 ) -> LoadedStudent:
+    """Rebuild the student of a training checkpoint from its own config and load its
+    weights (``weights``: auto = EMA if saved, else model; ema; model). Loading a model is
+    the checkpoint's business, so evaluation, export and the runtime's torch backend all
+    come here."""
+    from omegaconf import OmegaConf
+
+    from distill.config import ConfigError, to_dataclass
+    from distill.models import StudentConfig, build_student
+
+    path = Path(path)
+    state = load(path)
+    if not state.get("config"):
+        raise CheckpointError(f"{path}: holds no training config, so the student cannot be "
+                              f"rebuilt")
+    cfg = OmegaConf.create(state["config"])
+    student = build_student(to_dataclass(StudentConfig, cfg.model, f"{path}: model"))
+    if weights not in ("auto", "model", "ema"):
+        raise ConfigError(f"weights: expected auto, model or ema, got {weights!r}")
+    use_ema = weights == "ema" or (weights == "auto" and state.get("ema") is not None)
+    if use_ema:
+        if state.get("ema") is None:
+            raise CheckpointError(f"{path}: holds no EMA weights (weights=ema)")
+        ema = {k.removeprefix("module."): v for k, v in state["ema"].items()
+               if k.startswith("module.")}
+        missing, _ = load_weights(student, {"model": ema}, path)
+    else:
+        missing, _ = load_weights(student, state, path)
+    if missing:
+        raise CheckpointError(f"{path}: {len(missing)} weights missing for "
+                              f"{cfg.model.backbone}, e.g. {missing[:3]}")
+    dev = torch.device(device)
+    student.to(dev).eval()
+    size = cfg.get("dataset", {}).get("size")
+    try:
+        input_size = None if size is None else tuple(int(v) for v in size)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"{path}: dataset.size: expected [height, width], got {size!r}") \
+            from e
+    if input_size is not None and len(input_size) != 2:
+        raise ConfigError(f"{path}: dataset.size: expected [height, width], got {size!r}")
+    step = int((state.get("state") or {}).get("step", 0))
+    return LoadedStudent(student, cfg, "ema" if use_ema else "model", step, input_size, dev)

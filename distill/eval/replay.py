@@ -16,7 +16,7 @@ flicker, centroid drift between frames (m), IoU / detection rate / false-positiv
 against the reference, and against the truth: precision (exact and within one cell),
 recall of what any sensor of the robot could see (one denominator for all), of what the
 configuration's own sensors could see and of the whole window, IoU, and the false lethal
-cells by source, true class and cause (:mod:`distill.runtime.truth`, the
+cells by source, true class and cause (:mod:`distill.eval.truth`, the
 harness's truth metrics; docs/runtime.md "Truth metrics"); the scale's coefficient of
 variation and health counts, and the mean time per stage.
 """
@@ -32,6 +32,17 @@ import cv2
 import numpy as np
 
 from distill.data.framestore import FrameStore
+from distill.eval.truth import (
+    CAUSES,
+    CLASS_KEYS,
+    NEAR_M,
+    PERSISTED_ORIGINS,
+    SOURCES,
+    FrameScorer,
+    MarkRecord,
+    SceneTruth,
+    jitter_split,
+)
 from distill.runtime.animation import save_gif
 from distill.runtime.backend import Inference, build_backend
 from distill.runtime.costmap import INSCRIBED, LETHAL
@@ -42,17 +53,6 @@ from distill.runtime.pipeline import (
     PipelineConfig,
     RuntimeFrame,
     named_config,
-)
-from distill.runtime.truth import (
-    CAUSES,
-    CLASS_KEYS,
-    NEAR_M,
-    PERSISTED_ORIGINS,
-    SOURCES,
-    FrameScorer,
-    MarkRecord,
-    SceneTruth,
-    jitter_split,
 )
 
 
@@ -284,7 +284,7 @@ def replay(source: Any, configs: list[str], backend: Any = None,
         cells = {c: _cells(r.costmap, pipes[c].costmap.origin_cell)
                  for c, r in results.items()}
         ref = cells[reference]
-        # the harness's per-frame geometry and truth (distill.runtime.truth), shared by the
+        # the harness's per-frame geometry and truth (distill.eval.truth), shared by the
         # configurations; none of it runs inside the pipelines
         scorer = FrameScorer(frame, scene_truth, moving, gt)
         truth = None
