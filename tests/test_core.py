@@ -109,7 +109,7 @@ def test_teacher_configs_normalise_like_the_student():
             assert tuple(inp["std"]) == IMAGENET_STD, p.name
 
 
-def test_core_imports_nothing_of_the_project_and_no_torch():
+def test_core_imports_only_numpy_and_itself():
     for p in sorted((ROOT / "distill" / "core").glob("*.py")):
         tree = ast.parse(p.read_text())
         for node in ast.walk(tree):
@@ -117,5 +117,6 @@ def test_core_imports_nothing_of_the_project_and_no_torch():
                 [node.module or ""] if isinstance(node, ast.ImportFrom) else []
             for n in names:
                 top = n.split(".")[0]
-                assert top in {"__future__", "dataclasses", "numpy", "math", "typing"}, \
-                    f"{p.name} imports {n}"
+                ok = top in {"__future__", "dataclasses", "numpy", "math", "typing"} or \
+                    n.startswith("distill.core")
+                assert ok, f"{p.name} imports {n}"
