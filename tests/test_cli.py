@@ -19,11 +19,12 @@ def test_top_level_and_group_help(capsys):
     assert "commands:" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("name", list(COMMANDS["data"]))
-def test_every_command_has_help(capsys, name):
-    assert main(["data", name, "--help"]) == 0
+@pytest.mark.parametrize("group,name", [(g, n) for g in COMMANDS for n in COMMANDS[g]])
+def test_every_command_has_help(capsys, group, name):
+    argv = [group] + ([name] if name else [])
+    assert main([*argv, "--help"]) == 0
     out = capsys.readouterr().out
-    assert f"usage: distill data {name}" in out and "defaults (" in out
+    assert f"usage: distill {' '.join(argv)}" in out and "defaults (" in out
 
 
 def test_unknown_things_exit_2_with_a_message(capsys):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -46,9 +47,16 @@ def mnv3():
     return build_student(model_section("mobilenetv3_small")).eval()
 
 
-@pytest.mark.parametrize("fixture", ["evit", "mnv3"])
-def test_output_types_and_shapes(fixture, request):
-    model = request.getfixturevalue(fixture)
+MODEL_FILES = sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "conf" /
+                                       "model").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("decoder", list_decoders())
+@pytest.mark.parametrize("name", MODEL_FILES)
+def test_output_types_and_shapes(name, decoder):
+    """Every model file of conf/model with every registered decoder family."""
+    torch.manual_seed(0)
+    model = build_student(model_section(name, f"model.decoder={decoder}")).eval()
     for h, w in [(32, 48), (40, 56)]:  # 40x56: not a multiple of 32
         with torch.no_grad():
             out = model(torch.randn(2, 3, h, w))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -85,7 +86,11 @@ def test_bad_config_values_are_named(tmp_path):
         job(tmp_path / "x", "+scene.windows=3")
 
 
-@pytest.mark.parametrize("scene", ["glass_corridor", "rooms", "nav_corridor"])
+SCENE_FILES = sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "conf" /
+                                       "scene").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("scene", SCENE_FILES)
 def test_every_scene_renders(tmp_path, scene):
     stats = generate(job(tmp_path / scene, "frames=2", f"scene={scene}"), progress=False)
     assert stats["frames"] == 2 and np.isfinite(stats["tof_invalid_fraction"]["mean"])

@@ -233,7 +233,17 @@ def test_checkpoint_writes_are_atomic(tmp_path):
     assert sorted(p.name for p in Path(tmp_path).iterdir()) == ["last.pt"]
 
 
-def test_ema_weights_are_kept_resumed_and_used_for_validation(store, tmp_path):
+def test_ema_weights_are_kept_resumed_and_used_for_validation(store, tmp_path, monkeypatch):
+    import distill.train.trainer as trainer_mod
+
+    seen = []
+    real_validate = trainer_mod.validate
+
+    def recording_validate(model, *args, **kwargs):
+        seen.append({k: v.detach().clone() for k, v in model.state_dict().items()})
+        return real_validate(model, *args, **kwargs)
+
+    monkeypatch.setattr(trainer_mod, "validate", recording_validate)
     cfg = compose("train", overrides(store, tmp_path, "trainer.max_steps=4", "trainer.ema=true",
                                      "trainer.ema_decay=0.5", "trainer.lr=1e-2"))
     train(cfg)
@@ -242,6 +252,10 @@ def test_ema_weights_are_kept_resumed_and_used_for_validation(store, tmp_path):
     assert int(last["ema"]["n_averaged"]) == 4
     key = next(k for k in last["model"] if k.endswith("weight") and "decoder" in k)
     assert not torch.equal(ema[key], last["model"][key])  # an average, not the weights
+    # the last validation saw the EMA weights that were saved, not the raw model's
+    assert seen, "no validation ran"
+    assert torch.equal(seen[-1][key], ema[key])
+    assert not torch.equal(seen[-1][key], last["model"][key])
     cfg2 = compose("train", overrides(store, tmp_path, "trainer.max_steps=6", "trainer.ema=true",
                                       "trainer.ema_decay=0.5", "trainer.lr=1e-2"))
     assert train(cfg2)["resumed_from"]
