@@ -5,8 +5,9 @@
    excluded, against a straightforward NumPy version of the same steps on the same working
    grid of every k-th pixel (median over every valid pixel, rays rebuilt each frame with
    full-array temporaries, every point's ray rasterised) — the same inputs, the same costmap.
-2. Inflation on a 400 x 400 grid with 5 % obstacles: the exact distance transform against
-   the wavefront reference; the costs must be identical.
+2. Inflation on a 400 x 400 grid with 5 % obstacles: OpenCV's exact distance transform
+   against SciPy's ``distance_transform_edt`` reading the same Nav2 cost table (medians of 5
+   runs); the costs must be identical.
 3. Scale accuracy against valid ToF coverage (40, 20, 5, 2, 1 %) for each calibration rule,
    on the simulated teacher's relative depth (its true scale known from the truth).
 
@@ -35,8 +36,8 @@ from distill.runtime.costmap import (  # noqa: E402
     Observation,
     RollingCostmap,
     bresenham_rays,
+    cost_table,
     inflation_costs,
-    inflation_costs_wavefront,
 )
 from distill.runtime.pipeline import (  # noqa: E402
     FusionPipeline,
@@ -175,18 +176,33 @@ def speed(frames: list[tuple[RuntimeFrame, np.ndarray, np.ndarray]]) -> None:
 
 
 def inflation() -> None:
+    """Our inflation (OpenCV's exact distance transform, the Nav2 cost table) against SciPy's
+    exact Euclidean distance transform reading the same table: the same costs, and the ratio
+    of their times (median of 5 runs each)."""
+    from scipy import ndimage
+
     rng = np.random.default_rng(0)
     lethal = rng.random((400, 400)) < 0.05
     args = (0.05, 0.2, 0.55, 10.0)
-    t0 = time.perf_counter()
-    a = inflation_costs(lethal, *args)
-    t_edt = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    b = inflation_costs_wavefront(lethal, *args)
-    t_wave = time.perf_counter() - t0
-    print(f"inflation 400x400, 5 % obstacles: distance transform {t_edt * 1e3:.1f} ms, "
-          f"wavefront {t_wave * 1e3:.0f} ms -> {t_wave / t_edt:.0f}x (target >= 10x); "
-          f"identical costs: {bool(np.array_equal(a, b))}")
+    lut, max_sq = cost_table(*args)
+
+    def scipy_costs() -> np.ndarray:
+        d2 = ndimage.distance_transform_edt(~lethal) ** 2
+        return lut[np.minimum(np.rint(d2), max_sq + 1).astype(np.intp)]
+
+    def timed(f) -> tuple[float, np.ndarray]:
+        times, out = [], None
+        for _ in range(5):
+            t0 = time.perf_counter()
+            out = f()
+            times.append(time.perf_counter() - t0)
+        return float(np.median(times)), out
+
+    t_edt, a = timed(lambda: inflation_costs(lethal, *args))
+    t_scipy, b = timed(scipy_costs)
+    print(f"inflation 400x400, 5 % obstacles: OpenCV distance transform {t_edt * 1e3:.1f} ms, "
+          f"SciPy distance_transform_edt with the same cost table {t_scipy * 1e3:.1f} ms -> "
+          f"{t_scipy / t_edt:.1f}x; identical costs: {bool(np.array_equal(a, b))}")
 
 
 def scale_accuracy(world: SyntheticWorld, n: int) -> None:

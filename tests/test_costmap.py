@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import heapq
 import math
 
 import numpy as np
@@ -17,10 +18,69 @@ from distill.runtime.costmap import (
     RollingCostmap,
     bresenham,
     bresenham_rays,
+    cost_table,
     inflation_costs,
-    inflation_costs_wavefront,
     to_occupancy_grid,
 )
+
+_RADIUS_EPS = 1e-9  # cells: the reference wavefront's tolerance on distances between sources
+_NEIGHBOURS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
+
+
+def inflation_costs_wavefront(lethal: np.ndarray, resolution: float,
+                              inscribed_radius: float, inflation_radius: float,
+                              cost_scaling_factor: float) -> np.ndarray:
+    """The costs of ``inflation_costs`` from a wavefront out of the lethal cells.
+
+    A reference for the tests (pure Python, slow). As in Nav2 each queued cell
+    carries its source obstacle cell, its distance is the true Euclidean distance to that
+    source, and cells pop in order of distance. Nav2 queues 4 neighbours and keeps only the
+    first (nearest) source to reach a cell; that is not exact, because a source's discrete
+    Voronoi region need not be connected (on random 5 % grids some cells miss their nearest
+    obstacle). Here a cell queues its 8 neighbours with every source that is within one cell of
+    its best distance so far, which is exact: if ``s`` is nearest to ``p``, the segment s-p lies
+    in the (convex) Voronoi cell of ``s``; every cell of the 8-connected Bresenham line s-p is
+    within 0.5 cell of that segment, hence at most 0.5 + 0.5 = 1 cell farther from ``s`` than
+    from its own nearest source, so ``s`` travels the whole line to ``p``.
+    """
+    m = np.asarray(lethal, bool)
+    h, w = m.shape
+    out = np.zeros(m.shape, np.uint8)
+    sources = np.flatnonzero(m)
+    if sources.size == 0:
+        return out
+    lut, max_sq = cost_table(resolution, inscribed_radius, inflation_radius,
+                             cost_scaling_factor)
+    reach_sq = (math.sqrt(max_sq) + 1.0) ** 2 + _RADIUS_EPS  # farther cells never matter
+    big = 1 << 62
+    best = [big] * (h * w)
+    done: set[tuple[int, int]] = set()
+    heap = [(0, int(s), int(s)) for s in sources]
+    heapq.heapify(heap)
+
+    def wanted(sq: int, b: int) -> bool:
+        return b == big or math.sqrt(sq) <= math.sqrt(b) + 1.0 + _RADIUS_EPS
+
+    while heap:
+        sq, idx, src = heapq.heappop(heap)
+        if (idx, src) in done or not wanted(sq, best[idx]):
+            continue
+        done.add((idx, src))
+        best[idx] = min(best[idx], sq)
+        r, c = divmod(idx, w)
+        sr, sc = divmod(src, w)
+        for dr, dc in _NEIGHBOURS:
+            nr, nc = r + dr, c + dc
+            if not (0 <= nr < h and 0 <= nc < w):
+                continue
+            nidx = nr * w + nc
+            nsq = (nr - sr) ** 2 + (nc - sc) ** 2
+            if nsq > reach_sq or (nidx, src) in done or not wanted(nsq, best[nidx]):
+                continue
+            heapq.heappush(heap, (nsq, nidx, src))
+    sq_map = np.minimum(np.asarray(best, np.int64), max_sq + 1).reshape(h, w)
+    return lut[sq_map]
+
 
 NAV2 = dict(resolution=0.05, inscribed_radius=0.2, inflation_radius=0.55,
             cost_scaling_factor=10.0)

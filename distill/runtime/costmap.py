@@ -36,7 +36,6 @@ Imports numpy and OpenCV only (onboard runtime).
 from __future__ import annotations
 
 import functools
-import heapq
 import math
 from dataclasses import dataclass, fields
 
@@ -52,7 +51,6 @@ NO_INFORMATION = 255
 NO_CLASS = 255        # a cell without a semantic class (class-aware inflation)
 
 _CELL_EPS = 1e-6  # cells: a coordinate on a cell edge goes to the cell it names
-_RADIUS_EPS = 1e-9  # cells: the reference wavefront's tolerance on distances between sources
 
 BoolArray = npt.NDArray[np.bool_]
 IntArray = npt.NDArray[np.int64]
@@ -170,6 +168,15 @@ def _max_sq(resolution: float, inflation_radius: float) -> int:
     return cell_radius(inflation_radius, resolution) ** 2
 
 
+def cost_table(resolution: float, inscribed_radius: float, inflation_radius: float,
+               cost_scaling_factor: float) -> tuple[npt.NDArray[np.uint8], int]:
+    """(Nav2 cost per squared cell distance, the largest inflated squared distance): the
+    table :func:`inflation_costs` reads, for other distance transforms to read too (entry
+    ``max_sq + 1`` is 0, beyond)."""
+    max_sq = _max_sq(resolution, inflation_radius)
+    return _cost_lut(max_sq, resolution, inscribed_radius, cost_scaling_factor), max_sq
+
+
 def inflation_costs(lethal: npt.ArrayLike, resolution: float, inscribed_radius: float,
                     inflation_radius: float, cost_scaling_factor: float) -> npt.NDArray[np.uint8]:
     """Nav2 inflation costs (uint8) of every cell from an exact Euclidean distance transform.
@@ -191,64 +198,6 @@ def inflation_costs(lethal: npt.ArrayLike, resolution: float, inscribed_radius: 
     d = np.minimum(dist, np.float32(math.sqrt(max_sq + 1)))
     sq = np.minimum(np.rint(d * d), np.float32(max_sq + 1)).astype(np.intp)
     return lut[sq]
-
-
-_NEIGHBOURS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
-
-
-def inflation_costs_wavefront(lethal: npt.ArrayLike, resolution: float,
-                              inscribed_radius: float, inflation_radius: float,
-                              cost_scaling_factor: float) -> npt.NDArray[np.uint8]:
-    """The same costs as :func:`inflation_costs` from a wavefront out of the lethal cells.
-
-    A reference for tests and benchmarks (pure Python, slow). As in Nav2 each queued cell
-    carries its source obstacle cell, its distance is the true Euclidean distance to that
-    source, and cells pop in order of distance. Nav2 queues 4 neighbours and keeps only the
-    first (nearest) source to reach a cell; that is not exact, because a source's discrete
-    Voronoi region need not be connected (on random 5 % grids some cells miss their nearest
-    obstacle). Here a cell queues its 8 neighbours with every source that is within one cell of
-    its best distance so far, which is exact: if ``s`` is nearest to ``p``, the segment s-p lies
-    in the (convex) Voronoi cell of ``s``; every cell of the 8-connected Bresenham line s-p is
-    within 0.5 cell of that segment, hence at most 0.5 + 0.5 = 1 cell farther from ``s`` than
-    from its own nearest source, so ``s`` travels the whole line to ``p``.
-    """
-    m = _check_mask(lethal)
-    h, w = m.shape
-    out = np.zeros(m.shape, np.uint8)
-    sources = np.flatnonzero(m)
-    if sources.size == 0:
-        return out
-    max_sq = _max_sq(resolution, inflation_radius)
-    reach_sq = (math.sqrt(max_sq) + 1.0) ** 2 + _RADIUS_EPS  # farther cells never matter
-    big = 1 << 62
-    best = [big] * (h * w)
-    done: set[tuple[int, int]] = set()
-    heap = [(0, int(s), int(s)) for s in sources]
-    heapq.heapify(heap)
-
-    def wanted(sq: int, b: int) -> bool:
-        return b == big or math.sqrt(sq) <= math.sqrt(b) + 1.0 + _RADIUS_EPS
-
-    while heap:
-        sq, idx, src = heapq.heappop(heap)
-        if (idx, src) in done or not wanted(sq, best[idx]):
-            continue
-        done.add((idx, src))
-        best[idx] = min(best[idx], sq)
-        r, c = divmod(idx, w)
-        sr, sc = divmod(src, w)
-        for dr, dc in _NEIGHBOURS:
-            nr, nc = r + dr, c + dc
-            if not (0 <= nr < h and 0 <= nc < w):
-                continue
-            nidx = nr * w + nc
-            nsq = (nr - sr) ** 2 + (nc - sc) ** 2
-            if nsq > reach_sq or (nidx, src) in done or not wanted(nsq, best[nidx]):
-                continue
-            heapq.heappush(heap, (nsq, nidx, src))
-    lut = _cost_lut(max_sq, resolution, inscribed_radius, cost_scaling_factor)
-    sq_map = np.minimum(np.asarray(best, np.int64), max_sq + 1).reshape(h, w)
-    return lut[sq_map]
 
 
 # ---------------------------------------------------------------------------------------------
