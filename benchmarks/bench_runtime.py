@@ -151,8 +151,14 @@ def speed(frames: list[tuple[RuntimeFrame, np.ndarray, np.ndarray]]) -> None:
             out.append(time.perf_counter() - t0)
         return out
 
-    last = {}
-    fast = timed(lambda frame, pred: last.update(res=pipe.step(frame)))
+    last: dict = {}
+    stages: list[dict[str, float]] = []
+
+    def step_default(frame, pred):
+        last["res"] = pipe.step(frame)
+        stages.append(last["res"].timings_ms)
+
+    fast = timed(step_default)
     slow = timed(lambda frame, pred: naive_step(frame, pred, cm))
     unguarded = timed(lambda frame, pred: last.update(bare=bare.step(frame)))
     with_image = timed(lambda frame, pred: full.step(frame))
@@ -163,16 +169,20 @@ def speed(frames: list[tuple[RuntimeFrame, np.ndarray, np.ndarray]]) -> None:
           f"excluded), the default L+D with its safeguards and its published fused image: "
           f"pipeline {f:.2f} ms median, straightforward NumPy {s:.2f} ms -> {s / f:.1f}x "
           f"(targets: <= 3 ms, >= 4x)")
-    print("  last frame's stages (ms): " + ", ".join(f"{k} {v:.2f}" for k, v in
-                                                    res.timings_ms.items()))
+    keep = stages[n:]   # the first pass over the frames warms the caches
+    print("  stages, median over the timed frames (ms): " + ", ".join(
+        f"{k} {np.median([st.get(k, 0.0) for st in keep]):.2f}" for k in keep[-1]))
     print(f"  without the safeguards: {np.median(unguarded[n:]) * 1e3:.2f} ms; with the "
           f"fused image at full resolution as well (full_resolution=true): "
           f"{np.median(with_image[n:]) * 1e3:.2f} ms")
     # the straightforward version has no safeguards: it must agree with the pipeline
-    # without them (the default's glass rule and filters change the cells on purpose)
-    bare_cells = (last["bare"].costmap == LETHAL).sum()
-    print(f"  lethal cells: pipeline without the safeguards {bare_cells}, straightforward "
-          f"{(cm.costs() == LETHAL).sum()}; the default {(res.costmap == LETHAL).sum()}")
+    # without them, cell for cell (the default's glass rule and filters change the cells on
+    # purpose)
+    bare_costs = last["bare"].costmap
+    same = bare_costs.shape == cm.costs().shape and bool(np.array_equal(bare_costs, cm.costs()))
+    print(f"  costmaps: pipeline without the safeguards and straightforward identical: {same} "
+          f"({(bare_costs == LETHAL).sum()} lethal cells); the default "
+          f"{(res.costmap == LETHAL).sum()}")
 
 
 def inflation() -> None:
