@@ -12,23 +12,54 @@ import torch
 
 from distill.cli.main import main
 from distill.config import compose
+from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
 from distill.export.bundle import export_bundle, failed
 from distill.export.fp16 import attention_nodes
 from distill.export.parity import ParityThresholds, compare
 from distill.export.tensorrt_engine import available, trtexec_command
+from distill.models import checkpoint as ckpt
 from distill.train.trainer import train
+
+SPREAD = 40.0   # the depth head's weights x this: outputs that vary over the image
 
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    """A 2-step EfficientViT-B1 student on a tiny synthetic corridor (with a val split)."""
+    """A 2-step EfficientViT-B1 student on a tiny synthetic corridor (with a val split),
+    whose depth head is then scaled by SPREAD and saved as ``spread.pt``. Two steps leave the
+    depth at its 2 m initial bias everywhere (2.0007 +- 0.0012 m), against which no parity
+    threshold can fail; scaled, the depth varies by about a metre over a frame, and FP16 or
+    INT8 errors show."""
     root = tmp_path_factory.mktemp("export")
     cfg = compose("train", ["scale=smoke", f"runs_root={root}/runs", f"data_root={root}/data",
                             "train_roles=[corridor]", "roles.corridor.scenes=[corridor]",
                             "trainer.max_steps=2", "trainer.progress=false",
                             "experiment=exp", "phase=p"])
     train(cfg)
-    return root, root / "runs" / "exp" / "p" / "checkpoints" / "last.pt"
+    folder = root / "runs" / "exp" / "p" / "checkpoints"
+    state = ckpt.load(folder / "last.pt")
+    state["model"]["depth_head.weight"] = state["model"]["depth_head.weight"] * SPREAD
+    ckpt.save(folder / "spread.pt", {k: v for k, v in state.items()
+                                     if k not in ("format", "version")})
+    return root, folder / "spread.pt"
+
+
+def test_the_parity_student_has_a_real_output_spread(trained):
+    root, path = trained
+    from distill.data.framestore import FrameStore
+    from distill.data.resize import resize_image
+
+    loaded = ckpt.load_student(path)
+    store = FrameStore(next((root / "data").rglob("dataset.yaml")).parent)
+    h, w = loaded.input_size
+    spreads = []
+    for ref in store.frames()[:3]:
+        rgb = resize_image(store.read(ref).rgb, (h, w)).astype(np.float32) / 255.0
+        x = (rgb - np.asarray(IMAGENET_MEAN, np.float32)) / np.asarray(IMAGENET_STD, np.float32)
+        with torch.no_grad():
+            d = loaded.student(torch.from_numpy(x.transpose(2, 0, 1)[None].copy())).depth
+        spreads.append(float(d.max() - d.min()))
+    assert min(spreads) > 0.3, spreads
 
 
 def _export_cfg(root, ckpt, *extra):
@@ -88,6 +119,44 @@ def test_bundle_artifacts_pass_parity_and_the_manifest_describes_them(trained):
     mtime = (out / "model.onnx").stat().st_mtime_ns
     export_bundle(_export_cfg(root, ckpt, "parity_frames=2"))
     assert (out / "model.onnx").stat().st_mtime_ns != mtime
+
+
+def test_parity_fails_a_deliberately_broken_artifact(trained, tmp_path):
+    """The FP16 artifact passes its thresholds; the same artifact with its depth head's
+    weights off by 3 % (an export bug, a wrong cast) fails them."""
+    import onnxruntime as ort
+    from onnx import numpy_helper
+
+    from distill.data.framestore import FrameStore
+    from distill.data.resize import resize_image
+    from distill.export.parity import ParityThresholds, compare, reference_outputs, run_artifact
+
+    root, path = trained
+    out = tmp_path / "b16"
+    export_bundle(_export_cfg(root, path, "artifacts=[fp32,fp16]", f"out={out}"))
+    loaded = ckpt.load_student(path)
+    h, w = loaded.input_size
+    store = FrameStore(next((root / "data").rglob("dataset.yaml")).parent)
+    mean, std = np.asarray(IMAGENET_MEAN, np.float32), np.asarray(IMAGENET_STD, np.float32)
+    images = np.stack([((resize_image(store.read(r).rgb, (h, w)).astype(np.float32) / 255.0
+                         - mean) / std).transpose(2, 0, 1) for r in store.frames()[:3]])
+    ref = reference_outputs(loaded.student, images)
+    t = compose("export", []).parity.fp16
+    limits = ParityThresholds(float(t.max_abs_m), float(t.rmse_m), float(t.seg_agreement))
+    good = ort.InferenceSession(str(out / "model.fp16.onnx"), providers=["CPUExecutionProvider"])
+    assert compare(ref, run_artifact(good, images), limits)["passed"]
+    model = onnx.load(str(out / "model.fp16.onnx"))
+    # the depth head: the initialiser of the Conv that produces the depth output's input
+    head = next(i for i in model.graph.initializer if "depth_head" in i.name
+                and i.name.endswith("weight"))
+    head.CopyFrom(numpy_helper.from_array(numpy_helper.to_array(head) * np.float16(1.03),
+                                          head.name))
+    broken = tmp_path / "broken.onnx"
+    onnx.save(model, str(broken))
+    bad = ort.InferenceSession(str(broken), providers=["CPUExecutionProvider"])
+    res = compare(ref, run_artifact(bad, images), limits)
+    assert not res["passed"]
+    assert res["depth_rmse_m"] > limits.rmse_m or res["depth_max_abs_m"] > limits.max_abs_m
 
 
 def test_the_bundle_is_measured_by_distill_eval_like_the_checkpoint(trained):
