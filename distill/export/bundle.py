@@ -27,6 +27,7 @@ from distill.export.fp16 import to_fp16
 from distill.export.int8 import Int8Config, to_int8
 from distill.export.onnx_export import INPUT, UNCERTAINTY, export_onnx, output_names
 from distill.export.parity import ParityThresholds, compare, reference_outputs, run_artifact
+from distill.models.checkpoint import phase_checkpoint
 
 FORMAT = "bootstrap-distill-export"
 VERSION = 1
@@ -47,12 +48,12 @@ def resolve_checkpoint(value: str, cfg: DictConfig) -> Path:
     p = Path(value)
     if p.is_file():
         return p
-    phase = Path(str(cfg.runs_root)) / str(cfg.experiment) / value / "checkpoints"
-    for name in ("best.pt", "last.pt"):
-        if (phase / name).is_file():
-            return phase / name
-    raise ConfigError(f"checkpoint={value}: neither a file nor a phase with checkpoints "
-                      f"({phase})")
+    run_dir = Path(str(cfg.runs_root)) / str(cfg.experiment) / value
+    found = phase_checkpoint(run_dir)
+    if found is None:
+        raise ConfigError(f"checkpoint={value}: neither a file nor a phase with checkpoints "
+                          f"({run_dir / 'checkpoints'})")
+    return found
 
 
 def frame_stores(train_cfg: DictConfig, data: str | None) -> list[str]:

@@ -183,3 +183,14 @@ def load_student(path: str | os.PathLike, device: str = "cpu", weights: str = "a
         raise ConfigError(f"{path}: dataset.size: expected [height, width], got {size!r}")
     step = int((state.get("state") or {}).get("step", 0))
     return LoadedStudent(student, cfg, "ema" if use_ema else "model", step, input_size, dev)
+
+
+def phase_checkpoint(run_dir: str | os.PathLike) -> Path | None:
+    """The checkpoint a finished phase is known by: its ``checkpoints/best.pt``, else
+    ``checkpoints/last.pt``; None when it has neither. The one rule for phase names, used by
+    ``init_from``, ``distill export checkpoint=<phase>`` and the ablation's evaluation."""
+    folder = Path(run_dir) / "checkpoints"
+    for name in ("best.pt", "last.pt"):
+        if (folder / name).is_file():
+            return folder / name
+    return None

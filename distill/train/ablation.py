@@ -308,11 +308,12 @@ def _replace_old(run_dir: Path, experiment_dir: Path) -> Path | None:
 
 
 def phase_checkpoint(run_dir: Path) -> Path:
-    for name in ("best.pt", "last.pt"):
-        p = run_dir / "checkpoints" / name
-        if p.is_file():
-            return p
-    raise ConfigError(f"{run_dir}: no best.pt or last.pt to evaluate")
+    from distill.models import checkpoint as ckpt  # torch: only when evaluating
+
+    found = ckpt.phase_checkpoint(run_dir)
+    if found is None:
+        raise ConfigError(f"{run_dir}: no best.pt or last.pt to evaluate")
+    return found
 
 
 def evaluate_phase(step: Step, graph: Graph, progress: bool) -> dict[str, Any]:

@@ -282,12 +282,13 @@ def resolve_init(init_from: str, cfg: DictConfig) -> Path:
     p = Path(init_from)
     if p.suffix == ".pt" or p.exists():
         return p
-    phase_dir = Path(cfg.runs_root) / str(cfg.experiment) / init_from / "checkpoints"
-    for name in ("best.pt", "last.pt"):
-        if (phase_dir / name).is_file():
-            return phase_dir / name
-    raise ckpt.CheckpointError(f"init_from={init_from}: neither a checkpoint file nor a "
-                               f"finished phase ({phase_dir} has no best.pt or last.pt)")
+    run_dir = Path(cfg.runs_root) / str(cfg.experiment) / init_from
+    found = ckpt.phase_checkpoint(run_dir)
+    if found is None:
+        raise ckpt.CheckpointError(f"init_from={init_from}: neither a checkpoint file nor a "
+                                   f"finished phase ({run_dir / 'checkpoints'} has no best.pt "
+                                   f"or last.pt)")
+    return found
 
 
 # --------------------------------------------------------------------------- validation
