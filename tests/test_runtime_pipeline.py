@@ -126,15 +126,42 @@ def test_degraded_input_is_defined_and_counted(world):
         named_config("L+X")
 
 
+def test_every_named_configuration_file_composes(tmp_path):
+    """conf/runtime/ holds one file per named configuration; each builds a valid
+    PipelineConfig (its costmap settings pass CostmapConfig's checks), and a file with an
+    unknown key or class is refused with its name."""
+    from pathlib import Path
+
+    from distill.runtime.pipeline import CONFIGS, _read_named
+
+    files = sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "conf" /
+                                     "runtime").glob("*.yaml"))
+    assert files == sorted(CONFIGS)
+    assert {"L", "L+S", "L+D", "D", "L+D+dyn", "Base", "A1", "A6"} <= set(files)
+    for name in files:
+        cfg = named_config(name)
+        assert isinstance(cfg.use_lidar, bool) and isinstance(cfg.use_learned, bool)
+        assert cfg.costmap.inscribed_radius <= cfg.costmap.inflation_radius
+    bad = tmp_path / "X.yaml"
+    bad.write_text("use_lidar: true\ncostmap:\n  class_radii: {dragon: 1.0}\n")
+    with pytest.raises(ValueError, match="X.yaml: costmap.class_radii: unknown classes"):
+        _read_named(bad)
+    bad.write_text("use_lidars: true\n")
+    with pytest.raises(ValueError, match="X.yaml: expected a mapping with keys"):
+        _read_named(bad)
+
+
 def test_the_corridor_ablation_configurations(world):
-    from distill.runtime.pipeline import CLASS_RADII, CONFIGS, FIXED_RADIUS
+    from distill.core.classes import FURNITURE, GLASS, PERSON, WALL
+    from distill.runtime.pipeline import CONFIGS
 
     base, a4, a5 = named_config("Base"), named_config("A4"), named_config("A5")
-    assert base.costmap.inflation_radius == FIXED_RADIUS and not base.use_learned
-    assert base.costmap.inscribed_radius <= FIXED_RADIUS
+    assert base.costmap.inflation_radius == 0.09 and not base.use_learned   # the paper's
+    assert base.costmap.inscribed_radius <= 0.09
     assert named_config("A1").costmap.corridor_inflation and not a4.use_tof
-    assert a5.class_aware and a5.costmap.class_radii == CLASS_RADII
-    assert CLASS_RADII[2] > CLASS_RADII[4] > CLASS_RADII[3] > CLASS_RADII[1]  # the paper's order
+    radii = a5.costmap.class_radii
+    assert a5.class_aware and radii == named_config("A6").costmap.class_radii
+    assert radii[PERSON] > radii[GLASS] > radii[FURNITURE] > radii[WALL]  # the paper's order
     assert {"Base", "A1", "A2", "A3", "A4", "A5", "A6", "L+D+dyn"} <= set(CONFIGS)
     dyn = named_config("L+D+dyn")
     assert dyn.class_aware and dyn.use_learned and dyn.costmap.class_radii[2] > \

@@ -24,12 +24,14 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
+import yaml
 
-from distill.core.classes import FURNITURE, GLASS, OTHER, PERSON, WALL
+from distill.core.classes import CLASS_ID
 from distill.core.validity import ValidityConfig, valid_mask
 from distill.runtime.backproject import BackProjector, CloudConfig, auto_stride
 from distill.runtime.calibrate import CalibrationConfig, ScaleCalibrator, ScaleEstimate, apply_scale
@@ -92,37 +94,38 @@ class PipelineConfig:
     safeguards: SafeguardConfig = field(default_factory=SafeguardConfig)
 
 
-# inflation radius per class (distill.core.classes; floor marks nothing);
-# the paper's order of radii: person > glass > furniture > wall
-CLASS_RADII = {WALL: 0.15, PERSON: 0.35, FURNITURE: 0.20, GLASS: 0.25, OTHER: 0.15}
-FIXED_RADIUS = 0.09   # the paper's fixed inflation of the corridor ablation (m)
-DYNAMIC_RADIUS = 0.8  # people in L+D+dyn (m): room for a walking person's next second
+# the named configurations: one YAML file each in conf/runtime/ (shipped as distill/_conf),
+# read with PyYAML so that the robot needs no Hydra; each holds only what it changes
+RUNTIME_CONF = Path(__file__).resolve().parents[1] / "_conf" / "runtime"
+_TOP_KEYS = {"use_lidar", "use_tof", "use_learned", "class_aware", "costmap"}
 
-_L = {"use_lidar": True, "use_tof": False, "use_learned": False}
-_LS = {"use_lidar": True, "use_tof": True, "use_learned": False}
-_LD = {"use_lidar": True, "use_tof": True, "use_learned": True}
-_LLEARNED = {"use_lidar": True, "use_tof": False, "use_learned": True}   # no hardware depth
-_FIXED = {"inflation_radius": FIXED_RADIUS}
-_CORRIDOR = {"corridor_inflation": True}
-_CLASS = {"class_radii": CLASS_RADII, "inflation_radius": CLASS_RADII[WALL]}  # unlabelled: wall
-CONFIGS: dict[str, dict[str, Any]] = {
-    "L": _L,
-    "S": {"use_lidar": False, "use_tof": True, "use_learned": False},
-    "L+S": _LS,
-    "L+D": _LD,
-    "D": {"use_lidar": False, "use_tof": True, "use_learned": True},
-    # dynamic inflation: people (the moving obstacles) get a wider radius, the rest keeps
-    # the default (the paper's L+D+dyn; its exact rule is not given: this is ours)
-    "L+D+dyn": {**_LD, "class_aware": True, "costmap": {"class_radii": {2: DYNAMIC_RADIUS}}},
-    # the corridor costmap ablation (paper, Table "Offline corridor costmap ablation")
-    "Base": {**_LS, "costmap": _FIXED},
-    "A1": {**_LS, "costmap": _CORRIDOR},
-    "A2": {**_LD, "costmap": _FIXED},
-    "A3": {**_LD, "costmap": _CORRIDOR},
-    "A4": {**_LLEARNED, "costmap": _CORRIDOR},
-    "A5": {**_LD, "class_aware": True, "costmap": _CLASS},
-    "A6": {**_LLEARNED, "class_aware": True, "costmap": _CLASS},
-}
+
+def _read_named(path: Path) -> dict[str, Any]:
+    """One configuration file: its flags, and costmap values with class names as keys of
+    ``class_radii``."""
+    spec = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(spec, dict) or not set(spec) <= _TOP_KEYS:
+        raise ValueError(f"{path}: expected a mapping with keys from {sorted(_TOP_KEYS)}, got "
+                         f"{sorted(spec) if isinstance(spec, dict) else type(spec).__name__}")
+    cm = dict(spec.get("costmap") or {})
+    if "class_radii" in cm:
+        unknown = [k for k in cm["class_radii"] if k not in CLASS_ID]
+        if unknown:
+            raise ValueError(f"{path}: costmap.class_radii: unknown classes {unknown}; "
+                             f"classes are {list(CLASS_ID)}")
+        cm["class_radii"] = {CLASS_ID[k]: float(v) for k, v in cm["class_radii"].items()}
+    if cm:
+        spec["costmap"] = cm
+    return spec
+
+
+def _named_configs() -> dict[str, dict[str, Any]]:
+    if not RUNTIME_CONF.is_dir():
+        raise ValueError(f"{RUNTIME_CONF}: the runtime's named configurations are missing")
+    return {p.stem: _read_named(p) for p in sorted(RUNTIME_CONF.glob("*.yaml"))}
+
+
+CONFIGS: dict[str, dict[str, Any]] = _named_configs()
 
 
 def named_config(name: str, base: PipelineConfig | None = None) -> PipelineConfig:
