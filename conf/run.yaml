@@ -6,10 +6,13 @@
 #   distill run rosbag.bag=my_bag rosbag.topics.rgb=/cam/color rosbag.topics.depth=/tof/depth \
 #       rosbag.topics.camera_info=/cam/info rosbag.topics.scan=/scan rosbag.topics.odom=/odom \
 #       configs=[L,L+S] backend.kind=none               (a ROS bag read directly)
+#   distill run configs=[L+D] runtime.costmap.inflation_radius=0.4   (any runtime value)
 defaults:
   - convert_rosbag@rosbag   # the converter's topic mapping and options, under rosbag.*
   - safeguards: default     # on learned depth (conf/safeguards/): safeguards.persistence=[3,5]
   - calibration: default    # scale calibration (conf/calibration/): calibration.metric_policy=none
+  - /runtime_settings@runtime   # validity, cloud, costmap (distill/runtime/pipeline.py:
+                                # RuntimeSettings): runtime.costmap.inflation_radius=0.4
   - _self_
 store: null           # a frame store (synthetic stores carry truth: map.yaml, dynamic.csv)
 synthetic:            # or the synthetic world rendered live (when store is null)

@@ -28,12 +28,23 @@ def conf_dir() -> Path:
     return path
 
 
+def _register_structured() -> None:
+    """Structured configs whose defaults live in dataclasses (``/runtime_settings``: the
+    runtime's settings, used by conf/run.yaml as ``runtime``)."""
+    from hydra.core.config_store import ConfigStore
+
+    from distill.runtime.pipeline import RuntimeSettings
+
+    ConfigStore.instance().store(name="runtime_settings", node=RuntimeSettings)
+
+
 def compose(config_name: str, overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
     """Compose ``conf/<config_name>.yaml`` with Hydra overrides (the CLI and tests share it)."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
+    _register_structured()
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
         cfg = hydra_compose(config_name=config_name, overrides=list(overrides))

@@ -220,3 +220,29 @@ def test_frames_held_in_memory_replay_like_the_live_world():
         for c in configs:
             for k in ("occupied_mean", "precision", "recall_seen", "false_cells", "jitter"):
                 assert got["configs"][c][k] == want["configs"][c][k], (c, k)
+
+
+def test_every_runtime_value_is_overridable_from_the_command_line(capsys):
+    """runtime.* composes into every named configuration (a configuration's own file wins
+    where it sets the value), values are typed, and misspelt keys or impossible settings are
+    refused with the field named."""
+    from distill.config import ConfigError
+    from distill.eval.replay import base_config
+    from distill.runtime.pipeline import named_config
+
+    base = base_config(compose("run", ["runtime.costmap.inflation_radius=0.4",
+                                       "runtime.validity.tau=0.6", "runtime.cloud.stride=2",
+                                       "runtime.learned_max=6.0"]))
+    ld = named_config("L+D", base)
+    assert ld.costmap.inflation_radius == 0.4 and ld.validity.tau == 0.6
+    assert ld.cloud.stride == 2 and ld.learned_max == 6.0 and ld.use_learned
+    assert named_config("Base", base).costmap.inflation_radius == 0.09   # the file's own
+    assert named_config("L+D").costmap.inflation_radius == 0.55          # Nav2's default
+    with pytest.raises(Exception, match="inflation_radiu"):
+        compose("run", ["runtime.costmap.inflation_radiu=0.4"])
+    with pytest.raises(Exception, match="inflation_radius"):
+        compose("run", ["runtime.costmap.inflation_radius=abc"])
+    with pytest.raises(ConfigError, match="run.runtime: .*inscribed_radius"):
+        base_config(compose("run", ["runtime.costmap.inflation_radius=0.1"]))
+    assert main(["run", "runtime.costmap.inflation_radius=0.1"]) == 2
+    assert "inscribed_radius" in capsys.readouterr().err

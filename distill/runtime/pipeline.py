@@ -94,6 +94,28 @@ class PipelineConfig:
     safeguards: SafeguardConfig = field(default_factory=SafeguardConfig)
 
 
+@dataclass
+class RuntimeSettings:
+    """What every named configuration starts from besides its sources (``runtime.*`` in
+    ``distill run``: ``runtime.costmap.inflation_radius=0.4``, ``runtime.validity.tau=0.6``,
+    ``runtime.cloud.stride=2``). Registered as a Hydra structured config by
+    ``distill.config.compose``, so every value is typed and a misspelt key is refused; the
+    defaults are the dataclasses' own (their one home)."""
+
+    learned_max: float = PipelineConfig.learned_max
+    depth_clearing: bool = PipelineConfig.depth_clearing
+    full_resolution: bool = PipelineConfig.full_resolution
+    validity: ValidityConfig = field(default_factory=ValidityConfig)
+    cloud: CloudConfig = field(default_factory=CloudConfig)
+    costmap: CostmapConfig = field(default_factory=CostmapConfig)
+
+    def pipeline(self, **more: Any) -> PipelineConfig:
+        """A :class:`PipelineConfig` with these settings (``more``: its other fields)."""
+        return PipelineConfig(learned_max=self.learned_max, depth_clearing=self.depth_clearing,
+                              full_resolution=self.full_resolution, validity=self.validity,
+                              cloud=self.cloud, costmap=self.costmap, **more)
+
+
 # the named configurations: one YAML file each in conf/runtime/ (shipped as distill/_conf),
 # read with PyYAML so that the robot needs no Hydra; each holds only what it changes
 RUNTIME_CONF = Path(__file__).resolve().parents[1] / "_conf" / "runtime"
