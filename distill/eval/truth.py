@@ -45,7 +45,7 @@ import numpy as np
 from distill.core.classes import CLASSES, IGNORE_INDEX
 from distill.data.occupancy_map import OccupancyMap
 from distill.data.true_occupancy import Grid, true_grid
-from distill.runtime.costmap import LETHAL
+from distill.runtime.costmap import LETHAL, shift_window
 from distill.runtime.fuse import SOURCE_LEARNED, SOURCE_TOF
 
 NEAR_M = 0.3       # a false depth cell this close to a true obstacle is misplaced, not invented
@@ -478,14 +478,8 @@ class MarkRecord:
             return
         dx, dy = origin[0] - self.origin[0], origin[1] - self.origin[1]
         self.origin = origin
-        if dx == 0 and dy == 0:
-            return
-        fresh = np.full_like(self.codes, -1)
-        if abs(dx) < w and abs(dy) < h:   # new[r, c] = old[r + dy, c + dx]
-            dst = (slice(max(0, -dy), h - max(0, dy)), slice(max(0, -dx), w - max(0, dx)))
-            src = (slice(max(0, dy), h - max(0, -dy)), slice(max(0, dx), w - max(0, -dx)))
-            fresh[:, dst[0], dst[1]] = self.codes[:, src[0], src[1]]
-        self.codes = fresh
+        if dx or dy:
+            self.codes = shift_window(self.codes, dx, dy, -1)
 
     def get(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         c = self.codes.reshape(3, -1)[:, flat].astype(np.int64)

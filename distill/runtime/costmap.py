@@ -38,6 +38,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, fields
+from typing import Any
 
 import cv2
 import numpy as np
@@ -115,6 +116,20 @@ class CostmapConfig:
         if not self.corridor_min <= self.corridor_max:
             raise ValueError(f"corridor_min ({self.corridor_min}) must be <= corridor_max "
                              f"({self.corridor_max})")
+
+
+def shift_window(arr: np.ndarray, dx: int, dy: int, fill: Any) -> np.ndarray:
+    """``arr`` (..., h, w) carried along with a window whose origin moves by (dx, dy) cells:
+    ``new[..., r, c] = old[..., r + dy, c + dx]`` where both lie in the window, ``fill``
+    elsewhere (everything, for a move of a whole window or more). The costmap's layers, the
+    persistence history and the truth harness's mark record all move this way."""
+    h, w = arr.shape[-2:]
+    fresh = np.full_like(arr, fill)
+    if abs(dx) < w and abs(dy) < h:
+        dst = (..., slice(max(0, -dy), h - max(0, dy)), slice(max(0, -dx), w - max(0, dx)))
+        src = (..., slice(max(0, dy), h - max(0, -dy)), slice(max(0, dx), w - max(0, -dx)))
+        fresh[dst] = arr[src]
+    return fresh
 
 
 # ---------------------------------------------------------------------------------------------
@@ -489,18 +504,10 @@ class RollingCostmap:
             return
         h, w = self.layer.shape
         self.origin_cell = new
-        fresh = np.full_like(self.layer, self.default_value)
-        fresh_cls = np.full_like(self.classes, NO_CLASS)
         if abs(dx) >= w or abs(dy) >= h:
-            self.layer, self.classes = fresh, fresh_cls
             self.stats["window_resets"] += 1
-            return
-        # new[r, c] = old[r + dy, c + dx] where both are in the window
-        dst = (slice(max(0, -dy), h - max(0, dy)), slice(max(0, -dx), w - max(0, dx)))
-        src = (slice(max(0, dy), h - max(0, -dy)), slice(max(0, dx), w - max(0, -dx)))
-        fresh[dst] = self.layer[src]
-        fresh_cls[dst] = self.classes[src]
-        self.layer, self.classes = fresh, fresh_cls
+        self.layer = shift_window(self.layer, dx, dy, self.default_value)
+        self.classes = shift_window(self.classes, dx, dy, NO_CLASS)
 
     # -- obstacle layer ------------------------------------------------------------------------
 

@@ -53,6 +53,7 @@ import cv2
 import numpy as np
 
 from distill.core.classes import FLOOR, GLASS, WALL
+from distill.runtime.costmap import shift_window
 
 # the glass rule: the least |cos| between a fitted pane's normal and the line of sight (75
 # degrees); a pane seen more edge-on than that takes the plane facing the camera
@@ -297,15 +298,8 @@ class MarkPersistence:
             return
         dx, dy = origin[0] - self.origin[0], origin[1] - self.origin[1]
         self.origin = origin
-        if dx == 0 and dy == 0:
-            return
-        h, w = self.history.shape
-        fresh = np.zeros_like(self.history)
-        if abs(dx) < w and abs(dy) < h:
-            dst = (slice(max(0, -dy), h - max(0, dy)), slice(max(0, -dx), w - max(0, dx)))
-            src = (slice(max(0, dy), h - max(0, -dy)), slice(max(0, dx), w - max(0, -dx)))
-            fresh[dst] = self.history[src]
-        self.history = fresh
+        if dx or dy:
+            self.history = shift_window(self.history, dx, dy, 0)
 
     def filter(self, origin_cell: tuple[int, int], rows: np.ndarray, cols: np.ndarray,
                inside: np.ndarray) -> np.ndarray:
