@@ -14,15 +14,19 @@ weights: auto        # checkpoint weights: auto (EMA if saved) | model | ema
 device: cpu
 
 data: null           # shortcut for dataset.path
-split: val           # split of dataset.yaml; null = every frame
+split: ${dataset.split}            # split of dataset.yaml; null = every frame
 out: null            # default runs/eval/<source>: metrics.json, metrics.md, tb/, worst_frames.png
-batch_size: 8
-num_workers: 0
+batch_size: ${dataset.loader.batch_size}   # shortcuts: dataset.loader.* works the same
+num_workers: ${dataset.loader.num_workers}
 progress: true
 
 dataset:
+  split: val         # evaluation reads the validation split by default
   size: null         # checkpoints and bundles run at their own input size; sources without
                      # one (predictions, teacher) at the store's resolution unless set here
+  loader:
+    batch_size: 8
+    num_workers: 0
 
 metrics:             # distill/eval/evaluate.py: EvalConfig
   min_depth: 1.0e-3

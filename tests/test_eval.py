@@ -562,3 +562,14 @@ def test_bad_prediction_file_names_it(tmp_path):
     preds = write_predictions(tmp_path / "preds", {0: np.ones((2, H, W))})
     with pytest.raises(ConfigError, match="000000.npy"):
         run_saved(store, preds)
+
+
+def test_eval_reads_the_dataset_keys_it_composes():
+    """eval.yaml composes dataset/default.yaml: its loader and split keys work (the top-level
+    batch_size, num_workers and split are shortcuts for them), none is composed and ignored."""
+    cfg = compose("eval", ["dataset.loader.batch_size=4", "dataset.loader.num_workers=1",
+                           "dataset.split=train"])
+    assert (cfg.batch_size, cfg.num_workers, cfg.split) == (4, 1, "train")
+    cfg = compose("eval", ["batch_size=3", "split=null"])
+    assert cfg.batch_size == 3 and cfg.split is None
+    assert compose("eval", []).split == "val"

@@ -224,6 +224,14 @@ def test_resume_refuses_a_changed_layout_and_never_overwrites(store, tmp_path):
         train(compose("train", [*base, "resume=never"]))
 
 
+def test_loader_knobs_work_or_say_why_not(store, tmp_path):
+    """dataset.loader.drop_last=false cannot apply to training (resumes restart at a whole
+    batch): refused before any data is read, with the reason."""
+    with pytest.raises(ConfigError, match="dataset.loader.drop_last=false: training always"):
+        train(compose("train", overrides(store, tmp_path, "trainer.max_steps=1",
+                                         "dataset.loader.drop_last=false")))
+
+
 def test_checkpoint_writes_are_atomic(tmp_path):
     path = tmp_path / "last.pt"
     ckpt.save(path, {"model": {"w": torch.ones(3)}})

@@ -28,5 +28,5 @@ loader:               # distill.data.dataset.LoaderConfig (build_dataset rejects
   batch_size: 16
   num_workers: 2
   pin_memory: false
-  drop_last: true
-  persistent_workers: false
+  drop_last: true          # training always drops the last partial batch (false is refused)
+  persistent_workers: true # keep worker processes between epochs (false: a new pool per epoch)

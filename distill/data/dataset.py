@@ -431,8 +431,8 @@ class LoaderConfig:
     batch_size: int = 16
     num_workers: int = 2
     pin_memory: bool = False
-    drop_last: bool = True
-    persistent_workers: bool = False
+    drop_last: bool = True         # training always drops it (the trainer refuses false)
+    persistent_workers: bool = True  # keep worker processes between epochs
 
 
 @dataclass

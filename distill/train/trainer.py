@@ -372,6 +372,10 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
     data_cfg = training_data(cfg, info)
     aug = OmegaConf.to_container(cfg.aug, resolve=True) if cfg.get("aug") else None
     lc = to_dataclass(LoaderConfig, data_cfg.get("loader"), "dataset.loader")
+    if not lc.drop_last:   # the knob must work or say why it cannot
+        raise ConfigError("dataset.loader.drop_last=false: training always drops the last "
+                          "partial batch (a resumed run restarts at a whole batch of the "
+                          "sampler's order); it applies to other loaders (make_loader)")
     train_ds = build_dataset(data_cfg, aug=aug)
     val_split = data_cfg.get("val_split")
     val_ds = _maybe_val(data_cfg, val_split)
@@ -382,18 +386,20 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
         raise ConfigError(f"dataset: {len(train_ds)} training frames cannot fill one batch of "
                           f"{lc.batch_size} per process; lower dataset.loader.batch_size")
     total = tc.max_steps if tc.max_steps is not None else tc.max_epochs * steps_per_epoch
-    # persistent workers: the sampler's (epoch, index) keys carry the epoch to them, so the
-    # augmentation stays a function of (seed, epoch, index) without a new pool per epoch
+    # persistent workers (the default): the sampler's (epoch, index) keys carry the epoch to
+    # them, so the augmentation stays a function of (seed, epoch, index) without a new pool
+    # per epoch; dataset.loader.persistent_workers=false starts one per epoch, same batches
     workers = _worker_options(lc.num_workers)
+    persistent = bool(workers.get("num_workers")) and lc.persistent_workers
     loader = DataLoader(train_ds, batch_size=lc.batch_size, sampler=sampler, drop_last=True,
                         pin_memory=lc.pin_memory and device.type == "cuda",
-                        persistent_workers=bool(workers.get("num_workers")),
+                        persistent_workers=persistent,
                         generator=torch.Generator(), **workers)
     val_loader = None
     if val_ds is not None:
         val_loader = DataLoader(val_ds, batch_size=lc.batch_size,
                                 sampler=ShardSampler(len(val_ds), info.rank, info.world_size),
-                                persistent_workers=bool(workers.get("num_workers")),
+                                persistent_workers=persistent,
                                 generator=torch.Generator().manual_seed(int(cfg.seed)),
                                 **workers)  # its own generator: no draw from the global RNG
     # ---- model, objective, optimisation
