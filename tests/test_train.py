@@ -225,11 +225,14 @@ def test_resume_refuses_a_changed_layout_and_never_overwrites(store, tmp_path):
 
 
 def test_loader_knobs_work_or_say_why_not(store, tmp_path):
-    """dataset.loader.drop_last=false cannot apply to training (resumes restart at a whole
-    batch): refused before any data is read, with the reason."""
+    """dataset.loader.drop_last=false and persistent_workers=false cannot apply to training:
+    refused before any data is read, with the reason."""
     with pytest.raises(ConfigError, match="dataset.loader.drop_last=false: training always"):
         train(compose("train", overrides(store, tmp_path, "trainer.max_steps=1",
                                          "dataset.loader.drop_last=false")))
+    with pytest.raises(ConfigError, match="persistent_workers=false: training keeps"):
+        train(compose("train", overrides(store, tmp_path, "trainer.max_steps=1",
+                                         "dataset.loader.persistent_workers=false")))
 
 
 def test_checkpoint_writes_are_atomic(tmp_path):

@@ -29,4 +29,4 @@ loader:               # distill.data.dataset.LoaderConfig (build_dataset rejects
   num_workers: 2
   pin_memory: false
   drop_last: true          # training always drops the last partial batch (false is refused)
-  persistent_workers: true # keep worker processes between epochs (false: a new pool per epoch)
+  persistent_workers: true # keep worker processes between epochs (training refuses false)

@@ -432,7 +432,7 @@ class LoaderConfig:
     num_workers: int = 2
     pin_memory: bool = False
     drop_last: bool = True         # training always drops it (the trainer refuses false)
-    persistent_workers: bool = True  # keep worker processes between epochs
+    persistent_workers: bool = True  # keep workers between epochs (training refuses false)
 
 
 @dataclass

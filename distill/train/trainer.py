@@ -372,10 +372,15 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
     data_cfg = training_data(cfg, info)
     aug = OmegaConf.to_container(cfg.aug, resolve=True) if cfg.get("aug") else None
     lc = to_dataclass(LoaderConfig, data_cfg.get("loader"), "dataset.loader")
-    if not lc.drop_last:   # the knob must work or say why it cannot
+    # the knobs must work or say why they cannot (both apply to make_loader's loaders)
+    if not lc.drop_last:
         raise ConfigError("dataset.loader.drop_last=false: training always drops the last "
                           "partial batch (a resumed run restarts at a whole batch of the "
-                          "sampler's order); it applies to other loaders (make_loader)")
+                          "sampler's order)")
+    if not lc.persistent_workers:
+        raise ConfigError("dataset.loader.persistent_workers=false: training keeps its "
+                          "spawned loader workers for the whole run (a new pool per epoch "
+                          "costs seconds each and is not tested for an exact resume)")
     train_ds = build_dataset(data_cfg, aug=aug)
     val_split = data_cfg.get("val_split")
     val_ds = _maybe_val(data_cfg, val_split)
@@ -386,11 +391,10 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
         raise ConfigError(f"dataset: {len(train_ds)} training frames cannot fill one batch of "
                           f"{lc.batch_size} per process; lower dataset.loader.batch_size")
     total = tc.max_steps if tc.max_steps is not None else tc.max_epochs * steps_per_epoch
-    # persistent workers (the default): the sampler's (epoch, index) keys carry the epoch to
-    # them, so the augmentation stays a function of (seed, epoch, index) without a new pool
-    # per epoch; dataset.loader.persistent_workers=false starts one per epoch, same batches
+    # persistent workers: the sampler's (epoch, index) keys carry the epoch to them, so the
+    # augmentation stays a function of (seed, epoch, index) without a new pool per epoch
     workers = _worker_options(lc.num_workers)
-    persistent = bool(workers.get("num_workers")) and lc.persistent_workers
+    persistent = bool(workers.get("num_workers"))
     loader = DataLoader(train_ds, batch_size=lc.batch_size, sampler=sampler, drop_last=True,
                         pin_memory=lc.pin_memory and device.type == "cuda",
                         persistent_workers=persistent,
