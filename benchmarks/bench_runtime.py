@@ -6,8 +6,9 @@
    grid of every k-th pixel (median over every valid pixel, rays rebuilt each frame with
    full-array temporaries, every point's ray rasterised) — the same inputs, the same costmap.
 2. Inflation on a 400 x 400 grid with 5 % obstacles: OpenCV's exact distance transform
-   against SciPy's ``distance_transform_edt`` reading the same Nav2 cost table (medians of 5
-   runs); the costs must be identical.
+   against SciPy's ``distance_transform_edt`` and a vectorised wavefront reading the same
+   Nav2 cost table (medians of 5 runs); SciPy's costs must be identical, the wavefront's
+   differing cells are counted.
 3. Scale accuracy against valid ToF coverage (40, 20, 5, 2, 1 %) for each calibration rule,
    on the simulated teacher's relative depth (its true scale known from the truth).
 
@@ -185,10 +186,46 @@ def speed(frames: list[tuple[RuntimeFrame, np.ndarray, np.ndarray]]) -> None:
           f"{(res.costmap == LETHAL).sum()}")
 
 
+def wavefront_vectorised(lethal: np.ndarray, resolution: float, inscribed_radius: float,
+                         inflation_radius: float, cost_scaling_factor: float) -> np.ndarray:
+    """A vectorised Nav2-style wavefront: every cell holds its best source so far and offers it
+    to its 8 neighbours, whole-grid NumPy passes until nothing improves (at most the inflation
+    radius in cells, plus two); costs from the same Nav2 table. A baseline, not exact in
+    general (a source's discrete Voronoi region need not be connected)."""
+    lut, max_sq = cost_table(resolution, inscribed_radius, inflation_radius,
+                             cost_scaling_factor)
+    h, w = lethal.shape
+    big = np.int64(1) << 40
+    rr, cc = np.mgrid[0:h, 0:w]
+    src_r, src_c = np.where(lethal, rr, -1), np.where(lethal, cc, -1)
+    best = np.where(lethal, 0, big)
+    for _ in range(int(np.ceil(np.sqrt(max_sq))) + 2):
+        changed = False
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                if dr == 0 and dc == 0:
+                    continue
+                nr, nc = np.roll(src_r, (dr, dc), (0, 1)), np.roll(src_c, (dr, dc), (0, 1))
+                offered = nr >= 0
+                if dr:   # np.roll wraps around: the row or column it brought in has no source
+                    offered[0 if dr == 1 else -1, :] = False
+                if dc:
+                    offered[:, 0 if dc == 1 else -1] = False
+                d = np.where(offered, (rr - nr) ** 2 + (cc - nc) ** 2, big)
+                better = d < best
+                if better.any():
+                    changed = True
+                    best = np.where(better, d, best)
+                    src_r, src_c = np.where(better, nr, src_r), np.where(better, nc, src_c)
+        if not changed:
+            break
+    return lut[np.minimum(best, max_sq + 1)]
+
+
 def inflation() -> None:
     """Our inflation (OpenCV's exact distance transform, the Nav2 cost table) against SciPy's
-    exact Euclidean distance transform reading the same table: the same costs, and the ratio
-    of their times (median of 5 runs each)."""
+    exact Euclidean distance transform and a vectorised wavefront reading the same table: the
+    costs, and the ratio of their times (median of 5 runs each)."""
     from scipy import ndimage
 
     rng = np.random.default_rng(0)
@@ -210,9 +247,12 @@ def inflation() -> None:
 
     t_edt, a = timed(lambda: inflation_costs(lethal, *args))
     t_scipy, b = timed(scipy_costs)
+    t_wave, c = timed(lambda: wavefront_vectorised(lethal, *args))
     print(f"inflation 400x400, 5 % obstacles: OpenCV distance transform {t_edt * 1e3:.1f} ms, "
           f"SciPy distance_transform_edt with the same cost table {t_scipy * 1e3:.1f} ms -> "
-          f"{t_scipy / t_edt:.1f}x; identical costs: {bool(np.array_equal(a, b))}")
+          f"{t_scipy / t_edt:.1f}x; identical costs: {bool(np.array_equal(a, b))}; a "
+          f"vectorised wavefront {t_wave * 1e3:.1f} ms -> {t_wave / t_edt:.1f}x, cells that "
+          f"differ: {int((a != c).sum())}")
 
 
 def scale_accuracy(world: SyntheticWorld, n: int) -> None:
