@@ -67,3 +67,14 @@ def to_dataclass(cls: type[T], section: Any, where: str) -> T:
     if unknown:
         raise ConfigError(f"{where}: unknown keys {unknown}; known keys are {sorted(names)}")
     return cls(**section)
+
+
+def as_size(value: Any, where: str) -> tuple[int, int] | None:
+    """A ``[height, width]`` config value as a tuple of ints (None stays None)."""
+    if value is None:
+        return None
+    try:
+        h, w = (int(v) for v in value)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"{where}: expected [height, width], got {value!r}") from e
+    return h, w

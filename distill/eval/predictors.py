@@ -29,7 +29,7 @@ import numpy as np
 import torch
 import yaml
 
-from distill.config import ConfigError
+from distill.config import ConfigError, as_size
 from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
 
 
@@ -46,16 +46,6 @@ class Predictor(Protocol):
     def predict(self, batch: dict[str, Any]) -> Prediction: ...
 
     def describe(self) -> dict[str, Any]: ...
-
-
-def _as_size(value: Any, where: str) -> tuple[int, int] | None:
-    if value is None:
-        return None
-    try:
-        h, w = (int(v) for v in value)
-    except (TypeError, ValueError) as e:
-        raise ConfigError(f"{where}: expected [height, width], got {value!r}") from e
-    return h, w
 
 
 class CheckpointPredictor:
@@ -121,7 +111,7 @@ class OnnxPredictor:
         size = spec.input.size if spec.input.size != (0, 0) else None
         if size is None and all(isinstance(d, int) for d in inp.shape[2:4]):
             size = inp.shape[2:4]
-        self.input_size = _as_size(size, f"{model}: input size")
+        self.input_size = as_size(size, f"{model}: input size")
         self.mean = np.asarray(spec.input.mean, np.float32).reshape(1, 3, 1, 1)
         self.std = np.asarray(spec.input.std, np.float32).reshape(1, 3, 1, 1)
         names = [o.name for o in self.session.get_outputs()]

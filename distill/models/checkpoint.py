@@ -147,7 +147,7 @@ def load_student(path: str | os.PathLike, device: str = "cpu", weights: str = "a
     come here."""
     from omegaconf import OmegaConf
 
-    from distill.config import ConfigError, to_dataclass
+    from distill.config import ConfigError, as_size, to_dataclass
     from distill.models import StudentConfig, build_student
 
     path = Path(path)
@@ -173,14 +173,7 @@ def load_student(path: str | os.PathLike, device: str = "cpu", weights: str = "a
                               f"{cfg.model.backbone}, e.g. {missing[:3]}")
     dev = torch.device(device)
     student.to(dev).eval()
-    size = cfg.get("dataset", {}).get("size")
-    try:
-        input_size = None if size is None else tuple(int(v) for v in size)
-    except (TypeError, ValueError) as e:
-        raise ConfigError(f"{path}: dataset.size: expected [height, width], got {size!r}") \
-            from e
-    if input_size is not None and len(input_size) != 2:
-        raise ConfigError(f"{path}: dataset.size: expected [height, width], got {size!r}")
+    input_size = as_size(cfg.get("dataset", {}).get("size"), f"{path}: dataset.size")
     step = int((state.get("state") or {}).get("step", 0))
     return LoadedStudent(student, cfg, "ema" if use_ema else "model", step, input_size, dev)
 
