@@ -35,7 +35,7 @@ metrics:             # distill/eval/evaluate.py: EvalConfig
   truth: auto        # auto: true depth, else valid ToF pixels | gt | tof
   eigen_crop: false  # NYU Eigen crop (scaled to the image size)
   bands: [[0.3, 1.0]]   # range bands [lo, hi) m; the near range is where errors collide
-  regions: null      # pixel subsets within a band, e.g. {floor: [0.3, 2.5], tof_holes: [0.3, 2.5]}:
+  regions: {}        # pixel subsets within a band, e.g. {floor: [0.3, 2.5], tof_holes: [0.3, 2.5]}:
                      # the true floor, and the ToF holes the runtime fills with learned depth
   worst_k: 4
   max_frames: null

@@ -20,7 +20,8 @@ calibration_split: train
 parity_frames: 8
 
 int8:                # distill/export/int8.py: Int8Config
-  op_types: [Conv]
+  op_types: [Conv]   # [] = every op type ONNX Runtime can quantise
+  scopes: []         # only nodes whose name contains one of these (e.g. [decoder]); [] = all
   exclude_depthwise: true
   exclude_attention: true
   per_channel: true

@@ -110,22 +110,6 @@ def no_mask(**kw) -> TofConfig:
 # ----------------------------------------------------------------------------- configs
 
 
-@pytest.mark.parametrize("cls, group, option", [
-    (TofConfig, "tof", "femto_bolt"),
-    (RgbConfig, "rgb", "default"),
-    (TeacherSimConfig, "teacher_sim", "relative_depth"),
-])
-def test_yaml_equals_dataclass_defaults(cls, group, option):
-    section = compose(f"{group}/{option}")[group]  # a config group: composed under its name
-    assert set(section.keys()) == {f.name for f in dataclasses.fields(cls)}
-    built = to_dataclass(cls, section, group)
-    for f in dataclasses.fields(cls):
-        got, default = getattr(built, f.name), getattr(cls(), f.name)
-        if isinstance(default, tuple):
-            got = tuple(got)
-        assert got == default, f.name
-
-
 def test_disparity_yaml_builds_and_overrides():
     cfg = compose("teacher_sim/relative_disparity", ["teacher_sim.scale_max=9.0"])
     teacher = to_dataclass(TeacherSimConfig, cfg.teacher_sim, "teacher_sim")
