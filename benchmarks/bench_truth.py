@@ -31,12 +31,11 @@ from typing import Any
 
 from tqdm import tqdm
 
-from distill.config import compose
+from distill.config import compose, runtime_base
 from distill.eval.replay import (
     FrameListSource,
     LabelBackend,
     SyntheticSource,
-    base_config,
     replay,
 )
 from distill.eval.truth import CAUSES, CLASS_KEYS, PERSISTED_ORIGINS, SOURCES
@@ -197,7 +196,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     if learned and not models:
         raise SystemExit(f"configs {learned} need a depth model: --models teacher or --bundle")
     # the pipeline settings as distill run builds them, once per variant
-    bases = {v: base_config(compose("run", over)) for v, over in variants.items()}
+    bases = {v: runtime_base(compose("run", over), "run") for v, over in variants.items()}
     backends: dict[str, Any] = {}
     for m, spec in models.items():
         if spec["kind"] == "onnx":

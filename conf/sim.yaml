@@ -3,23 +3,27 @@
 #   distill sim sources=[gt,student] bundle=export/v9     # the student through ONNX Runtime
 #   distill sim seeds=3 scene.length=6 gif=false          # shorter and faster
 #   distill sim scene=nav_corridor                        # the paper's empty corridor
-#   distill sim runtime=L+D                               # any named runtime configuration
+#   distill sim config=L+D                                # any named runtime configuration
+#   distill sim runtime.costmap.inflation_radius=0.4      # any runtime value (as distill run)
 defaults:
   - scene: nav_corridor_pillars   # conf/scene/*.yaml: 12 m long, 1.2 m passable, 3 pillars
   - safeguards: default           # on learned depth (conf/safeguards/): safeguards.floor_margin=0.3
   - calibration: default          # scale calibration (conf/calibration/): calibration.metric_policy=none
+  - /runtime_settings@runtime     # validity, cloud, costmap (distill/runtime/pipeline.py:
+                                  # RuntimeSettings), as distill run: runtime.cloud.stride=2
   - _self_
 
 sources: [gt, teacher]      # gt | student | teacher | blind
 bundle: null                # export bundle for the student (distill export ...)
-runtime: source             # source: the depth source alone builds the costmap (no LiDAR,
-                            # no ToF pixels; as the paper) | a named configuration (L+D, D, ...)
+config: source              # conf/runtime/<name>.yaml: source (the depth source alone builds
+                            # the costmap: no LiDAR, no ToF pixels; as the paper) | L+D | D | ...
+                            # (its file applies over runtime.*; the costmap's inscribed and
+                            # footprint radii are robot.radius)
 seeds: 10                   # episodes per source, seeds seed_offset .. seed_offset + seeds - 1
 seed_offset: 0
 rig:                        # camera / LiDAR of conf/synth.yaml's rig, overridden here
   width: 160
   height: 120
-costmap: {}                 # CostmapConfig overrides (distill/runtime/costmap.py)
 robot:                      # distill/sim/robot.py: RobotConfig
   radius: 0.2
   v_max: 0.6

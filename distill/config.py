@@ -69,6 +69,40 @@ def to_dataclass(cls: type[T], section: Any, where: str) -> T:
     return cls(**section)
 
 
+def runtime_base(cfg: Any, command: str) -> Any:
+    """The :class:`~distill.runtime.pipeline.PipelineConfig` every named runtime
+    configuration starts from, built from a composed ``distill run`` / ``distill sim``
+    config: ``runtime`` (validity, cloud, costmap:
+    :class:`~distill.runtime.pipeline.RuntimeSettings`), ``safeguards`` and ``calibration``.
+    A named configuration's own file (conf/runtime/) applies on top of it: ``Base``'s 0.09 m
+    inflation wins over ``runtime.costmap.inflation_radius``. Errors name ``<command>.<key>``."""
+    from distill.core.validity import ValidityConfig
+    from distill.runtime.backproject import CloudConfig
+    from distill.runtime.calibrate import CalibrationConfig
+    from distill.runtime.costmap import CostmapConfig
+    from distill.runtime.pipeline import RuntimeSettings
+    from distill.runtime.safeguards import SafeguardConfig
+
+    guard = to_dataclass(SafeguardConfig, cfg.get("safeguards") or None, f"{command}.safeguards")
+    cal = to_dataclass(CalibrationConfig, cfg.get("calibration") or None,
+                       f"{command}.calibration")
+    rt = cfg.get("runtime")
+    if rt is None:
+        settings = RuntimeSettings()
+    else:
+        rt = OmegaConf.to_container(rt, resolve=True) if not isinstance(rt, dict) else rt
+        where = f"{command}.runtime"
+        try:
+            settings = RuntimeSettings(
+                **{k: v for k, v in rt.items() if k not in ("validity", "cloud", "costmap")},
+                validity=to_dataclass(ValidityConfig, rt.get("validity"), f"{where}.validity"),
+                cloud=to_dataclass(CloudConfig, rt.get("cloud"), f"{where}.cloud"),
+                costmap=to_dataclass(CostmapConfig, rt.get("costmap"), f"{where}.costmap"))
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"{where}: {e}") from None
+    return settings.pipeline(safeguards=guard, calibration=cal)
+
+
 def as_size(value: Any, where: str) -> tuple[int, int] | None:
     """A ``[height, width]`` config value as a tuple of ints (None stays None)."""
     if value is None:

@@ -17,6 +17,6 @@ trainer:
   # to settle, and at CPU budgets the paper's 5 epochs would be the whole fine-tuning
   freeze_encoder_epochs: 0
   # the route is a new domain for a general encoder trained for minutes: the whole student
-  # adapts at the full lr (scale=route, 10 fresh seeds, runtime=source: 8/10 at the paper's
+  # adapts at the full lr (scale=route, 10 fresh seeds, config=source: 8/10 at the paper's
   # x0.1, 10/10 at x1; docs/recipes.md)
   encoder_lr_mult: 1.0

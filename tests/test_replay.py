@@ -226,13 +226,12 @@ def test_every_runtime_value_is_overridable_from_the_command_line(capsys):
     """runtime.* composes into every named configuration (a configuration's own file wins
     where it sets the value), values are typed, and misspelt keys or impossible settings are
     refused with the field named."""
-    from distill.config import ConfigError
-    from distill.eval.replay import base_config
+    from distill.config import ConfigError, runtime_base
     from distill.runtime.pipeline import named_config
 
-    base = base_config(compose("run", ["runtime.costmap.inflation_radius=0.4",
-                                       "runtime.validity.tau=0.6", "runtime.cloud.stride=2",
-                                       "runtime.learned_max=6.0"]))
+    base = runtime_base(compose("run", ["runtime.costmap.inflation_radius=0.4",
+                                        "runtime.validity.tau=0.6", "runtime.cloud.stride=2",
+                                        "runtime.learned_max=6.0"]), "run")
     ld = named_config("L+D", base)
     assert ld.costmap.inflation_radius == 0.4 and ld.validity.tau == 0.6
     assert ld.cloud.stride == 2 and ld.learned_max == 6.0 and ld.use_learned
@@ -243,6 +242,6 @@ def test_every_runtime_value_is_overridable_from_the_command_line(capsys):
     with pytest.raises(Exception, match="inflation_radius"):
         compose("run", ["runtime.costmap.inflation_radius=abc"])
     with pytest.raises(ConfigError, match="run.runtime: .*inscribed_radius"):
-        base_config(compose("run", ["runtime.costmap.inflation_radius=0.1"]))
+        runtime_base(compose("run", ["runtime.costmap.inflation_radius=0.1"]), "run")
     assert main(["run", "runtime.costmap.inflation_radius=0.1"]) == 2
     assert "inscribed_radius" in capsys.readouterr().err

@@ -42,3 +42,36 @@ def test_the_node_explains_itself_without_ros(capsys):
         pass
     assert ros_node.main([]) == 2
     assert "needs a ROS 2 install" in capsys.readouterr().err
+
+
+def test_every_runtime_setting_is_a_node_parameter():
+    """The node declares the named configuration's every setting under its dotted name with
+    the configuration's value as default; a given parameter wins, a wrong one is named."""
+    declared = {}
+
+    def declare(given):
+        def f(name, default):
+            declared[name] = default
+            return given.get(name, default)
+        return f
+
+    p, cfg = ros_node.node_config(declare({"config": "A5"}))
+    assert p["config"] == "A5" and cfg.class_aware
+    assert declared["costmap.inflation_radius"] == 0.15          # A5's own file
+    assert declared["safeguards.persistence"] == [3, 5] and declared["cloud.stride"] is None
+    assert {"validity.tau", "calibration.metric_policy", "learned_max"} <= set(declared)
+    _, cfg = ros_node.node_config(declare({"config": "L+D", "costmap.inflation_radius": 0.4,
+                                           "safeguards.persistence": [2, 4],
+                                           "cloud.stride": 3, "validity.tau": 1}))
+    assert cfg.costmap.inflation_radius == 0.4 and cfg.safeguards.persistence == (2, 4)
+    assert cfg.cloud.stride == 3 and cfg.validity.tau == 1.0
+    with pytest.raises(ValueError, match="costmap.inflation_radius must be a float"):
+        ros_node.node_config(declare({"costmap.inflation_radius": "wide"}))
+    with pytest.raises(ValueError, match="inscribed_radius"):
+        ros_node.node_config(declare({"costmap.inflation_radius": 0.05}))
+    with pytest.raises(ValueError, match="runtime configuration 'L\\+X'"):
+        ros_node.node_config(declare({"config": "L+X"}))
+    from distill.runtime.pipeline import named_config, with_settings
+
+    with pytest.raises(ValueError, match=r"node: unknown settings \['costmap.inflation'\]"):
+        with_settings(named_config("L"), {"costmap.inflation": 0.4}, "node")

@@ -139,14 +139,35 @@ def test_the_route_follows_the_scene_path_and_a_bad_start_is_named(tmp_path):
         run_all(cfg, progress=False)
 
 
-def test_the_costmap_takes_the_robot_footprint():
+def test_the_costmap_takes_the_robot_footprint_and_runtime_values(capsys):
+    """sim composes conf/runtime/ like distill run: config=<name> over runtime.* (validity,
+    cloud, costmap), safeguards.* and calibration.*; the robot sets the inscribed and
+    footprint radii. The old spelling runtime=<name> is refused with the new one."""
+    from distill.config import runtime_base
     from distill.sim.closed_loop import pipeline_config
 
-    cm = pipeline_config("source", 0.3).costmap
+    def built(*over):
+        cfg = compose("sim", list(over))
+        return pipeline_config(str(cfg.config), float(cfg.robot.radius),
+                               runtime_base(cfg, "sim"))
+
+    src = built("robot.radius=0.3")
+    cm = src.costmap
     assert cm.inscribed_radius == cm.footprint_radius == 0.3 and cm.inflation_radius >= 0.3
-    assert pipeline_config("L+D", 0.2, {"inflation_radius": 0.4}).costmap.inflation_radius == 0.4
-    with pytest.raises(ValueError, match="robot.radius"):
-        pipeline_config("source", 0.3, {"inscribed_radius": 0.2})
+    assert not src.use_lidar and not src.use_tof and src.use_learned
+    ld = built("config=L+D", "runtime.costmap.inflation_radius=0.4", "runtime.cloud.stride=3",
+               "runtime.validity.tau=0.6", "safeguards.floor_margin=0.2",
+               "calibration.metric_policy=none")
+    assert ld.use_lidar and ld.costmap.inflation_radius == 0.4 and ld.cloud.stride == 3
+    assert ld.validity.tau == 0.6 and ld.safeguards.floor_margin == 0.2
+    assert ld.calibration.metric_policy == "none"
+    small = built("config=L+D", "runtime.costmap.inscribed_radius=0.1",
+                  "runtime.costmap.inflation_radius=0.15").costmap
+    assert small.inscribed_radius == small.inflation_radius == 0.2   # robot.radius 0.2
+    with pytest.raises(ValueError, match="runtime configuration 'L\\+X'"):
+        built("config=L+X")
+    assert main(["sim", "runtime=L+D"]) == 2
+    assert "config=L+D" in capsys.readouterr().err
 
 
 def test_episodes_recorded_as_a_frame_store_train_a_student(tmp_path):

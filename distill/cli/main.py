@@ -28,6 +28,12 @@ class Command:
     # "list" (a,b -> [a,b]), "value", "flag" (-> true)
     flags: tuple[tuple[str, str, str], ...] = ()
     pass_overrides: bool = False  # the target is called as fn(cfg, overrides)
+    # keys given the wrong way, with what to write instead: {"runtime": "config=L+D ..."}
+    hints: tuple[tuple[str, str], ...] = ()
+
+
+_RUNTIME_HINT = ("runtime.* holds the runtime's values (runtime.costmap.inflation_radius=0.4); "
+                 "name the configuration (conf/runtime/) with ")
 
 
 COMMANDS: dict[str, dict[str, Command]] = {
@@ -85,13 +91,15 @@ COMMANDS: dict[str, dict[str, Command]] = {
         "": Command(
             "run", "distill.eval.replay:run",
             "replay a frame store through the fusion runtime (L, L+S, L+D, ...): costmap metrics",
-            (), "distill run store=data/glass configs=[L,L+S,L+D] backend.kind=labels"),
+            (), "distill run store=data/glass configs=[L,L+S,L+D] backend.kind=labels",
+            hints=(("runtime", _RUNTIME_HINT + "configs=[L,L+D]"),)),
     },
     "sim": {
         "": Command(
             "sim", "distill.sim.closed_loop:run",
             "closed-loop corridor navigation with MPPI, one row per depth source",
-            (), "distill sim sources=[gt,student] bundle=export/v9 seeds=10"),
+            (), "distill sim sources=[gt,student] bundle=export/v9 seeds=10",
+            hints=(("runtime", _RUNTIME_HINT + "config=L+D (default: source)"),)),
     },
     "eval": {
         "": Command(
@@ -224,6 +232,10 @@ def _run(cmd: Command, overrides: list[str], show_cfg: bool) -> int:
 
     from distill.config import compose
 
+    for key, hint in cmd.hints:
+        given = [o for o in overrides if o.lstrip("+~").split("=", 1)[0] == key]
+        if given:
+            return _error(f"{given[0]}: {hint}")
     try:
         cfg = compose(cmd.config, overrides)
     except (HydraException, OmegaConfBaseException) as e:

@@ -31,6 +31,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from distill.config import runtime_base
 from distill.data.framestore import FrameStore
 from distill.eval.truth import (
     CAUSES,
@@ -578,43 +579,9 @@ def _backend(kind: str, path: str | None, teacher_kind: str | None):
     return build_backend(kind, path)
 
 
-def base_config(cfg: Any) -> PipelineConfig:
-    """The pipeline settings every named configuration starts from: ``runtime`` (validity,
-    cloud, costmap: :class:`~distill.runtime.pipeline.RuntimeSettings`), ``safeguards`` and
-    ``calibration`` (distill/runtime/safeguards.py, calibrate.py). A named configuration's
-    own file (conf/runtime/) applies on top: ``Base``'s 0.09 m inflation wins over
-    ``runtime.costmap.inflation_radius``."""
-    from omegaconf import OmegaConf
-
-    from distill.config import ConfigError, to_dataclass
-    from distill.core.validity import ValidityConfig
-    from distill.runtime.backproject import CloudConfig
-    from distill.runtime.calibrate import CalibrationConfig
-    from distill.runtime.costmap import CostmapConfig
-    from distill.runtime.pipeline import RuntimeSettings
-    from distill.runtime.safeguards import SafeguardConfig
-
-    guard = to_dataclass(SafeguardConfig, cfg.get("safeguards") or None, "run.safeguards")
-    cal = to_dataclass(CalibrationConfig, cfg.get("calibration") or None, "run.calibration")
-    rt = cfg.get("runtime")
-    if rt is None:
-        settings = RuntimeSettings()
-    else:
-        rt = OmegaConf.to_container(rt, resolve=True) if not isinstance(rt, dict) else rt
-        try:
-            settings = RuntimeSettings(
-                **{k: v for k, v in rt.items() if k not in ("validity", "cloud", "costmap")},
-                validity=to_dataclass(ValidityConfig, rt.get("validity"), "run.runtime.validity"),
-                cloud=to_dataclass(CloudConfig, rt.get("cloud"), "run.runtime.cloud"),
-                costmap=to_dataclass(CostmapConfig, rt.get("costmap"), "run.runtime.costmap"))
-        except (TypeError, ValueError) as e:
-            raise ConfigError(f"run.runtime: {e}") from None
-    return settings.pipeline(safeguards=guard, calibration=cal)
-
-
 def run(cfg: Any) -> int:
     configs = [str(c) for c in cfg.configs]
-    base = base_config(cfg)   # bad settings are reported before any frame is read
+    base = runtime_base(cfg, "run")   # bad settings are reported before a frame is read
     kind = str(cfg.backend.kind)
     if cfg.get("store") and cfg.rosbag.get("bag"):
         raise ValueError("give store=<frame store> or rosbag.bag=<bag>, not both")

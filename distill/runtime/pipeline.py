@@ -10,7 +10,8 @@
 
 Which sources feed the costmap is configuration (:data:`CONFIGS`): ``L`` (LiDAR only),
 ``L+S`` (LiDAR + the ToF sensor's valid depth), ``L+D`` (LiDAR + fused depth: ToF and
-learned), ``D`` (fused depth only, no LiDAR), ``S`` (ToF only), and the paper's corridor
+learned), ``D`` (fused depth only, no LiDAR), ``S`` (ToF only), ``source`` (learned depth
+alone: the closed loop's default), and the paper's corridor
 ablation: ``Base``/``A1`` (LiDAR + ToF with the fixed 0.09 m or corridor-width inflation),
 ``A2``/``A3`` (+ learned depth, the same two), ``A4`` (LiDAR + learned depth without the
 ToF pixels, corridor-width), ``A5``/``A6`` (as A2/A4 with class-aware inflation), and
@@ -23,7 +24,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -163,6 +164,66 @@ def named_config(name: str, base: PipelineConfig | None = None) -> PipelineConfi
                                                 cm["inflation_radius"])}
         cfg = replace(cfg, costmap=replace(base.costmap, **cm))
     return cfg
+
+
+# the sections of a PipelineConfig a setting may change (its sources and class_aware are the
+# named configuration's own); mappings (class radii) come from the named files only
+_SECTIONS = ("validity", "calibration", "cloud", "costmap", "safeguards")
+_OWN = ("use_lidar", "use_tof", "use_learned", "class_aware")
+
+
+def flat_settings(cfg: PipelineConfig) -> dict[str, Any]:
+    """Every value of ``cfg`` a setting may change, under its dotted name
+    (``costmap.inflation_radius``, ``safeguards.persistence``, ``learned_max``): what the ROS
+    node declares as parameters, ROS 2's nested-parameter names. Tuples become lists; a
+    ``None`` (off / automatic) stays ``None``."""
+    out: dict[str, Any] = {}
+    for f in fields(cfg):
+        value = getattr(cfg, f.name)
+        if f.name in _OWN:
+            continue
+        if f.name in _SECTIONS:
+            for g in fields(value):
+                v = getattr(value, g.name)
+                if not isinstance(v, dict):
+                    out[f"{f.name}.{g.name}"] = list(v) if isinstance(v, tuple) else v
+        else:
+            out[f.name] = value
+    return out
+
+
+def with_settings(cfg: PipelineConfig, values: dict[str, Any], where: str) -> PipelineConfig:
+    """``cfg`` with dotted ``values`` (the names of :func:`flat_settings`) applied. An unknown
+    name or a value of the wrong kind is a ``ValueError`` naming ``where`` and the key; each
+    section's own checks run on the result."""
+    known = flat_settings(cfg)
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ValueError(f"{where}: unknown settings {unknown}; known: {sorted(known)}")
+    sections: dict[str, dict[str, Any]] = {}
+    top: dict[str, Any] = {}
+    for key, v in values.items():
+        old = known[key]
+        if old is not None and v is not None:
+            number = isinstance(old, float) and isinstance(v, int) and not isinstance(v, bool)
+            if not number and type(v) is not type(old):
+                raise ValueError(f"{where}: {key} must be a {type(old).__name__} like {old!r}, "
+                                 f"got {v!r}")
+            if number:
+                v = float(v)
+        section, _, name = key.rpartition(".")
+        if section:
+            current = getattr(getattr(cfg, section), name)
+            sections.setdefault(section, {})[name] = \
+                tuple(v) if isinstance(current, tuple) or (
+                    isinstance(v, list) and current is None) else v
+        else:
+            top[key] = v
+    try:
+        return replace(cfg, **top, **{s: replace(getattr(cfg, s), **kv)
+                                      for s, kv in sections.items()})
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{where}: {e}") from None
 
 
 @dataclass

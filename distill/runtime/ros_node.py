@@ -10,14 +10,18 @@ frame. Publishes the obstacle cloud (PointCloud2, base frame) and the costmap
 functions the bag sink uses (tested through it); incoming images are decoded by the bag
 converter's functions.
 
-Run: ``python -m distill.runtime.ros_node --ros-args -p bundle:=export/v9 -p config:=L+D``
+Run: ``python -m distill.runtime.ros_node --ros-args -p bundle:=export/v9 -p config:=L+D``.
+Besides the topics and frames of :data:`PARAMS`, every runtime setting of the named
+configuration is a parameter under its dotted name, its default the configuration's value
+(:func:`node_config`): ``-p costmap.inflation_radius:=0.4 -p safeguards.persistence:=[2,4]``
+or a ``--params-file`` with nested keys, the same values as ``distill run runtime.*``.
 """
 
 from __future__ import annotations
 
 import math
 import sys
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -30,6 +34,24 @@ PARAMS = {
     "base_frame": "base_link", "odom_frame": "odom", "depth_scale": 0.001,
     "sync_slop": 0.02, "cloud_topic": "~/obstacles", "costmap_topic": "~/costmap",
 }
+
+
+def node_config(declare: Callable[[str, Any], Any]) -> tuple[dict[str, Any], Any]:
+    """The node's parameters and its :class:`~distill.runtime.pipeline.PipelineConfig`.
+    ``declare(name, default)`` declares one parameter and returns its value (rclpy's
+    ``declare_parameter``; a lookup in the tests). :data:`PARAMS` come first; then every
+    setting of the named configuration ``config`` (conf/runtime/: its sources, costmap,
+    validity, cloud, calibration and safeguards, by
+    :func:`~distill.runtime.pipeline.flat_settings`) with the configuration's own value as
+    default, so a parameter that is not given keeps what the configuration says."""
+    from distill.runtime.pipeline import flat_settings, named_config, with_settings
+
+    p = {k: declare(k, v) for k, v in PARAMS.items()}
+    base = named_config(str(p["config"]))
+    flat = flat_settings(base)
+    values = {k: declare(k, v) for k, v in flat.items()}
+    changed = {k: v for k, v in values.items() if v != flat[k]}
+    return p, with_settings(base, changed, f"ros parameters (config {p['config']})")
 
 
 def _matrix(tf: Any) -> np.ndarray:
@@ -45,23 +67,26 @@ def build_node():
     import message_filters
     import rclpy.time
     from nav_msgs.msg import OccupancyGrid
+    from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.node import Node
     from sensor_msgs.msg import CameraInfo, Image, LaserScan, PointCloud2, PointField
     from tf2_ros import Buffer, TransformListener
 
     from distill.runtime.backend import build_backend
     from distill.runtime.backproject import pointcloud2
-    from distill.runtime.pipeline import FusionPipeline, LidarSpec, RuntimeFrame, named_config
+    from distill.runtime.pipeline import FusionPipeline, LidarSpec, RuntimeFrame
     from distill.runtime.ros_messages import grid_fields, raw_image, to_confidence, to_depth, to_rgb
 
     class FusionNode(Node):
         def __init__(self) -> None:
             super().__init__("distill_fusion")
-            for k, v in PARAMS.items():
-                self.declare_parameter(k, v)
-            p = {k: self.get_parameter(k).value for k in PARAMS}
+            def declare(name: str, default: Any) -> Any:
+                # a None default (off / automatic) takes a value of any type when given
+                desc = ParameterDescriptor(dynamic_typing=default is None)
+                return self.declare_parameter(name, default, desc).value
+
+            p, cfg = node_config(declare)
             self.p = p
-            cfg = named_config(str(p["config"]))
             backend = build_backend("onnx", p["bundle"]) if cfg.use_learned else None
             self.pipe = FusionPipeline(cfg, backend)
             self.tf = Buffer()

@@ -18,10 +18,8 @@ import numpy as np
 from omegaconf import OmegaConf
 from tqdm import tqdm
 
-from distill.config import compose, to_dataclass
+from distill.config import compose, runtime_base, to_dataclass
 from distill.data.synthetic.world import SyntheticWorld, world_config
-from distill.runtime.calibrate import CalibrationConfig
-from distill.runtime.costmap import CostmapConfig
 from distill.runtime.pipeline import FusionPipeline, PipelineConfig, named_config
 from distill.sim.controller import MppiConfig
 from distill.sim.episode import OUTCOMES, EpisodeConfig, EpisodeResult, run_episode
@@ -33,32 +31,18 @@ SOURCE_NAMES = {"gt": "Ground truth", "student": "Student (ONNX Runtime)",
                 "teacher": "Simulated teacher", "blind": "Blind (no depth)"}
 
 
-def pipeline_config(runtime: str, robot_radius: float,
-                    costmap: dict[str, Any] | None = None,
-                    safeguards: dict[str, Any] | None = None,
-                    calibration: dict[str, Any] | None = None) -> PipelineConfig:
-    """``source``: the depth source alone feeds the costmap (no LiDAR, no ToF pixels; the ToF
-    still calibrates the scale); else a named runtime configuration. The costmap's inscribed
-    and footprint radii are the robot's, so MPPI's collision test (inscribed cost) covers
-    the footprint; ``costmap`` overrides come last."""
-    if runtime == "source":
-        cfg = PipelineConfig(use_lidar=False, use_tof=False, use_learned=True)
-    else:
-        cfg = named_config(runtime)
-    fields = {**vars(cfg.costmap), "inscribed_radius": robot_radius,
-              "footprint_radius": robot_radius,
-              "inflation_radius": max(cfg.costmap.inflation_radius, robot_radius)}
-    cm = to_dataclass(CostmapConfig, {**fields, **(costmap or {})}, "sim.costmap")
-    if cm.inscribed_radius < robot_radius:
-        raise ValueError(f"sim.costmap.inscribed_radius ({cm.inscribed_radius}) is smaller than "
-                         f"robot.radius ({robot_radius}): MPPI would plan the footprint into "
-                         f"obstacles")
-    from distill.runtime.safeguards import SafeguardConfig
-
-    guard = to_dataclass(SafeguardConfig, safeguards or None, "sim.safeguards")
-    cal = cfg.calibration if not calibration else to_dataclass(
-        CalibrationConfig, {**vars(cfg.calibration), **calibration}, "sim.calibration")
-    return replace(cfg, costmap=cm, safeguards=guard, calibration=cal)
+def pipeline_config(name: str, robot_radius: float,
+                    base: PipelineConfig | None = None) -> PipelineConfig:
+    """Named runtime configuration ``name`` (conf/runtime/; ``source``: the depth source
+    alone, no LiDAR and no ToF pixels, the paper's closed loop) on top of ``base`` (the
+    ``runtime.*``, ``safeguards.*`` and ``calibration.*`` settings). The costmap's inscribed
+    and footprint radii are the robot's, as Nav2 derives them from the footprint, so MPPI's
+    collision test (inscribed cost) covers the footprint; the inflation reaches at least as
+    far."""
+    cfg = named_config(name, base)
+    cm = replace(cfg.costmap, inscribed_radius=robot_radius, footprint_radius=robot_radius,
+                 inflation_radius=max(cfg.costmap.inflation_radius, robot_radius))
+    return replace(cfg, costmap=cm)
 
 
 def summarise(episodes: list[EpisodeResult]) -> dict[str, Any]:
@@ -122,10 +106,7 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
     sources = [str(s) for s in cfg.sources]
     if not sources:
         raise ValueError("sim.sources is empty: give e.g. sources=[gt,student]")
-    costmap = OmegaConf.to_container(cfg.costmap) if cfg.get("costmap") else None
-    guard = OmegaConf.to_container(cfg.safeguards) if cfg.get("safeguards") else None
-    cal = OmegaConf.to_container(cfg.calibration) if cfg.get("calibration") else None
-    pcfg = pipeline_config(str(cfg.runtime), robot.radius, costmap, guard, cal)
+    pcfg = pipeline_config(str(cfg.config), robot.radius, runtime_base(cfg, "sim"))
     seeds = [int(cfg.seed_offset) + i for i in range(int(cfg.seeds))]
     if not seeds:
         raise ValueError(f"sim.seeds must be >= 1, got {cfg.seeds}")
@@ -174,7 +155,7 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
     if recorder is not None:
         recorder.close()
     summary = {s: summarise(e) for s, e in episodes.items()}
-    result = {"scene": OmegaConf.to_container(cfg.scene), "runtime": str(cfg.runtime),
+    result = {"scene": OmegaConf.to_container(cfg.scene), "config": str(cfg.config),
               "seeds": seeds, "summary": summary,
               "record": None if recorder is None else {"store": str(recorder.root),
                                                        "frames": recorder.frames,
