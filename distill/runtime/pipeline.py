@@ -185,7 +185,7 @@ def flat_settings(cfg: PipelineConfig) -> dict[str, Any]:
         if f.name in _SECTIONS:
             for g in fields(value):
                 v = getattr(value, g.name)
-                if not isinstance(v, dict):
+                if g.name != "class_radii":
                     out[f"{f.name}.{g.name}"] = list(v) if isinstance(v, tuple) else v
         else:
             out[f.name] = value
