@@ -1,4 +1,4 @@
-"""The student trainer (``distill train``): one loop, top to bottom.
+"""The student trainer (``distill train``): build, restore, loop, finish.
 
     data (hybrid targets, augmentation) -> student -> berHu + CE + smoothness, clamped
     Kendall weights -> AdamW (encoder lr x0.1, no decay on norms/biases), warm-up + cosine
@@ -365,10 +365,100 @@ def train(cfg: DictConfig, hooks: Hooks | None = None) -> dict[str, Any]:
         cleanup(info)
 
 
+@dataclass
+class TrainingRun:
+    """One run's parts, made by :func:`_build`: the data and its loaders, the model, the
+    objective and the optimisation, the counters, and the logs. :func:`_restore` loads a
+    checkpoint into it and :func:`_loop` trains it."""
+
+    cfg: DictConfig
+    tc: TrainerConfig
+    device: torch.device
+    dtype: torch.dtype | None
+    info: DistInfo
+    run_dir: Path
+    ck_dir: Path
+    train_ds: Any
+    sampler: ResumableSampler
+    loader: DataLoader
+    val_loader: DataLoader | None
+    steps_per_epoch: int
+    total: int
+    student: torch.nn.Module
+    objective: DistillObjective
+    module: TrainModule
+    plan: EncoderPlan
+    optimizer: torch.optim.Optimizer
+    scheduler: Any
+    scaler: torch.amp.GradScaler
+    ema: Any
+    layout: dict[str, int]
+    state: TrainState = field(default_factory=TrainState)
+    report: dict[str, Any] = field(default_factory=dict)
+    tb: Any = None   # the TensorBoard writer (rank 0, from _open_logs)
+
+    def save_state(self, path: Path) -> None:
+        """Everything a resume needs (rank 0 writes it)."""
+        if not self.info.main:
+            return
+        st = self.state
+        ckpt.save(path, {
+            "model": self.student.state_dict(), "objective": self.objective.state_dict(),
+            "optimizer": self.optimizer.state_dict(), "scheduler": self.scheduler.state_dict(),
+            "scaler": self.scaler.state_dict(),
+            "ema": self.ema.state_dict() if self.ema is not None else None,
+            "state": {**asdict(st), "top_k": [list(t) for t in st.top_k]},
+            "epoch": st.step // self.steps_per_epoch, "rng": ckpt.rng_state(),
+            "layout": self.layout, "config": OmegaConf.to_yaml(self.cfg, resolve=True),
+            "code_version": _code_version(), "arch": str(self.cfg.model.backbone)})
+
+    def run_validation(self) -> dict[str, Any] | None:
+        """Validate once per step at most; rank 0 then keeps best.pt and the top-k."""
+        tc, st = self.tc, self.state
+        if self.val_loader is None or st.last_val_step == st.step:
+            return None
+        st.last_val_step = st.step
+        evaluated = self.ema.module if self.ema is not None else self.student
+        _broadcast_buffers(evaluated, self.info)  # every rank validates rank 0's model
+        metrics = validate(evaluated, self.val_loader, self.device, self.dtype, self.info,
+                           tc.channels_last)
+        if tc.best_metric not in metrics:
+            raise ConfigError(f"trainer.best_metric={tc.best_metric!r} is not a validation "
+                              f"metric; choose from {sorted(metrics)}")
+        if not self.info.main:
+            return metrics
+        for k, v in metrics.items():
+            if isinstance(v, (int, float)):
+                self.tb.add_scalar(k, v, st.step)
+        score = metrics[tc.best_metric]
+        if score is None:
+            print(f"step {st.step}: {tc.best_metric} is undefined (no valid truth in the "
+                  f"validation split); best.pt not updated")
+            return metrics
+        if st.best is None or (score < st.best if tc.best_mode == "min" else score > st.best):
+            st.best = float(score)
+            self.save_state(self.ck_dir / "best.pt")
+        if tc.keep_top_k > 0:
+            name = f"step{st.step:08d}.pt"
+            self.save_state(self.ck_dir / name)
+            st.top_k = ckpt.keep_top_k(self.ck_dir, st.top_k + [(float(score), name)],
+                                       tc.keep_top_k, tc.best_mode)
+        return metrics
+
+
 def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
            ck_dir: Path, hooks: Hooks) -> dict[str, Any]:
+    run = _build(cfg, tc, device, dtype, info, run_dir, ck_dir)
+    _restore(run)
+    _open_logs(run)
+    running, val_metrics = _loop(run, hooks)
+    return _finish(run, running, val_metrics)
+
+
+def _build(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
+           ck_dir: Path) -> TrainingRun:
+    """The data, loaders, model, objective and optimisation of a fresh run (seeded)."""
     _seed_all(int(cfg.seed))
-    # ---- data
     data_cfg = training_data(cfg, info)
     aug = OmegaConf.to_container(cfg.aug, resolve=True) if cfg.get("aug") else None
     lc = to_dataclass(LoaderConfig, data_cfg.get("loader"), "dataset.loader")
@@ -382,8 +472,7 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
                           "spawned loader workers for the whole run (a new pool per epoch "
                           "costs seconds each and is not tested for an exact resume)")
     train_ds = build_dataset(data_cfg, aug=aug)
-    val_split = data_cfg.get("val_split")
-    val_ds = _maybe_val(data_cfg, val_split)
+    val_ds = _maybe_val(data_cfg, data_cfg.get("val_split"))
     sampler = ResumableSampler(train_ds, info.world_size, info.rank, True, int(cfg.seed),
                                lc.batch_size)
     steps_per_epoch = len(sampler) // lc.batch_size
@@ -406,7 +495,6 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
                                 persistent_workers=persistent,
                                 generator=torch.Generator().manual_seed(int(cfg.seed)),
                                 **workers)  # its own generator: no draw from the global RNG
-    # ---- model, objective, optimisation
     student = build_student(to_dataclass(StudentConfig, cfg.model, "model"))
     objective = DistillObjective(to_dataclass(LossConfig, cfg.loss, "loss"))
     module = TrainModule(student, objective).to(device)
@@ -419,236 +507,240 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
     groups.append({"params": list(objective.parameters()), "lr": tc.lr, "weight_decay": 0.0,
                    "name": "kendall"})
     optimizer = torch.optim.AdamW(groups, lr=tc.lr, weight_decay=tc.weight_decay)
-    scheduler = warmup_cosine(optimizer, total, tc.warmup_steps, tc.min_lr_ratio)
-    scaler = torch.amp.GradScaler(device.type, enabled=dtype == torch.float16)
     ema = None
     if tc.ema:
         from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
         ema = AveragedModel(student, multi_avg_fn=get_ema_multi_avg_fn(tc.ema_decay))
-    state = TrainState()
-    layout = {"steps_per_epoch": steps_per_epoch, "world_size": info.world_size,
-              "batch_size": lc.batch_size}
-    # ---- resume or initialise (rank 0 decides, so all ranks agree without a shared disk)
-    resume = str(cfg.get("resume", "auto"))
-    last = ck_dir / "last.pt"
-    resume_path = None
+    return TrainingRun(
+        cfg, tc, device, dtype, info, run_dir, ck_dir, train_ds, sampler, loader, val_loader,
+        steps_per_epoch, total, student, objective, module, plan, optimizer,
+        warmup_cosine(optimizer, total, tc.warmup_steps, tc.min_lr_ratio),
+        torch.amp.GradScaler(device.type, enabled=dtype == torch.float16), ema,
+        {"steps_per_epoch": steps_per_epoch, "world_size": info.world_size,
+         "batch_size": lc.batch_size},
+        report={"resumed_from": None, "init_from": None, "encoder": asdict(plan)})
+
+
+def _resume_path(run: TrainingRun) -> Path | None:
+    """The checkpoint ``resume`` names (rank 0 decides, so all ranks agree without a shared
+    disk): ``auto`` is last.pt when it exists, ``never`` refuses a folder with checkpoints."""
+    resume, ck_dir = str(run.cfg.get("resume", "auto")), run.ck_dir
+    path = None
     if resume == "auto":
-        resume_path = last if last.is_file() else None
+        path = ck_dir / "last.pt" if (ck_dir / "last.pt").is_file() else None
     elif resume in ("never", "none", ""):
-        if info.main and any(ck_dir.glob("*.pt")):
+        if run.info.main and any(ck_dir.glob("*.pt")):
             raise ConfigError(f"resume={resume}: {ck_dir} holds checkpoints of an earlier run; "
                               f"use resume=auto, or another experiment/phase (or delete them)")
     else:
-        resume_path = Path(resume)
-    resume_path = _broadcast_object(resume_path, info)
-    report: dict[str, Any] = {"resumed_from": None, "init_from": None,
-                              "encoder": asdict(plan)}
-    if resume_path is not None:
-        s = ckpt.load(resume_path)
-        saved = s.get("layout", {})
-        if saved and saved != layout:
-            raise ConfigError(f"{resume_path}: saved with {saved}, this run has {layout}; a "
-                              f"resume must keep the batch size, process count and data set "
-                              f"(use init_from= to start a new run from these weights)")
-        missing, unexpected = ckpt.load_weights(student, s, resume_path)
-        if missing or unexpected:
-            raise ckpt.CheckpointError(f"{resume_path}: does not match this model exactly "
-                                       f"(missing {missing[:3]}, unexpected {unexpected[:3]})")
-        objective.load_state_dict(s["objective"])
-        optimizer.load_state_dict(s["optimizer"])
-        scheduler.load_state_dict(s["scheduler"])
-        if s["scaler"]:  # an empty state: saved with the scaler off (CPU, bf16, fp32)
-            scaler.load_state_dict(s["scaler"])
-        if ema is not None and s.get("ema") is not None:
-            ema.load_state_dict(s["ema"])
-        st = s["state"]
-        state = TrainState(int(st["step"]), int(st["skipped_nonfinite"]),
+        path = Path(resume)
+    return _broadcast_object(path, run.info)
+
+
+def _restore(run: TrainingRun) -> None:
+    """Resume every state from a checkpoint (``resume``), or load weights only
+    (``init_from``), into a built run."""
+    path = _resume_path(run)
+    if path is None:
+        if run.cfg.get("init_from"):
+            init = resolve_init(str(run.cfg.init_from), run.cfg)
+            missing, unexpected = ckpt.load_weights(run.student, ckpt.load(init), init)
+            run.report["init_from"] = {"path": str(init), "missing": missing,
+                                       "unexpected": unexpected}
+            if run.info.main:
+                print(f"init_from {init}: {len(missing)} missing, {len(unexpected)} unexpected "
+                      f"keys" + (f" (missing: {missing[:5]})" if missing else ""))
+        return
+    s = ckpt.load(path)
+    saved = s.get("layout", {})
+    if saved and saved != run.layout:
+        raise ConfigError(f"{path}: saved with {saved}, this run has {run.layout}; a resume "
+                          f"must keep the batch size, process count and data set (use "
+                          f"init_from= to start a new run from these weights)")
+    missing, unexpected = ckpt.load_weights(run.student, s, path)
+    if missing or unexpected:
+        raise ckpt.CheckpointError(f"{path}: does not match this model exactly (missing "
+                                   f"{missing[:3]}, unexpected {unexpected[:3]})")
+    run.objective.load_state_dict(s["objective"])
+    run.optimizer.load_state_dict(s["optimizer"])
+    run.scheduler.load_state_dict(s["scheduler"])
+    if s["scaler"]:  # an empty state: saved with the scaler off (CPU, bf16, fp32)
+        run.scaler.load_state_dict(s["scaler"])
+    if run.ema is not None and s.get("ema") is not None:
+        run.ema.load_state_dict(s["ema"])
+    st = s["state"]
+    run.state = TrainState(int(st["step"]), int(st["skipped_nonfinite"]),
                            int(st["nonfinite_in_row"]), st["best"],
                            [(float(a), str(b)) for a, b in st["top_k"]],
                            int(st.get("last_val_step", -1)))
-        ckpt.set_rng_state(s["rng"])
-        report["resumed_from"] = str(resume_path)
-    elif cfg.get("init_from"):
-        path = resolve_init(str(cfg.init_from), cfg)
-        missing, unexpected = ckpt.load_weights(student, ckpt.load(path), path)
-        report["init_from"] = {"path": str(path), "missing": missing, "unexpected": unexpected}
-        if info.main:
-            print(f"init_from {path}: {len(missing)} missing, {len(unexpected)} unexpected keys"
-                  + (f" (missing: {missing[:5]})" if missing else ""))
+    ckpt.set_rng_state(s["rng"])
+    run.report["resumed_from"] = str(path)
+
+
+def _open_logs(run: TrainingRun) -> None:
+    """Rank 0: the run folder, its config.yaml and the TensorBoard writer."""
+    if not run.info.main:
+        return
+    run.run_dir.mkdir(parents=True, exist_ok=True)
+    for stale in run.ck_dir.glob(".*.tmp.*"):  # left by a process killed mid-write
+        stale.unlink(missing_ok=True)
+    (run.run_dir / "config.yaml").write_text(OmegaConf.to_yaml(run.cfg, resolve=True))
+    from torch.utils.tensorboard import SummaryWriter
+
+    run.tb = SummaryWriter(str(run.run_dir / "tb"))
+
+
+def _optimise(run: TrainingRun, forward: Any, b: dict[str, Any]) -> tuple[Any, Any, float]:
+    """One optimizer step on batch ``b``; a non-finite loss or gradient skips it (every rank
+    together) and restores the norm statistics. Returns (outputs, loss, gradient norm)."""
+    student, optimizer, scaler, state = run.student, run.optimizer, run.scaler, run.state
+    buffers = [t.detach().clone() for t in student.buffers()]
+    with torch.autocast(run.device.type, dtype=run.dtype or torch.float32,
+                        enabled=run.dtype is not None):
+        out, loss = forward(b)
+    optimizer.zero_grad(set_to_none=True)
+    grad_norm = float("nan")
+    ok = _all_agree(torch.isfinite(loss.total.detach()), run.info)
+    if ok:
+        scaler.scale(loss.total).backward()
+        scaler.unscale_(optimizer)
+        grad_norm = float(torch.nn.utils.clip_grad_norm_(run.module.parameters(),
+                                                         run.tc.grad_clip))
+        # with the scaler on, it skips non-finite gradients itself; without it, we do
+        # (DDP all-reduced the gradients, so every rank sees the same norm)
+        ok = scaler.is_enabled() or math.isfinite(grad_norm)
+    if ok:
+        scaler.step(optimizer)
+        scaler.update()
+        run.objective.project_()
+        if run.ema is not None:
+            run.ema.update_parameters(student)
+        state.nonfinite_in_row = 0
+    else:
+        optimizer.zero_grad(set_to_none=True)
+        for t, saved in zip(student.buffers(), buffers, strict=True):
+            t.copy_(saved)  # the bad forward must not leave NaN in the norm statistics
+        state.skipped_nonfinite += 1
+        state.nonfinite_in_row += 1
+        if run.tb is not None:
+            run.tb.add_scalar("train/nonfinite_skipped", state.skipped_nonfinite, state.step)
+    run.scheduler.step()
+    state.step += 1
+    if state.nonfinite_in_row >= run.tc.max_nonfinite_in_row:
+        run.save_state(run.ck_dir / "last.pt")
+        raise TrainingError(
+            f"{state.nonfinite_in_row} non-finite losses or gradients in a row at step "
+            f"{state.step} ({state.skipped_nonfinite} skipped in all); the last good state is "
+            f"in {run.ck_dir / 'last.pt'} - check the data and lower trainer.lr")
+    return out, loss, grad_norm
+
+
+class _StepLog:
+    """The running loss terms, the progress bar's postfix and the TensorBoard scalars."""
+
+    def __init__(self, run: TrainingRun):
+        self.run = run
+        self.running: dict[str, float] = {}
+        self.t_last, self.n_last = time.perf_counter(), 0
+
+    def __call__(self, bar: Any, batch: dict[str, Any], out: Any, loss: Any,
+                 grad_norm: float) -> dict[str, float]:
+        run, tc, step, tb = self.run, self.run.tc, self.run.state.step, self.run.tb
+        self.n_last += batch["image"].shape[0] * run.info.world_size
+        terms = loss.scalars()
+        log_now = step % tc.log_every_steps == 0 or step == 1
+        if run.info.enabled and log_now:
+            terms = _mean_over_ranks(terms, run.info)
+        for k, v in terms.items():
+            if math.isfinite(v):
+                self.running[k] = v if k not in self.running else 0.9 * self.running[k] + 0.1 * v
+        bar.update(1)
+        bar.set_postfix({k: f"{self.running[k]:.3f}" for k in ("total", "berhu", "ce")
+                         if k in self.running})
+        if tb is None:
+            return terms
+        for k in ("kendall_depth_weight", "kendall_seg_weight", "log_var_depth", "log_var_seg"):
+            if k in terms:   # the Kendall weights every step
+                tb.add_scalar(f"train/{k}", terms[k], step)
+        if log_now:
+            now = time.perf_counter()
+            for k, v in terms.items():
+                if not k.startswith(("kendall_", "log_var_")):
+                    tb.add_scalar(f"train/{k}", v, step)
+            for g in run.optimizer.param_groups:
+                tb.add_scalar(f"train/lr/{g.get('name', 'group')}", g["lr"], step)
+            tb.add_scalar("train/grad_norm", grad_norm, step)
+            tb.add_scalar("train/samples_per_s", self.n_last / max(now - self.t_last, 1e-9), step)
+            self.t_last, self.n_last = now, 0
+        if tc.image_every_steps and step % tc.image_every_steps == 0:
+            tb.add_image("train/images", image_grid(batch, out), step)
+        return terms
+
+
+def _loop(run: TrainingRun, hooks: Hooks) -> tuple[dict[str, float], dict[str, Any] | None]:
+    """Train from ``run.state.step`` to ``run.total``: epochs of the resumable sampler,
+    the encoder frozen for the plan's first epochs, validation and checkpoints on their
+    schedules. Returns the running loss terms and the last validation metrics."""
+    tc, state, spe = run.tc, run.state, run.steps_per_epoch
+    run.module.train()
+    bar = tqdm(total=run.total, initial=state.step, desc="train", unit="step",
+               disable=not (tc.progress and run.info.main))
+    log = _StepLog(run)
+    val_metrics: dict[str, Any] | None = None
     wrapped_frozen: bool | None = None  # the encoder state the DDP wrapper was built for
     forward: Any = None
-    # ---- logging
-    tb = None
-    if info.main:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        for stale in ck_dir.glob(".*.tmp.*"):  # left by a process killed mid-write
-            stale.unlink(missing_ok=True)
-        (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-        from torch.utils.tensorboard import SummaryWriter
-
-        tb = SummaryWriter(str(run_dir / "tb"))
-
-    def save_state(path: Path) -> None:
-        if not info.main:
-            return
-        ckpt.save(path, {
-            "model": student.state_dict(), "objective": objective.state_dict(),
-            "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
-            "scaler": scaler.state_dict(), "ema": ema.state_dict() if ema is not None else None,
-            "state": {**asdict(state), "top_k": [list(t) for t in state.top_k]},
-            "epoch": state.step // steps_per_epoch, "rng": ckpt.rng_state(), "layout": layout,
-            "config": OmegaConf.to_yaml(cfg, resolve=True), "code_version": _code_version(),
-            "arch": str(cfg.model.backbone)})
-
-    def run_validation() -> dict[str, Any] | None:
-        """Validate once per step at most; rank 0 then keeps best.pt and the top-k."""
-        if val_loader is None or state.last_val_step == state.step:
-            return None
-        state.last_val_step = state.step
-        evaluated = ema.module if ema is not None else student
-        _broadcast_buffers(evaluated, info)  # every rank validates rank 0's model
-        metrics = validate(evaluated, val_loader, device, dtype, info, tc.channels_last)
-        if tc.best_metric not in metrics:
-            raise ConfigError(f"trainer.best_metric={tc.best_metric!r} is not a validation "
-                              f"metric; choose from {sorted(metrics)}")
-        if info.main:
-            for k, v in metrics.items():
-                if isinstance(v, (int, float)):
-                    tb.add_scalar(k, v, state.step)
-            score = metrics[tc.best_metric]
-            if score is None:
-                print(f"step {state.step}: {tc.best_metric} is undefined (no valid truth in the "
-                      f"validation split); best.pt not updated")
-            else:
-                better = state.best is None or (score < state.best if tc.best_mode == "min"
-                                                else score > state.best)
-                if better:
-                    state.best = float(score)
-                    save_state(ck_dir / "best.pt")
-                if tc.keep_top_k > 0:
-                    name = f"step{state.step:08d}.pt"
-                    save_state(ck_dir / name)
-                    state.top_k = ckpt.keep_top_k(ck_dir, state.top_k + [(float(score), name)],
-                                                  tc.keep_top_k, tc.best_mode)
-        return metrics
-
-    # ---- loop
-    module.train()
-    bar = tqdm(total=total, initial=state.step, desc="train", unit="step",
-               disable=not (tc.progress and info.main))
-    val_metrics: dict[str, Any] | None = None
-    running: dict[str, float] = {}
-    t_last, n_last = time.perf_counter(), 0
-    while state.step < total:
-        epoch, start = divmod(state.step, steps_per_epoch)
-        sampler.set_epoch(epoch)
-        sampler.set_start(start)
-        train_ds.set_epoch(epoch)
+    while state.step < run.total:
+        epoch, start = divmod(state.step, spe)
+        run.sampler.set_epoch(epoch)
+        run.sampler.set_start(start)
+        run.train_ds.set_epoch(epoch)
         # the loader's own generator (worker seeds), reseeded per epoch: a resumed run makes
         # the same draws as an uninterrupted one, and the global RNG is left to the model
-        loader.generator.manual_seed(int(cfg.seed) * 1_000_003 + epoch)
-        frozen = epoch < plan.freeze_epochs
-        freeze_encoder(student, frozen)
+        run.loader.generator.manual_seed(int(run.cfg.seed) * 1_000_003 + epoch)
+        frozen = epoch < run.plan.freeze_epochs
+        freeze_encoder(run.student, frozen)
         if frozen != wrapped_frozen:  # DDP registers the parameters that need gradients
-            forward = _wrap(module, info, device, tc.compile)
+            forward = _wrap(run.module, run.info, run.device, tc.compile)
             wrapped_frozen = frozen
-        for batch in loader:
+        for batch in run.loader:
             if hooks.on_batch is not None:
                 batch = hooks.on_batch(batch, state.step)
-            b = _to(batch, device, tc.channels_last)
-            buffers = [t.detach().clone() for t in student.buffers()]
-            with torch.autocast(device.type, dtype=dtype or torch.float32,
-                                enabled=dtype is not None):
-                out, loss = forward(b)
-            optimizer.zero_grad(set_to_none=True)
-            grad_norm = float("nan")
-            ok = _all_agree(torch.isfinite(loss.total.detach()), info)
-            if ok:
-                scaler.scale(loss.total).backward()
-                scaler.unscale_(optimizer)
-                grad_norm = float(torch.nn.utils.clip_grad_norm_(module.parameters(),
-                                                                 tc.grad_clip))
-                # with the scaler on, it skips non-finite gradients itself; without it, we do
-                # (DDP all-reduced the gradients, so every rank sees the same norm)
-                ok = scaler.is_enabled() or math.isfinite(grad_norm)
-            if ok:
-                scaler.step(optimizer)
-                scaler.update()
-                objective.project_()
-                if ema is not None:
-                    ema.update_parameters(student)
-                state.nonfinite_in_row = 0
-            else:
-                optimizer.zero_grad(set_to_none=True)
-                for t, saved in zip(student.buffers(), buffers, strict=True):
-                    t.copy_(saved)  # the bad forward must not leave NaN in the norm statistics
-                state.skipped_nonfinite += 1
-                state.nonfinite_in_row += 1
-                if tb is not None:
-                    tb.add_scalar("train/nonfinite_skipped", state.skipped_nonfinite, state.step)
-            scheduler.step()
-            state.step += 1
-            if state.nonfinite_in_row >= tc.max_nonfinite_in_row:
-                save_state(ck_dir / "last.pt")
-                raise TrainingError(
-                    f"{state.nonfinite_in_row} non-finite losses or gradients in a row at step "
-                    f"{state.step} ({state.skipped_nonfinite} skipped in all); the last good "
-                    f"state is in {ck_dir / 'last.pt'} - check the data and lower trainer.lr")
-            n_last += b["image"].shape[0] * info.world_size
-            terms = loss.scalars()
-            log_now = state.step % tc.log_every_steps == 0 or state.step == 1
-            if info.enabled and log_now:
-                terms = _mean_over_ranks(terms, info)
-            for k, v in terms.items():
-                if math.isfinite(v):
-                    running[k] = v if k not in running else 0.9 * running[k] + 0.1 * v
-            bar.update(1)
-            bar.set_postfix({k: f"{running[k]:.3f}" for k in ("total", "berhu", "ce")
-                             if k in running})
-            if tb is not None:  # the Kendall weights every step (the issue asks for it)
-                for k in ("kendall_depth_weight", "kendall_seg_weight", "log_var_depth",
-                          "log_var_seg"):
-                    if k in terms:
-                        tb.add_scalar(f"train/{k}", terms[k], state.step)
-            if tb is not None and log_now:
-                now = time.perf_counter()
-                for k, v in terms.items():
-                    if not k.startswith(("kendall_", "log_var_")):
-                        tb.add_scalar(f"train/{k}", v, state.step)
-                for g in optimizer.param_groups:
-                    tb.add_scalar(f"train/lr/{g.get('name', 'group')}", g["lr"], state.step)
-                tb.add_scalar("train/grad_norm", grad_norm, state.step)
-                tb.add_scalar("train/samples_per_s", n_last / max(now - t_last, 1e-9),
-                              state.step)
-                t_last, n_last = now, 0
-            if tb is not None and tc.image_every_steps and state.step % tc.image_every_steps == 0:
-                tb.add_image("train/images", image_grid(batch, out), state.step)
+            out, loss, grad_norm = _optimise(run, forward, _to(batch, run.device,
+                                                               tc.channels_last))
+            terms = log(bar, batch, out, loss, grad_norm)
             if hooks.on_step_end is not None:
                 hooks.on_step_end(state.step, terms)
             # validation before any checkpoint of this step, so a resume never loses one
-            epoch_done = state.step % steps_per_epoch == 0
+            epoch_done = state.step % spe == 0
             if (epoch_done and tc.val_every_epochs
-                    and (state.step // steps_per_epoch) % tc.val_every_epochs == 0) or (
+                    and (state.step // spe) % tc.val_every_epochs == 0) or (
                     tc.val_every_steps and state.step % tc.val_every_steps == 0):
-                val_metrics = run_validation() or val_metrics
+                val_metrics = run.run_validation() or val_metrics
             if epoch_done or (tc.ckpt_every_steps and state.step % tc.ckpt_every_steps == 0):
-                save_state(ck_dir / "last.pt")
-            if state.step >= total:
+                run.save_state(run.ck_dir / "last.pt")
+            if state.step >= run.total:
                 break
     bar.close()
     if tc.val_every_epochs or tc.val_every_steps:  # the final weights are always validated
-        val_metrics = run_validation() or val_metrics
-    save_state(ck_dir / "last.pt")
-    barrier(info)
-    ddp_diff = _ddp_weight_difference(student, info)
-    result = {"steps": state.step, "skipped_nonfinite": state.skipped_nonfinite,
-              "world_size": info.world_size, "ddp_max_weight_difference": ddp_diff,
-              "best": state.best, "best_metric": tc.best_metric,
-              "train": running, "val": val_metrics, "top_k": state.top_k, **report}
-    if info.main:
-        (run_dir / "metrics.json").write_text(json.dumps(result, indent=2, default=str))
-        tb.close()
+        val_metrics = run.run_validation() or val_metrics
+    return log.running, val_metrics
+
+
+def _finish(run: TrainingRun, running: dict[str, float],
+            val_metrics: dict[str, Any] | None) -> dict[str, Any]:
+    """The last checkpoint, the DDP weight check and metrics.json."""
+    run.save_state(run.ck_dir / "last.pt")
+    barrier(run.info)
+    st = run.state
+    result = {"steps": st.step, "skipped_nonfinite": st.skipped_nonfinite,
+              "world_size": run.info.world_size,
+              "ddp_max_weight_difference": _ddp_weight_difference(run.student, run.info),
+              "best": st.best, "best_metric": run.tc.best_metric,
+              "train": running, "val": val_metrics, "top_k": st.top_k, **run.report}
+    if run.info.main:
+        (run.run_dir / "metrics.json").write_text(json.dumps(result, indent=2, default=str))
+        run.tb.close()
     return result
 
 
