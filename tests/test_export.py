@@ -180,7 +180,7 @@ def test_a_failing_artifact_is_marked_and_the_command_exits_nonzero(trained, cap
     rc = main(["export", f"checkpoint={ckpt}", f"out={root}/strict", "parity_frames=2",
                "artifacts=[fp32,fp16]", "parity.fp16.max_abs_m=0.0", "parity.fp16.rmse_m=0.0"])
     assert rc == 1
-    assert "parity FAILED for ['model.fp16.onnx']" in capsys.readouterr().out
+    assert "parity FAILED for ['model.fp16.onnx']" in capsys.readouterr().err   # a log line
     m = json.loads((root / "strict" / "manifest.json").read_text())
     assert m["artifacts"]["model.fp16.onnx"]["parity"]["passed"] is False
     assert m["artifacts"]["model.onnx"]["parity"]["passed"] is True

@@ -220,11 +220,11 @@ def test_contact_sheet_end_to_end(tmp_path, capsys):
     assert magenta[: img.shape[0] // 2].sum() > 20 and magenta[img.shape[0] // 2:].sum() > 20
 
 
-def test_sheet_without_lidar_or_teacher(tmp_path, capsys):
+def test_sheet_without_lidar_or_teacher(tmp_path, caplog):
     store = _make_store(tmp_path / "s", ("rgb", "tof", "seg", "scan"), lidar=False, n=1)
     out = tmp_path / "x" / "sheet.png"
     assert show.run(compose("show", [f"store={store}", f"out={out}", "dpi=40"])) == 0
-    assert "no lidar block" in capsys.readouterr().out
+    assert "no lidar block" in caplog.text
     img = cv2.imread(str(out))
     # rgb, tof, source, seg: four image panels of 1.6 in (aspect 4:3) plus padding
     assert img.shape[1] == pytest.approx(4 * (1.6 * W / H + 0.12) * 40, abs=2)

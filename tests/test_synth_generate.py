@@ -45,13 +45,14 @@ def test_store_layout_splits_and_stats(tmp_path):
     assert saved["teacher"]["abs_rel_truth_aligned"]["n"] == 6
 
 
-def test_rerun_reuses_same_config_and_refuses_a_different_one(tmp_path, capsys):
+def test_rerun_reuses_same_config_and_refuses_a_different_one(tmp_path, caplog):
+    caplog.set_level("INFO", logger="distill")
     out = tmp_path / "s"
     cfg = compose("synth", [f"out={out}", "frames=2", "workers=0", *TINY])
     assert run(cfg) == 0
     mtime = (out / "dataset.yaml").stat().st_mtime_ns
     assert run(cfg) == 0
-    assert "up to date" in capsys.readouterr().out
+    assert "up to date" in caplog.text
     assert (out / "dataset.yaml").stat().st_mtime_ns == mtime
     with pytest.raises(FrameStoreError, match="different config"):
         run(compose("synth", [f"out={out}", "frames=2", "workers=0", "seed=5", *TINY]))

@@ -181,21 +181,23 @@ def test_init_from_and_bad_checkpoints(store, tmp_path):
         train(compose("train", [*base, "phase=third", "init_from=nophase"]))
 
 
-def test_the_encoder_is_frozen_only_when_it_starts_from_weights(store, tmp_path, capsys):
+def test_the_encoder_is_frozen_only_when_it_starts_from_weights(store, tmp_path, caplog):
     """A random encoder trains from step 0 at the decoders' lr; one warm-started from a
     checkpoint (init_from) is frozen for its first epochs and then runs at lr x0.1."""
+    caplog.set_level("INFO", logger="distill")
     base = overrides(store, tmp_path, "trainer.max_steps=2", "experiment=e",
                      "trainer.freeze_encoder_epochs=1", "trainer.val_every_epochs=null")
     first = train(compose("train", [*base, "phase=first"]))
     assert first["encoder"] == {"init": "random", "source": None, "freeze_epochs": 0,
                                 "lr_mult": 1.0}
-    assert "encoder: random init -> trained from step 0 at lr x1" in capsys.readouterr().out
+    assert "encoder: random init -> trained from step 0 at lr x1" in caplog.text
+    caplog.clear()
     init = ckpt.load(tmp_path / "e" / "first" / "checkpoints" / "last.pt")["model"]
     fresh = train(compose("train", [*base, "phase=fresh", "seed=1"]))
     second = train(compose("train", [*base, "phase=second", "init_from=first"]))
     assert second["encoder"]["init"] == "pretrained" and second["encoder"]["freeze_epochs"] == 1
     assert second["encoder"]["lr_mult"] == 0.1
-    assert "frozen for 1 epoch(s), then lr x0.1" in capsys.readouterr().out
+    assert "frozen for 1 epoch(s), then lr x0.1" in caplog.text
     warm = ckpt.load(tmp_path / "e" / "second" / "checkpoints" / "last.pt")
     enc = [k for k in init if k.startswith("encoder.") and k.endswith("weight")]
     dec = [k for k in init if k.startswith("depth_decoder.") and k.endswith("weight")]

@@ -231,7 +231,12 @@ def _run(cmd: Command, overrides: list[str], show_cfg: bool) -> int:
     from omegaconf.errors import OmegaConfBaseException
 
     from distill.config import compose
+    from distill.log import configure
 
+    try:
+        configure()
+    except ValueError as e:
+        return _error(str(e))
     for key, hint in cmd.hints:
         given = [o for o in overrides if o.lstrip("+~").split("=", 1)[0] == key]
         if given:

@@ -12,6 +12,7 @@ Agg canvas directly (no pyplot, no global backend state).
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -33,6 +34,8 @@ from distill.data.framestore import (
     Lidar,
     StoreMeta,
 )
+
+log = logging.getLogger(__name__)
 
 _TITLE_FONT = 6.5
 _PAD = 0.06          # inches around each panel
@@ -419,7 +422,7 @@ def run(cfg: DictConfig) -> int:
 
     hybrid_cfg = to_dataclass(HybridConfig, cfg.get("hybrid"), "show.hybrid")
     if store.has("scan") and store.meta.lidar is None:
-        print(f"note: {store.root / 'dataset.yaml'} has scans but no lidar block (beam angles): "
+        log.warning(f"{store.root / 'dataset.yaml'} has scans but no lidar block (beam angles): "
               f"the LiDAR panel is left out")
     path = contact_sheet(store, refs, out, max_depth=float(cfg.max_depth),
                          hybrid_cfg=hybrid_cfg, panel_height=float(cfg.panel_height),

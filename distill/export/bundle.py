@@ -12,6 +12,7 @@ from __future__ import annotations
 import datetime
 import hashlib
 import json
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,8 @@ from distill.export.int8 import Int8Config, to_int8
 from distill.export.onnx_export import INPUT, UNCERTAINTY, export_onnx, output_names
 from distill.export.parity import ParityThresholds, compare, reference_outputs, run_artifact
 from distill.models.checkpoint import phase_checkpoint
+
+log = logging.getLogger(__name__)
 
 FORMAT = "bootstrap-distill-export"
 VERSION = 1
@@ -133,7 +136,7 @@ def export_bundle(cfg: DictConfig) -> dict[str, Any]:
     if not cfg.overwrite:
         done = _up_to_date(out, ck_sha, settings)
         if done is not None:
-            print(f"{out}: up to date (same checkpoint and settings; overwrite=true re-exports)")
+            log.info(f"{out}: up to date (same checkpoint and settings; overwrite=true re-exports)")
             return done
     out.mkdir(parents=True, exist_ok=True)
     wanted = [str(a) for a in cfg.artifacts]
@@ -144,7 +147,7 @@ def export_bundle(cfg: DictConfig) -> dict[str, Any]:
     parity_images = load_images(stores, size, int(cfg.parity_frames), cfg.get("split"))
     ref = reference_outputs(pred.student, parity_images)
     artifacts: dict[str, Any] = {}
-    print(f"exporting {ck_path} ({pred.weights} weights) at {size[0]}x{size[1]} to {out}")
+    log.info(f"exporting {ck_path} ({pred.weights} weights) at {size[0]}x{size[1]} to {out}")
 
     fp32 = export_onnx(pred.student, size, out / FILES["fp32"], int(cfg.opset),
                        bool(cfg.dynamic_hw))
@@ -295,7 +298,7 @@ def run(cfg: DictConfig) -> int:
               f"{_f(p.get('depth_rmse_m')):>10}{_f(p.get('seg_agreement')):>11}  {status}")
     eng = manifest["artifacts"].get(FILES["engine"])
     if eng and eng.get("status") == "not_built":
-        print(f"TensorRT engine not built ({eng['reason']}); on the robot: {eng['trtexec']}")
+        log.info(f"TensorRT engine not built ({eng['reason']}); on the robot: {eng['trtexec']}")
     if cfg.get("benchmark"):
         from distill.export.benchmark import benchmark_bundle
 
@@ -304,6 +307,6 @@ def run(cfg: DictConfig) -> int:
     bad = failed(manifest)
     print(f"bundle: {out} (manifest.json, README.md)")
     if bad:
-        print(f"parity FAILED for {bad}: see manifest.json artifacts.<file>.parity")
+        log.error(f"parity FAILED for {bad}: see manifest.json artifacts.<file>.parity")
         return 1
     return 0

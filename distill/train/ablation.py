@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import shutil
 import time
@@ -31,6 +32,8 @@ import yaml
 from omegaconf import DictConfig, OmegaConf
 
 from distill.config import ConfigError, compose, conf_dir
+
+log = logging.getLogger(__name__)
 
 ABLATE_KEYS = ("graph", "only", "from_phase", "dry_run")
 # settings that change neither the weights nor the metrics
@@ -386,10 +389,10 @@ def run_plan(graph: Graph, steps: list[Step], experiment_dir: Path, progress: bo
         if s.action in ("skip", "keep"):
             continue
         if main_rank:
-            print(f"\n== {s.phase.name} ({s.action}{': ' + s.reason if s.reason else ''})")
+            log.info(f"== {s.phase.name} ({s.action}{': ' + s.reason if s.reason else ''})")
         if s.action == "rerun" and main_rank:
             moved = _replace_old(s.run_dir, experiment_dir)
-            print(f"   the earlier {s.phase.name} moved to {moved}")
+            log.info(f"   the earlier {s.phase.name} moved to {moved}")
         if s.status != "trained":
             if main_rank:
                 _write_status(s.run_dir, s, "running")

@@ -17,6 +17,7 @@ the run with a checkpoint of the last good state.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import random
@@ -42,6 +43,8 @@ from distill.models import checkpoint as ckpt
 from distill.models.student import StudentConfig, build_student, freeze_encoder, param_groups
 from distill.train.distributed import DistInfo, all_reduce_sum, barrier, cleanup, setup
 from distill.train.schedule import warmup_cosine
+
+log = logging.getLogger(__name__)
 
 
 class TrainingError(RuntimeError):
@@ -432,7 +435,7 @@ class TrainingRun:
                 self.tb.add_scalar(k, v, st.step)
         score = metrics[tc.best_metric]
         if score is None:
-            print(f"step {st.step}: {tc.best_metric} is undefined (no valid truth in the "
+            log.warning(f"step {st.step}: {tc.best_metric} is undefined (no valid truth in the "
                   f"validation split); best.pt not updated")
             return metrics
         if st.best is None or (score < st.best if tc.best_mode == "min" else score > st.best):
@@ -502,7 +505,7 @@ def _build(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
         module = module.to(memory_format=torch.channels_last)
     plan = encoder_plan(cfg, tc)
     if info.main:
-        print(plan)
+        log.info("%s", plan)
     groups = param_groups(student, tc.lr, plan.lr_mult, tc.weight_decay)
     groups.append({"params": list(objective.parameters()), "lr": tc.lr, "weight_decay": 0.0,
                    "name": "kendall"})
@@ -549,7 +552,7 @@ def _restore(run: TrainingRun) -> None:
             run.report["init_from"] = {"path": str(init), "missing": missing,
                                        "unexpected": unexpected}
             if run.info.main:
-                print(f"init_from {init}: {len(missing)} missing, {len(unexpected)} unexpected "
+                log.info(f"init_from {init}: {len(missing)} missing, {len(unexpected)} unexpected "
                       f"keys" + (f" (missing: {missing[:5]})" if missing else ""))
         return
     s = ckpt.load(path)
@@ -802,7 +805,7 @@ def training_data(cfg: DictConfig, info: DistInfo) -> dict[str, Any]:
 
     roles = list(cfg.train_roles)
     if info.main:
-        print(f"data: roles {roles} (roles.<name>.path=... points a role at a frame store)")
+        log.info(f"data: roles {roles} (roles.<name>.path=... points a role at a frame store)")
         roles_dataset(cfg, roles, render=True, progress=bool(cfg.trainer.progress))
     barrier(info)
     data_cfg.update(roles_dataset(cfg, roles, render=False))
@@ -820,7 +823,7 @@ def _maybe_val(data_cfg: dict[str, Any], val_split: str | None
 
     missing = [p for p in paths if p and val_split not in FrameStore(p).meta.splits]
     if missing:
-        print(f"no validation: split {val_split!r} is not in {missing} (dataset.val_split)")
+        log.warning(f"no validation: split {val_split!r} is not in {missing} (dataset.val_split)")
         return None
     return build_dataset({**data_cfg, "split": val_split}, aug=None)
 

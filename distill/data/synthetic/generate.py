@@ -16,6 +16,7 @@ import csv
 import dataclasses
 import hashlib
 import json
+import logging
 import math
 import os
 import shutil
@@ -46,6 +47,8 @@ from distill.data.synthetic.occupancy import static_map
 from distill.data.synthetic.tof import REASON_NAMES, reason_counts
 from distill.data.synthetic.world import SyntheticWorld, WorldConfig, world_config
 from distill.data.true_occupancy import DYNAMIC_HEADER
+
+log = logging.getLogger(__name__)
 
 SYNTH_MODALITIES = ("rgb", "tof", "conf", "gt", "teacher", "seg", "scan")
 EXTRA_MODALITIES = ("normal", "material")
@@ -429,7 +432,7 @@ def job_from_config(cfg: Any) -> SynthJob:
 def run(cfg: Any) -> int:
     job = job_from_config(cfg)
     if existing(job) is not None:
-        print(f"{job.out} is up to date (same config and seed): reusing it")
+        log.info(f"{job.out} is up to date (same config and seed): reusing it")
     stats = generate(job, progress=True)
     print(format_stats(stats))
     print(f"\nwrote {job.out} (stats in {job.out / 'stats.json'})")
