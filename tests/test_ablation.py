@@ -16,7 +16,7 @@ import yaml
 from distill.cli.main import main
 from distill.config import ConfigError, compose
 from distill.data.roles import role_paths, roles_dataset
-from distill.train.ablation import load_graph, plan
+from distill.eval.ablation import load_graph, plan
 
 RECIPES = ["v3", "v4", "v5", "v6_pretrain", "v6", "v7", "v8", "v9", "v9_route"]
 # the main graph's phases (a phase is named after its recipe, but for the route specialist)

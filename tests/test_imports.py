@@ -1,5 +1,6 @@
 """The import graph: dependencies run one way (docs/DESIGN: core -> data -> models/losses ->
-train -> eval -> export; the runtime imports only core), with no cycles between modules."""
+train -> eval -> export / sim; the runtime imports only core), with no cycles between
+modules."""
 
 from __future__ import annotations
 
@@ -57,6 +58,31 @@ def test_runtime_modules_import_only_core():
         for target, line in imports_of(m).items():
             ok = target == "distill" or target.startswith(("distill.core", "distill.runtime"))
             if not ok and (m, target) not in RUNTIME_OPTIONAL:
+                bad.append(f"{MODULES[m].relative_to(ROOT.parent)}:{line} imports {target}")
+    assert not bad, "\n".join(bad)
+
+
+# the data flow (DESIGN): a package imports only packages of a lower rank (or itself). The
+# runtime stands beside the pipeline on core alone; the config helpers know its settings.
+RANK = {"distill": 0, "core": 0, "log": 0, "runtime": 1, "config": 2, "data": 3,
+        "models": 3, "losses": 3, "teachers": 4, "train": 5, "eval": 6, "export": 7,
+        "sim": 7, "cli": 8, "__main__": 9}
+
+
+def _package(module: str) -> str:
+    return module.split(".")[1] if "." in module else "distill"
+
+
+def test_packages_import_only_earlier_stages():
+    """Nothing imports "upwards": train does not import eval, eval not export (the
+    ablation, which trains and evaluates phases, lives in eval)."""
+    assert set(RANK) >= {_package(m) for m in MODULES}
+    bad = []
+    for m in MODULES:
+        a = _package(m)
+        for target, line in imports_of(m).items():
+            b = _package(target)
+            if b != a and RANK[b] >= RANK[a] and (m, target) not in RUNTIME_OPTIONAL:
                 bad.append(f"{MODULES[m].relative_to(ROOT.parent)}:{line} imports {target}")
     assert not bad, "\n".join(bad)
 

@@ -67,7 +67,7 @@ COMMANDS: dict[str, dict[str, Command]] = {
     },
     "ablate": {
         "": Command(
-            "ablate", "distill.train.ablation:run",
+            "ablate", "distill.eval.ablation:run",
             "run the ablation graph V3..V9 resumably, evaluate every phase, write the report",
             (), "distill ablate scale=smoke   |   distill ablate --dry-run --from v5",
             flags=(("--only", "only", "list"), ("--from", "from_phase", "value"),
