@@ -64,6 +64,7 @@ def test_loss_falls_and_everything_is_logged(store, tmp_path):
                 "train/lr/kendall", "val/rmse", "val/abs_rel", "val/delta1", "val/miou"):
         assert tag in tags, tag
     assert "train/images" in acc.Tags()["images"]
+    assert len(acc.Images("val/image_grid")) == 1   # one picture, at the first validation
 
 
 def _train_until(overrides_list: list[str], kill_at: int | None) -> None:
@@ -282,3 +283,70 @@ def test_torch_compile_trains(store, tmp_path):
     result = train(compose("train", overrides(store, tmp_path, "trainer.max_steps=2",
                                               "trainer.compile=true")))
     assert result["steps"] == 2 and result["skipped_nonfinite"] == 0
+
+
+def _cli(args: list[str]) -> list[str]:
+    return [sys.executable, "-m", "distill", "train", *args]
+
+
+def _wait_for(path: Path, proc: subprocess.Popen, min_step: int = 1, timeout: float = 240.0):
+    """Until ``path`` (last.pt) holds a step >= min_step, while ``proc`` runs."""
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        assert proc.poll() is None, proc.communicate()
+        if path.is_file():
+            try:
+                if ckpt.load(path)["state"]["step"] >= min_step:
+                    return
+            except Exception:  # noqa: BLE001 - caught mid-write: read it again
+                pass
+        time.sleep(0.2)
+    raise AssertionError(f"{path} did not reach step {min_step}")
+
+
+def test_ctrl_c_saves_resume_says_so_and_a_finished_run_keeps_its_results(store, tmp_path):
+    """SIGINT to the process group (a terminal's Ctrl-C, loader workers included) saves
+    last.pt, says how to resume and exits 130; the next run says where it resumes; a run
+    started again when finished keeps metrics.json and adds no event file; SIGTERM gives
+    143."""
+    args = overrides(store, tmp_path, "trainer.ckpt_every_steps=2",
+                     "trainer.val_every_epochs=null")
+    workers = [a if a != "dataset.loader.num_workers=0" else "dataset.loader.num_workers=2"
+               for a in args]
+    run = tmp_path / "default" / "main"
+    last = run / "checkpoints" / "last.pt"
+    env = {**os.environ, "DISTILL_LOG": "info"}
+    p = subprocess.Popen(_cli([*workers, "trainer.max_steps=2000"]), stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+    _wait_for(last, p)
+    os.killpg(p.pid, signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    step = ckpt.load(last)["state"]["step"]
+    assert f"SIGINT: stopped at step {step} of 2000 and saved {last}" in err
+    assert "run the same command again to resume" in err and "Traceback" not in err
+    # resumed, said so, and finished
+    r = subprocess.run(_cli([*args, f"trainer.max_steps={step + 3}"]), capture_output=True,
+                       text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert f"resuming from {last} at step {step} of {step + 3}" in r.stderr
+    assert "frames, " in r.stderr and "steps per epoch" in r.stderr   # the start banner
+    metrics = (run / "metrics.json").read_text()
+    assert json.loads(metrics)["steps"] == step + 3
+    events = sorted((run / "tb").iterdir())
+    # the same command again: finished, results kept
+    r = subprocess.run(_cli([*args, f"trainer.max_steps={step + 3}"]), capture_output=True,
+                       text=True, env=env, timeout=300)
+    assert r.returncode == 0 and "is finished" in r.stderr, r.stderr
+    assert (run / "metrics.json").read_text() == metrics
+    assert sorted((run / "tb").iterdir()) == events
+    # raising max_steps continues it; SIGTERM stops it the same way
+    p = subprocess.Popen(_cli([*args, "trainer.max_steps=2000"]), stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env=env)
+    _wait_for(last, p, step + 5)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 143 and "SIGTERM: stopped at step" in err, err
+    assert f"resuming from {last} at step {step + 3} of 2000" in err

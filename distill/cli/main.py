@@ -259,8 +259,11 @@ def _run(cmd: Command, overrides: list[str], show_cfg: bool) -> int:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
         return _error(f"{msg}\n(if this looks like a bug rather than bad input, rerun with "
                       f"DISTILL_DEBUG=1 for the traceback)")
-    except KeyboardInterrupt:
-        return _error("interrupted")
+    except KeyboardInterrupt as e:
+        # a command that stops cleanly says what it kept (the trainer: last.pt, how to
+        # resume); 128 + the signal, as a shell reports it
+        print(f"distill: {e or 'interrupted'}", file=sys.stderr)
+        return int(getattr(e, "exit_code", 130))
 
 
 if __name__ == "__main__":

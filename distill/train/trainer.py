@@ -51,6 +51,46 @@ class TrainingError(RuntimeError):
     """The run cannot go on (for example too many non-finite losses in a row)."""
 
 
+class TrainingInterrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM stopped the run at a step boundary, after saving ``last.pt``. The
+    message says where and how to resume; ``exit_code`` is 128 + the signal (130, 143)."""
+
+    def __init__(self, message: str, exit_code: int):
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+class StopSignals:
+    """While active, SIGINT and SIGTERM ask the loop to stop at the next step boundary (it
+    saves ``last.pt`` first); a second signal stops at once. Only the main thread can
+    install handlers; elsewhere the signals keep Python's defaults."""
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> StopSignals:
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, _frame: Any) -> None:
+        if self.received is not None:
+            raise KeyboardInterrupt
+        self.received = signum
+        log.warning("stopping after this step to save last.pt (again to stop at once)")
+
+    def __exit__(self, *exc: Any) -> None:
+        import signal
+
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
 @dataclass
 class TrainerConfig:
     max_epochs: int = 200
@@ -170,10 +210,16 @@ def _worker_options(num_workers: int) -> dict[str, Any]:
 
 def _quiet_worker(_worker_id: int) -> None:
     """Loader workers use one OpenCV thread (torch already gives them one): on a small
-    machine their thread pools would otherwise compete with the training step's."""
+    machine their thread pools would otherwise compete with the training step's. They
+    ignore SIGINT/SIGTERM: a Ctrl-C reaches the whole process group, and the trainer stops
+    them itself after saving (they exit with it in any case)."""
+    import signal
+
     import cv2
 
     cv2.setNumThreads(1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def _wrap(module: torch.nn.Module, info: DistInfo, device: torch.device,
@@ -299,9 +345,10 @@ def resolve_init(init_from: str, cfg: DictConfig) -> Path:
 
 @torch.no_grad()
 def validate(model: torch.nn.Module, loader: DataLoader, device: torch.device,
-             dtype: torch.dtype | None, info: DistInfo, channels_last: bool) -> dict[str, Any]:
+             dtype: torch.dtype | None, info: DistInfo, channels_last: bool,
+             sample: list | None = None) -> dict[str, Any]:
     """Depth metrics against truth (or the hybrid target where a store has no truth) and
-    mIoU, summed over ranks."""
+    mIoU, summed over ranks. ``sample``, a list, receives the first (batch, outputs)."""
     was_training = model.training
     model.eval()
     depth, seg = DepthMetrics(), SegMetrics()
@@ -309,6 +356,8 @@ def validate(model: torch.nn.Module, loader: DataLoader, device: torch.device,
         b = _to(batch, device, channels_last)
         with torch.autocast(device.type, dtype=dtype or torch.float32, enabled=dtype is not None):
             out = model(b["image"])
+        if sample is not None and not sample:
+            sample.append((batch, out))
         pred = out.depth.float()
         has_gt = b["has_gt"].view(-1, 1, 1, 1).bool()
         ref = torch.where(has_gt, b["gt"], b["target"] * b["target_mask"])
@@ -363,7 +412,8 @@ def train(cfg: DictConfig, hooks: Hooks | None = None) -> dict[str, Any]:
     run_dir = Path(str(cfg.run_dir))
     ck_dir = run_dir / "checkpoints"
     try:
-        return _train(cfg, tc, device, dtype, info, run_dir, ck_dir, hooks)
+        with StopSignals() as stop:
+            return _train(cfg, tc, device, dtype, info, run_dir, ck_dir, hooks, stop)
     finally:
         cleanup(info)
 
@@ -399,6 +449,7 @@ class TrainingRun:
     state: TrainState = field(default_factory=TrainState)
     report: dict[str, Any] = field(default_factory=dict)
     tb: Any = None   # the TensorBoard writer (rank 0, from _open_logs)
+    images_logged: bool = False   # the validation picture of this session is written
 
     def save_state(self, path: Path) -> None:
         """Everything a resume needs (rank 0 writes it)."""
@@ -423,8 +474,12 @@ class TrainingRun:
         st.last_val_step = st.step
         evaluated = self.ema.module if self.ema is not None else self.student
         _broadcast_buffers(evaluated, self.info)  # every rank validates rank 0's model
+        sample: list | None = [] if self.tb is not None and not self.images_logged else None
         metrics = validate(evaluated, self.val_loader, self.device, self.dtype, self.info,
-                           tc.channels_last)
+                           tc.channels_last, sample)
+        if sample:   # one picture at the first validation, whatever image_every_steps says
+            self.tb.add_image("val/image_grid", image_grid(*sample[0]), st.step)
+            self.images_logged = True
         if tc.best_metric not in metrics:
             raise ConfigError(f"trainer.best_metric={tc.best_metric!r} is not a validation "
                               f"metric; choose from {sorted(metrics)}")
@@ -450,12 +505,35 @@ class TrainingRun:
 
 
 def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
-           ck_dir: Path, hooks: Hooks) -> dict[str, Any]:
+           ck_dir: Path, hooks: Hooks, stop: StopSignals | None = None) -> dict[str, Any]:
     run = _build(cfg, tc, device, dtype, info, run_dir, ck_dir)
     _restore(run)
+    done = _finished(run)
+    if done is not None:
+        return done
     _open_logs(run)
-    running, val_metrics = _loop(run, hooks)
+    running, val_metrics = _loop(run, hooks, stop)
     return _finish(run, running, val_metrics)
+
+
+def _finished(run: TrainingRun) -> dict[str, Any] | None:
+    """A run resumed at or past its last step is finished: its results are kept (no new
+    event file, metrics.json untouched) and returned, and the log says how to go on. None
+    when there is training to do, or when the finished run lacks its metrics.json (killed
+    while writing it): then the final weights are validated again and it is written."""
+    st, metrics = run.state, run.run_dir / "metrics.json"
+    if run.report["resumed_from"] is None or st.step < run.total:
+        return None
+    if not metrics.is_file():
+        st.last_val_step = -1
+        return None
+    if run.info.main:
+        log.info(f"{run.run_dir} is finished ({st.step} of {run.total} steps); its results "
+                 f"are kept. Raise trainer.max_steps (or max_epochs) to train on, or use "
+                 f"another experiment/phase for a new run")
+    result = json.loads(metrics.read_text()) if run.info.main else {}
+    result = _broadcast_object(result, run.info)
+    return {**result, "finished": True}
 
 
 def _build(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
@@ -579,6 +657,8 @@ def _restore(run: TrainingRun) -> None:
                            int(st.get("last_val_step", -1)))
     ckpt.set_rng_state(s["rng"])
     run.report["resumed_from"] = str(path)
+    if run.info.main and run.state.step < run.total:
+        log.info(f"resuming from {path} at step {run.state.step} of {run.total}")
 
 
 def _open_logs(run: TrainingRun) -> None:
@@ -592,6 +672,10 @@ def _open_logs(run: TrainingRun) -> None:
     from torch.utils.tensorboard import SummaryWriter
 
     run.tb = SummaryWriter(str(run.run_dir / "tb"))
+    bs = run.layout["batch_size"]
+    log.info(f"train: {len(run.train_ds)} frames, {run.steps_per_epoch} steps per epoch of "
+             f"{bs} x {run.info.world_size} process(es), steps {run.state.step} -> {run.total}; "
+             f"run folder {run.run_dir} (tensorboard --logdir {run.run_dir / 'tb'})")
 
 
 def _optimise(run: TrainingRun, forward: Any, b: dict[str, Any]) -> tuple[Any, Any, float]:
@@ -681,18 +765,24 @@ class _StepLog:
         return terms
 
 
-def _loop(run: TrainingRun, hooks: Hooks) -> tuple[dict[str, float], dict[str, Any] | None]:
+ETA_AFTER_STEPS = 10   # the log states the estimated time once this many steps are timed
+
+
+def _loop(run: TrainingRun, hooks: Hooks, stop: StopSignals | None = None
+          ) -> tuple[dict[str, float], dict[str, Any] | None]:
     """Train from ``run.state.step`` to ``run.total``: epochs of the resumable sampler,
     the encoder frozen for the plan's first epochs, validation and checkpoints on their
-    schedules. Returns the running loss terms and the last validation metrics."""
+    schedules; a stop signal ends it at a step boundary with ``last.pt`` saved. Returns the
+    running loss terms and the last validation metrics."""
     tc, state, spe = run.tc, run.state, run.steps_per_epoch
     run.module.train()
     bar = tqdm(total=run.total, initial=state.step, desc="train", unit="step",
                disable=not (tc.progress and run.info.main))
-    log = _StepLog(run)
+    step_log = _StepLog(run)
     val_metrics: dict[str, Any] | None = None
     wrapped_frozen: bool | None = None  # the encoder state the DDP wrapper was built for
     forward: Any = None
+    first, t0 = state.step, None
     while state.step < run.total:
         epoch, start = divmod(state.step, spe)
         run.sampler.set_epoch(epoch)
@@ -711,7 +801,7 @@ def _loop(run: TrainingRun, hooks: Hooks) -> tuple[dict[str, float], dict[str, A
                 batch = hooks.on_batch(batch, state.step)
             out, loss, grad_norm = _optimise(run, forward, _to(batch, run.device,
                                                                tc.channels_last))
-            terms = log(bar, batch, out, loss, grad_norm)
+            terms = step_log(bar, batch, out, loss, grad_norm)
             if hooks.on_step_end is not None:
                 hooks.on_step_end(state.step, terms)
             # validation before any checkpoint of this step, so a resume never loses one
@@ -722,12 +812,46 @@ def _loop(run: TrainingRun, hooks: Hooks) -> tuple[dict[str, float], dict[str, A
                 val_metrics = run.run_validation() or val_metrics
             if epoch_done or (tc.ckpt_every_steps and state.step % tc.ckpt_every_steps == 0):
                 run.save_state(run.ck_dir / "last.pt")
+            if state.step == first + 1:
+                t0 = time.perf_counter()   # the first step (set-up, warm-up) is not timed
+            elif t0 is not None and state.step == first + 1 + ETA_AFTER_STEPS \
+                    and run.info.main and state.step < run.total:
+                per = (time.perf_counter() - t0) / ETA_AFTER_STEPS
+                log.info(f"{per:.2f} s per step: about {_duration(per * (run.total - state.step))}"
+                         f" for the {run.total - state.step} steps left (validation aside)")
+            if stop is not None and not _all_agree(
+                    torch.tensor(stop.received is None, device=run.device), run.info):
+                _interrupt(run, stop, bar)
             if state.step >= run.total:
                 break
     bar.close()
     if tc.val_every_epochs or tc.val_every_steps:  # the final weights are always validated
         val_metrics = run.run_validation() or val_metrics
-    return log.running, val_metrics
+    return step_log.running, val_metrics
+
+
+def _duration(seconds: float) -> str:
+    """3 h 05 min, 12 min, 40 s."""
+    m = int(round(seconds / 60))
+    if seconds < 60:
+        return f"{seconds:.0f} s"
+    return f"{m // 60} h {m % 60:02d} min" if m >= 60 else f"{m} min"
+
+
+def _interrupt(run: TrainingRun, stop: StopSignals, bar: Any) -> None:
+    """Save last.pt, close the logs and raise :class:`TrainingInterrupted`."""
+    import signal
+
+    bar.close()
+    run.save_state(run.ck_dir / "last.pt")
+    if run.tb is not None:
+        run.tb.close()
+    signum = stop.received or signal.SIGINT
+    name = signal.Signals(signum).name
+    raise TrainingInterrupted(
+        f"{name}: stopped at step {run.state.step} of {run.total} and saved "
+        f"{run.ck_dir / 'last.pt'}; run the same command again to resume from it "
+        f"(resume=auto)", 128 + int(signum))
 
 
 def _finish(run: TrainingRun, running: dict[str, float],
