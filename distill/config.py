@@ -10,10 +10,12 @@ from typing import Any, TypeVar
 
 from omegaconf import DictConfig, OmegaConf
 
+from distill.core.errors import InputError
+
 T = TypeVar("T")
 
 
-class ConfigError(ValueError):
+class ConfigError(InputError):
     """A config section holds an unknown key or a value of the wrong kind."""
 
 
@@ -39,17 +41,131 @@ def _register_structured() -> None:
 
 
 def compose(config_name: str, overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
-    """Compose ``conf/<config_name>.yaml`` with Hydra overrides (the CLI and tests share it)."""
+    """Compose ``conf/<config_name>.yaml`` with Hydra overrides (the CLI and tests share it).
+    Hydra's and OmegaConf's errors become one-line :class:`ConfigError` s that name the key
+    or option and what exists (with the closest spelling)."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
 
     _register_structured()
     GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-        cfg = hydra_compose(config_name=config_name, overrides=list(overrides))
-    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+            cfg = hydra_compose(config_name=config_name, overrides=list(overrides))
+    except (HydraException, OmegaConfBaseException) as e:
+        raise ConfigError(_explain(e, config_name, list(overrides))) from None
+    finally:
+        GlobalHydra.instance().clear()
     return cfg
+
+
+def _closest(word: str, choices: list[str], prefix: str = "") -> str:
+    """`` (did you mean X?)`` for the closest of ``choices``, or nothing."""
+    import difflib
+
+    near = difflib.get_close_matches(word, choices, n=1, cutoff=0.6)
+    return f" (did you mean {prefix}{near[0]}?)" if near else ""
+
+
+def group_options(group: str) -> list[str]:
+    """The options of config group ``group`` (conf/<group>/*.yaml)."""
+    return sorted(p.stem for p in (conf_dir() / group).glob("*.yaml"))
+
+
+def check_option(group: str, name: str, where: str) -> None:
+    """A ``ConfigError`` naming ``where`` unless ``name`` is an option of ``group``."""
+    options = group_options(group)
+    if name not in options:
+        raise ConfigError(f"{where}: unknown {group} {name!r}{_closest(name, options)}; "
+                          f"conf/{group}/ has {', '.join(options)}")
+
+
+def _explain(e: Exception, config_name: str, overrides: list[str]) -> str:
+    """One line for a Hydra / OmegaConf composition error."""
+    import re
+
+    text = str(e)
+    first = text.strip().splitlines()[0] if text.strip() else type(e).__name__
+    missing = re.search(r"Could not find '([^']+)/([^'/]+)'", text)
+    if missing:
+        group, option = missing.groups()
+        options = group_options(group)
+        return (f"{group}={option}: no such option{_closest(option, options)}; "
+                f"conf/{group}/ has {', '.join(options)}")
+    if "Cannot find primary config" in text:
+        return f"{config_name}: no such config in {conf_dir()}"
+    bad = re.search(r"Could not override '([^']+)'", text)
+    if bad:
+        return _unknown_key(bad.group(1), config_name, overrides)
+    if "Error parsing override" in text:
+        given = re.search(r"Error parsing override '([^']*)'", text)
+        what = given.group(1) if given else first
+        return (f"override {what!r}: not Hydra's syntax (key=value, group=option, "
+                f"+new_key=value; quote lists and strings with spaces)")
+    key = re.search(r"full_key: (\S+)", text)
+    if key:
+        return f"{key.group(1)}: {first}"
+    return first
+
+
+def _unknown_key(key: str, config_name: str, overrides: list[str]) -> str:
+    """``unknown key a.b; did you mean a.c?``, from the keys next to it in the config."""
+    from omegaconf import OmegaConf
+
+    others = [o for o in overrides if o.lstrip("+~").split("=", 1)[0] != key]
+    parent, _, leaf = key.rpartition(".")
+    try:
+        base = compose(config_name, others)
+        node = OmegaConf.select(base, parent) if parent else base
+        keys = [str(k) for k in node.keys()] if isinstance(node, DictConfig) else []
+    except ConfigError:
+        keys = []
+    hint = _closest(leaf, keys, parent + "." if parent else "")
+    known = "" if hint or not keys else f" (keys of {parent or config_name}: " \
+        f"{', '.join(keys[:12])}{', ...' if len(keys) > 12 else ''})"
+    return f"unknown key {key}{hint}{known}; a new key would need +{key}=..."
+
+
+def check_override_types(config_name: str, overrides: list[str], cfg: DictConfig) -> None:
+    """Each ``key=value`` override must keep the kind of its default: an integer stays an
+    integer (``frames=abc`` is refused naming ``frames``), a number a number, a flag a flag,
+    a list a list, a mapping a mapping. Defaults of ``None`` or ``???`` take anything."""
+    from omegaconf import OmegaConf
+
+    plain = [o for o in overrides if "=" in o and not o.startswith(("+", "~"))]
+    groups = {p.name for p in conf_dir().iterdir() if p.is_dir()}
+    values = [o for o in plain if o.split("=", 1)[0] not in groups]
+    if not values:
+        return
+    base = compose(config_name, [o for o in overrides if o not in values])
+    for o in values:
+        key = o.split("=", 1)[0]
+        old = OmegaConf.select(base, key, default=None, throw_on_missing=False)
+        if old is None or isinstance(old, str):
+            continue
+        new = OmegaConf.select(cfg, key, default=None, throw_on_missing=False)
+        if isinstance(new, str) and new.startswith("${"):
+            continue
+        kinds = [(bool, "true or false"), (int, "an integer"), (float, "a number"),
+                 (DictConfig, "a mapping {k: v}")]
+        from omegaconf import ListConfig
+
+        kinds.insert(3, (ListConfig, "a list [a, b]"))
+        for kind, words in kinds:
+            if isinstance(old, kind):
+                ok = isinstance(new, kind) and not (kind is int and isinstance(new, bool))
+                if kind is float:
+                    ok = isinstance(new, (int, float)) and not isinstance(new, bool)
+                if new is not None and not ok:
+                    shown = OmegaConf.to_container(old) if isinstance(
+                        old, (DictConfig, ListConfig)) else old
+                    shown = str(shown).replace("'", "")
+                    raise ConfigError(f"{o}: {key} must be {words} (its default is "
+                                      f"{shown})")
+                break
 
 
 def to_dataclass(cls: type[T], section: Any, where: str) -> T:

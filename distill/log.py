@@ -14,6 +14,8 @@ import logging
 import os
 import sys
 
+from distill.core.errors import InputError
+
 LEVELS = {"debug": logging.DEBUG, "info": logging.INFO, "warning": logging.WARNING,
           "error": logging.ERROR}
 
@@ -47,7 +49,7 @@ def configure(level: str | None = None) -> None:
     """Route the ``distill`` loggers to stderr above the progress bars (idempotent)."""
     name = (level or os.environ.get("DISTILL_LOG") or "info").lower()
     if name not in LEVELS:
-        raise ValueError(f"DISTILL_LOG={name!r}: one of {list(LEVELS)}")
+        raise InputError(f"DISTILL_LOG={name!r}: one of {list(LEVELS)}")
     root = logging.getLogger("distill")
     root.setLevel(LEVELS[name])
     if not any(isinstance(h, TqdmHandler) for h in root.handlers):

@@ -33,7 +33,7 @@ def test_unknown_things_exit_2_with_a_message(capsys):
     assert main(["data", "synthesise"]) == 2
     assert "unknown command" in capsys.readouterr().err
     assert main(["data", "synth", "scene=atlantis", "out=x"]) == 2
-    assert "config:" in capsys.readouterr().err
+    assert "scene=atlantis: no such option" in capsys.readouterr().err
     assert main(["data", "synth", "--verbose"]) == 2
     assert main(["data", "synth"]) == 2
     assert "out: give the output folder" in capsys.readouterr().err

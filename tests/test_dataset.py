@@ -263,7 +263,7 @@ def test_mixed_dataset_weights_and_epochs(tmp_path):
 def test_store_instance_and_unknown_split(store):
     ds = FrameDataset(FrameStore(store), split="val", size=None)
     assert ds[0]["id"] == "seq/000002"
-    with pytest.raises(KeyError, match="no split"):
+    with pytest.raises(FrameStoreError, match="no split"):
         FrameDataset(store, split="test")
 
 

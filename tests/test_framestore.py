@@ -38,7 +38,7 @@ def test_splits_with_slices(tiny_store):
     store = FrameStore(tiny_store)
     assert [r.index for r in store.frames("train")] == [0, 1]
     assert [r.index for r in store.frames("val")] == [2, 3]
-    with pytest.raises(KeyError, match="no split 'test'"):
+    with pytest.raises(FrameStoreError, match="no split 'test'"):
         store.frames("test")
 
 

@@ -64,9 +64,9 @@ def test_runtime_modules_import_only_core():
 
 # the data flow (DESIGN): a package imports only packages of a lower rank (or itself). The
 # runtime stands beside the pipeline on core alone; the config helpers know its settings.
-RANK = {"distill": 0, "core": 0, "log": 0, "runtime": 1, "config": 2, "data": 3,
-        "models": 3, "losses": 3, "teachers": 4, "train": 5, "eval": 6, "export": 7,
-        "sim": 7, "cli": 8, "__main__": 9}
+RANK = {"distill": 0, "core": 0, "log": 1, "runtime": 2, "config": 3, "data": 4,
+        "models": 4, "losses": 4, "teachers": 5, "train": 6, "eval": 7, "export": 8,
+        "sim": 8, "cli": 9, "__main__": 10}
 
 
 def _package(module: str) -> str:

@@ -18,7 +18,8 @@ def test_messages_go_to_stderr_with_the_level_and_stdout_stays_clean(capsys, mon
     logger.warning("no validation")
     out, err = capsys.readouterr()
     assert out == ""
-    assert err.splitlines() == ["resuming from last.pt at step 4", "distill: warning: no validation"]
+    assert err.splitlines() == ["resuming from last.pt at step 4",
+                                "distill: warning: no validation"]
     monkeypatch.setenv("DISTILL_LOG", "warning")
     dlog.configure()
     logger.info("hidden")

@@ -245,3 +245,27 @@ def test_every_runtime_value_is_overridable_from_the_command_line(capsys):
         runtime_base(compose("run", ["runtime.costmap.inflation_radius=0.1"]), "run")
     assert main(["run", "runtime.costmap.inflation_radius=0.1"]) == 2
     assert "inscribed_radius" in capsys.readouterr().err
+
+
+def test_a_store_without_a_lidar_block_is_refused_for_lidar_configs(tmp_path, capsys):
+    """Scans without beam angles cannot be replayed: configurations with the LiDAR are
+    refused with the reason, those without it run; an empty reference gives no per cent."""
+    from conftest import frame_arrays, make_meta
+
+    from distill.data.framestore import FrameStoreWriter
+    from distill.eval.replay import _pct, _pct_change
+
+    meta = make_meta()
+    meta.lidar = None
+    store = tmp_path / "nolidar"
+    with FrameStoreWriter(store, meta) as w:
+        for i in range(3):
+            w.write("seq", i, i * 33_000_000, (0.1 * i, 0.0, 0.0), **frame_arrays(i))
+    assert main(["run", f"store={store}", f"out={tmp_path}/o"]) == 2
+    err = capsys.readouterr().err
+    assert "configs ['L', 'L+S', 'L+D'] use the LiDAR" in err and "no lidar block" in err
+    assert main(["run", f"store={store}", "configs=[S,D]", "reference=S",
+                 f"out={tmp_path}/o"]) == 0
+    assert _pct_change(6.0, 0.0) is None and _pct(None) == "-"
+    assert _pct_change(6.0, 4.0) == pytest.approx(50.0)
+    assert _pct(12.4) == "+12%"

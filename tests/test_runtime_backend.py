@@ -60,7 +60,7 @@ def test_foreign_model_yaml(bundle, tmp_path):
     with pytest.raises(ValueError, match="no manifest.json"):
         read_spec(tmp_path)
     assert build_backend("none") is None
-    with pytest.raises(ValueError, match="backend must be"):
+    with pytest.raises(ValueError, match="backend.kind=.*: one of onnx"):
         build_backend("magic", "x")
 
 

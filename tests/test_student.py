@@ -13,6 +13,7 @@ import timm
 import torch
 
 from distill.config import ConfigError, compose
+from distill.core.errors import InputError
 from distill.models import (
     PretrainedMismatchWarning,
     StudentConfig,
@@ -251,7 +252,7 @@ def test_mismatched_and_invalid_pretrained_files(tmp_path, mnv3):
     torch.save({"epoch": 1, "weights": [torch.zeros(1)]}, other)
     with pytest.raises(ValueError, match="list.pt: expected a state dict"):
         build_student(StudentConfig(backbone="mobilenetv3_small_100", pretrained=str(other)))
-    with pytest.raises(FileNotFoundError, match="missing.pth"):
+    with pytest.raises(InputError, match="missing.pth"):
         build_student(StudentConfig(backbone="mobilenetv3_small_100",
                                     pretrained=str(tmp_path / "missing.pth")))
     # a checkpoint of a different backbone: a clear error, not a silent partial load

@@ -4,7 +4,7 @@
 with the Hydra overrides given and calls the command's ``run(cfg)``, the same function the
 tests call. ``--help`` on any level lists what is there; ``--cfg`` prints the composed config
 and exits. Errors about bad input (files, fields, values) print one clear line, exit code 2
-(set DISTILL_DEBUG=1 for the traceback).
+(set DISTILL_DEBUG=1 for the traceback). Any other exception is a bug and shows its traceback.
 """
 
 from __future__ import annotations
@@ -225,14 +225,36 @@ def main(argv: list[str] | None = None) -> int:
     return _run(cmd, overrides, show_cfg)
 
 
-def _run(cmd: Command, overrides: list[str], show_cfg: bool) -> int:
-    from hydra.errors import HydraException
-    from omegaconf import OmegaConf
-    from omegaconf.errors import OmegaConfBaseException
+def one_line(e: BaseException) -> str:
+    """The message of a project error as one line. An error raised in a DataLoader worker
+    arrives wrapped in torch's "Caught X in DataLoader worker process N. Original
+    Traceback ..." text: its own last line is the message."""
+    text = str(e.args[0] if isinstance(e, KeyError) and e.args else e).strip()
+    if "Original Traceback" in text:
+        last = [ln for ln in text.splitlines() if ln.strip()][-1]
+        text = last.split(": ", 1)[1] if ": " in last and last.split(": ", 1)[0].replace(
+            ".", "").replace("_", "").isalnum() else last
+    return " ".join(ln.strip() for ln in text.splitlines() if ln.strip())
 
-    from distill.config import compose
+
+def _missing_value(e: Exception) -> str:
+    """OmegaConf's error for a ``???`` value a command reads: the key, and how to set it."""
+    import re
+
+    key = re.search(r"full_key: (\S+)", str(e))
+    name = key.group(1) if key else str(e).splitlines()[0]
+    return f"{name} is required: pass {name}=..."
+
+
+def _run(cmd: Command, overrides: list[str], show_cfg: bool) -> int:
+    from omegaconf import OmegaConf
+    from omegaconf.errors import MissingMandatoryValue
+
+    from distill.config import check_override_types, compose
+    from distill.core.errors import DistillError
     from distill.log import configure
 
+    debug = bool(os.environ.get("DISTILL_DEBUG"))
     try:
         configure()
     except ValueError as e:
@@ -243,8 +265,11 @@ def _run(cmd: Command, overrides: list[str], show_cfg: bool) -> int:
             return _error(f"{given[0]}: {hint}")
     try:
         cfg = compose(cmd.config, overrides)
-    except (HydraException, OmegaConfBaseException) as e:
-        return _error(f"config: {e}")
+        check_override_types(cmd.config, overrides, cfg)
+    except DistillError as e:   # compose turns Hydra's errors into one-line ConfigErrors
+        if debug:
+            raise
+        return _error(one_line(e))
     if show_cfg:
         print(OmegaConf.to_yaml(cfg))
         return 0
@@ -252,13 +277,17 @@ def _run(cmd: Command, overrides: list[str], show_cfg: bool) -> int:
     fn = getattr(importlib.import_module(module), func)
     try:
         return int((fn(cfg, overrides) if cmd.pass_overrides else fn(cfg)) or 0)
-    except (ValueError, KeyError, FileNotFoundError, OmegaConfBaseException) as e:
-        # FrameStoreError, ConfigError and MapError are ValueErrors that name the file/field
-        if os.environ.get("DISTILL_DEBUG"):
+    except DistillError as e:
+        # the project's own errors (ConfigError, FrameStoreError, CheckpointError, ...):
+        # one line naming the file or field; anything else is a bug and keeps its traceback
+        if debug:
             raise
-        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
-        return _error(f"{msg}\n(if this looks like a bug rather than bad input, rerun with "
-                      f"DISTILL_DEBUG=1 for the traceback)")
+        print(f"distill: error: {one_line(e)}", file=sys.stderr)
+        return e.exit_code
+    except MissingMandatoryValue as e:
+        if debug:
+            raise
+        return _error(_missing_value(e))
     except KeyboardInterrupt as e:
         # a command that stops cleanly says what it kept (the trainer: last.pt, how to
         # resume); 128 + the signal, as a shell reports it

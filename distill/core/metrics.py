@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from distill.core.classes import CLASSES, IGNORE_INDEX
+from distill.core.errors import InputError
 
 DEPTH_KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "silog", "mae",
               "delta1", "delta2", "delta3", "rel10")
@@ -53,7 +54,7 @@ def align(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, mode: str) -> np.n
         A = np.stack([p, np.ones_like(p)], 1)
         (s, t), *_ = np.linalg.lstsq(A, g, rcond=None)
         return pred * s + t
-    raise ValueError(f"alignment must be one of {ALIGNMENTS}, got {mode!r}")
+    raise InputError(f"alignment must be one of {ALIGNMENTS}, got {mode!r}")
 
 
 def image_depth_metrics(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray
@@ -95,7 +96,7 @@ class DepthMetrics:
 
     def __post_init__(self) -> None:
         if self.alignment not in ALIGNMENTS:
-            raise ValueError(f"alignment must be one of {ALIGNMENTS}, got {self.alignment!r}")
+            raise InputError(f"alignment must be one of {ALIGNMENTS}, got {self.alignment!r}")
 
     def valid_mask(self, gt: np.ndarray) -> np.ndarray:
         m = np.isfinite(gt) & (gt >= self.min_depth) & (gt <= self.max_depth)

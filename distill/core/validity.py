@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from distill.core.errors import InputError
+
 
 @dataclass
 class ValidityConfig:
@@ -23,9 +25,9 @@ class ValidityConfig:
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.d_min < self.d_max:
-            raise ValueError(f"validity: need 0 <= d_min < d_max, got {self.d_min}, {self.d_max}")
+            raise InputError(f"validity: need 0 <= d_min < d_max, got {self.d_min}, {self.d_max}")
         if not 0.0 <= self.tau <= 1.0:
-            raise ValueError(f"validity.tau must be in [0, 1], got {self.tau}")
+            raise InputError(f"validity.tau must be in [0, 1], got {self.tau}")
 
 
 def clean_depth(depth: np.ndarray) -> np.ndarray:
@@ -53,7 +55,7 @@ def valid_mask(depth: np.ndarray, conf: np.ndarray | None, cfg: ValidityConfig
         return ok, False
     c = np.asarray(conf)
     if c.shape != ok.shape:
-        raise ValueError(f"confidence {c.shape} and depth {ok.shape} differ in size")
+        raise InputError(f"confidence {c.shape} and depth {ok.shape} differ in size")
     dtype = c.dtype if np.issubdtype(c.dtype, np.floating) else np.float64
     with np.errstate(invalid="ignore"):
         ok &= c.astype(dtype, copy=False) >= np.asarray(cfg.tau, dtype=dtype)

@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from distill.core.classes import CLASSES, IGNORE_INDEX
+from distill.core.errors import InputError
 from distill.data.depth import invalid_mask
 
 INVALID_COLOR: tuple[int, int, int] = (255, 0, 255)
@@ -80,7 +81,7 @@ def colorize_depth(depth: np.ndarray, max_depth: float = DEFAULT_MAX_DEPTH,
     values outside the scale saturate at the end colours.
     """
     if not max_depth > min_depth:
-        raise ValueError(f"max_depth ({max_depth}) must be greater than min_depth ({min_depth})")
+        raise InputError(f"max_depth ({max_depth}) must be greater than min_depth ({min_depth})")
     d = np.asarray(depth, dtype=np.float32)
     valid = ~invalid_mask(d, max_valid)
     return _apply((d - min_depth) / (max_depth - min_depth), valid, TURBO_LUT, invalid_color)
@@ -127,7 +128,7 @@ def colorize_labels(seg: np.ndarray) -> np.ndarray:
     known = (s < len(CLASSES)) | (s == IGNORE_INDEX)
     if not known.all():
         bad = sorted(set(np.asarray(s[~known]).reshape(-1).tolist()))[:10]
-        raise ValueError(f"segmentation ids {bad} are outside 0..{len(CLASSES) - 1} "
+        raise InputError(f"segmentation ids {bad} are outside 0..{len(CLASSES) - 1} "
                          f"and {IGNORE_INDEX}")
     lut = np.zeros((256, 3), np.uint8)
     lut[: len(CLASSES)] = CLASS_PALETTE
@@ -140,6 +141,6 @@ def colorize_source(source: np.ndarray) -> np.ndarray:
     s = np.asarray(source)
     if s.size and (s.min() < 0 or s.max() >= len(SOURCE_PALETTE)):
         bad = sorted(set(s[(s < 0) | (s >= len(SOURCE_PALETTE))].reshape(-1).tolist()))[:10]
-        raise ValueError(f"source codes {bad} are outside 0..{len(SOURCE_PALETTE) - 1} "
+        raise InputError(f"source codes {bad} are outside 0..{len(SOURCE_PALETTE) - 1} "
                          f"({', '.join(SOURCE_NAMES)})")
     return SOURCE_PALETTE[s.astype(np.intp)]

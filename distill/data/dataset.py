@@ -57,6 +57,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from distill.config import ConfigError, to_dataclass
 from distill.core.classes import IGNORE_INDEX
+from distill.core.errors import InputError
 from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
 from distill.data.augment import AugConfig, JointAugment, resize_sample
 from distill.data.framestore import Frame, FrameRef, FrameStore, FrameStoreError, skip_reason
@@ -111,7 +112,7 @@ class FrameDataset(Dataset):
                  hybrid: HybridConfig | None = None, on_error: str = "raise", seed: int = 0,
                  teacher_kind: str | None = None, lookback: int = 8, name: str | None = None):
         if on_error not in ("raise", "skip"):
-            raise ValueError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
+            raise InputError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
         if isinstance(store, FrameStore):
             self.store = store if store.on_error == "raise" else FrameStore(store.root)
         else:
@@ -348,11 +349,11 @@ class MixedDataset(Dataset):
     def __init__(self, datasets: Sequence[FrameDataset], weights: Sequence[float],
                  length: int | None = None, seed: int = 0):
         if not datasets or len(datasets) != len(weights):
-            raise ValueError(f"MixedDataset: need one weight per dataset, got {len(datasets)} "
+            raise InputError(f"MixedDataset: need one weight per dataset, got {len(datasets)} "
                              f"datasets and {len(weights)} weights")
         w = np.asarray(weights, dtype=np.float64)
         if not (np.all(np.isfinite(w)) and np.all(w >= 0) and w.sum() > 0):
-            raise ValueError(f"MixedDataset: weights must be >= 0 with a positive sum, "
+            raise InputError(f"MixedDataset: weights must be >= 0 with a positive sum, "
                              f"got {list(weights)}")
         self.datasets = list(datasets)
         self.weights = w / w.sum()
@@ -366,7 +367,7 @@ class MixedDataset(Dataset):
         self.names = names
         self.length = int(length) if length is not None else sum(len(d) for d in datasets)
         if self.length <= 0:
-            raise ValueError(f"MixedDataset: length must be positive, got {self.length}")
+            raise InputError(f"MixedDataset: length must be positive, got {self.length}")
         self.seed = int(seed)
         self.served: Counter[str] = Counter()
         self.set_epoch(0)

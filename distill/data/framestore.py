@@ -37,6 +37,7 @@ import numpy as np
 import yaml
 
 from distill.core.classes import CLASSES, IGNORE_INDEX
+from distill.core.errors import InputError
 from distill.data.depth import depth_to_mm, mm_to_depth
 
 FORMAT_VERSION = 1
@@ -48,7 +49,7 @@ _EXT = {"tof": ".png", "conf": ".png", "gt": ".png", "seg": ".png", "teacher": "
 _SLICE = re.compile(r"^(?P<seq>[^\[\]]+)(\[(?P<start>-?\d*):(?P<stop>-?\d*)\])?$")
 
 
-class FrameStoreError(ValueError):
+class FrameStoreError(InputError):
     """A frame store file is missing, malformed or inconsistent; the message names it."""
 
 
@@ -331,7 +332,7 @@ class FrameStore:
 
     def __init__(self, root: str | os.PathLike, on_error: str = "raise"):
         if on_error not in ("raise", "skip"):
-            raise ValueError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
+            raise InputError(f"on_error must be 'raise' or 'skip', got {on_error!r}")
         self.root = Path(root)
         self.on_error = on_error
         meta_path = self.root / "dataset.yaml"
@@ -404,12 +405,12 @@ class FrameStore:
         return self._frames[seq]
 
     def frames(self, split: str | None = None) -> list[FrameRef]:
-        """All frames, or those of a split (a KeyError lists the splits that exist)."""
+        """All frames, or those of a split (an unknown split's error lists those that exist)."""
         if split is None:
             return [FrameRef(s, fi.index) for s in self.meta.sequences for fi in self._frames[s]]
         if split not in self.meta.splits:
-            raise KeyError(f"{self.root / 'dataset.yaml'}: no split '{split}'; "
-                           f"splits are {sorted(self.meta.splits)}")
+            raise FrameStoreError(f"{self.root / 'dataset.yaml'}: no split '{split}'; "
+                                  f"splits are {sorted(self.meta.splits)}")
         out: list[FrameRef] = []
         for entry in self.meta.splits[split]:
             seq, sl = self._parse_slice(entry, f"splits.{split}")

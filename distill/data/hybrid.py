@@ -23,6 +23,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from distill.core.errors import InputError
 from distill.core.scale import affine_fit, median_scale
 from distill.core.validity import ValidityConfig, in_range, valid_mask
 from distill.data.framestore import TEACHER_KINDS, Frame
@@ -68,22 +69,22 @@ class HybridConfig:
 
     def __post_init__(self) -> None:
         if self.fallback not in FALLBACKS:
-            raise ValueError(f"hybrid.fallback must be one of {list(FALLBACKS)}, "
+            raise InputError(f"hybrid.fallback must be one of {list(FALLBACKS)}, "
                              f"got {self.fallback!r}")
         if self.disparity_weighting not in WEIGHTINGS:
-            raise ValueError(f"hybrid.disparity_weighting must be one of {list(WEIGHTINGS)}, "
+            raise InputError(f"hybrid.disparity_weighting must be one of {list(WEIGHTINGS)}, "
                              f"got {self.disparity_weighting!r}")
         if not 0 <= self.d_min < self.d_max:
-            raise ValueError(f"hybrid: need 0 <= d_min < d_max, got d_min={self.d_min}, "
+            raise InputError(f"hybrid: need 0 <= d_min < d_max, got d_min={self.d_min}, "
                              f"d_max={self.d_max}")
         if self.d_max_teacher <= self.d_min or self.gt_d_max <= self.d_min:
-            raise ValueError(f"hybrid: d_max_teacher ({self.d_max_teacher}) and gt_d_max "
+            raise InputError(f"hybrid: d_max_teacher ({self.d_max_teacher}) and gt_d_max "
                              f"({self.gt_d_max}) must exceed d_min ({self.d_min})")
         if not 0 <= self.min_valid_fraction <= 1:
-            raise ValueError(f"hybrid.min_valid_fraction must be in [0, 1], "
+            raise InputError(f"hybrid.min_valid_fraction must be in [0, 1], "
                              f"got {self.min_valid_fraction}")
         if self.fallback == "global_scale" and not (self.global_scale and self.global_scale > 0):
-            raise ValueError("hybrid.fallback=global_scale needs hybrid.global_scale > 0 "
+            raise InputError("hybrid.fallback=global_scale needs hybrid.global_scale > 0 "
                              f"(the dataset-level scale), got {self.global_scale!r}")
 
 
@@ -165,7 +166,7 @@ def align_teacher(raw: np.ndarray, kind: str, ref_depth: np.ndarray | None,
     """
     cfg = cfg or HybridConfig()
     if kind not in TEACHER_KINDS:
-        raise ValueError(f"teacher kind must be one of {list(TEACHER_KINDS)}, got {kind!r}")
+        raise InputError(f"teacher kind must be one of {list(TEACHER_KINDS)}, got {kind!r}")
     p = np.asarray(raw, dtype=np.float64)
     total = max(p.size, 1)
     if ref_depth is None:
@@ -174,19 +175,19 @@ def align_teacher(raw: np.ndarray, kind: str, ref_depth: np.ndarray | None,
     else:
         d = np.asarray(ref_depth, dtype=np.float64)
         if d.shape != p.shape:
-            raise ValueError(f"reference depth has shape {d.shape}, teacher {p.shape}")
+            raise InputError(f"reference depth has shape {d.shape}, teacher {p.shape}")
         with np.errstate(invalid="ignore"):
             sel = np.isfinite(d) & (d > 0) & np.isfinite(p)
         if mask is not None:
             m = np.asarray(mask, dtype=bool)
             if m.shape != p.shape:
-                raise ValueError(f"mask has shape {m.shape}, teacher {p.shape}")
+                raise InputError(f"mask has shape {m.shape}, teacher {p.shape}")
             sel &= m
     w = None
     if weights is not None:
         w = np.asarray(weights, dtype=np.float64)
         if w.shape != p.shape:
-            raise ValueError(f"weights have shape {w.shape}, teacher {p.shape}")
+            raise InputError(f"weights have shape {w.shape}, teacher {p.shape}")
         with np.errstate(invalid="ignore"):
             sel &= np.isfinite(w) & (w > 0)
 
@@ -252,7 +253,7 @@ def hybrid_target(tof: np.ndarray, conf: np.ndarray | None, teacher_metric: np.n
     if teacher_metric is not None:
         t = np.asarray(teacher_metric, dtype=np.float32)
         if t.shape != d.shape:
-            raise ValueError(f"teacher has shape {t.shape}, measured depth {d.shape}")
+            raise InputError(f"teacher has shape {t.shape}, measured depth {d.shape}")
         use = ~valid & in_range(t, cfg.d_min, cfg.d_max_teacher)
         depth[use] = t[use]
         source[use] = SOURCE_TEACHER
@@ -285,7 +286,7 @@ def build_target(frame: Frame, teacher_kind: str | None, cfg: HybridConfig | Non
     hw = frame.rgb.shape[:2] if frame.rgb is not None else None
     if depth is None:
         if frame.teacher is None and hw is None:
-            raise ValueError(f"{frame.ref}: frame has no rgb, depth or teacher to size a target")
+            raise InputError(f"{frame.ref}: frame has no rgb, depth or teacher to size a target")
         depth = np.zeros(frame.teacher.shape if frame.teacher is not None else hw, np.float32)
     mask = tof_valid_mask(depth, conf, dcfg.tau, dcfg.d_min, dcfg.d_max)
     align = None

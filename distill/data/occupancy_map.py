@@ -15,11 +15,13 @@ import cv2
 import numpy as np
 import yaml
 
+from distill.core.errors import InputError
+
 OCCUPIED, FREE, UNKNOWN = 1, 0, -1
 _PGM = {OCCUPIED: 0, FREE: 254, UNKNOWN: 205}
 
 
-class MapError(ValueError):
+class MapError(InputError):
     """A map.yaml / map.pgm pair is missing or malformed; the message names the file."""
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from distill.core.errors import InputError
 from distill.data.framestore import Camera
 
 _NEAREST_DTYPES = (np.uint8, np.int8, np.uint16, np.int16, np.int32, np.float32, np.float64)
@@ -21,7 +22,7 @@ _NEAREST_DTYPES = (np.uint8, np.int8, np.uint16, np.int16, np.int32, np.float32,
 def _size(size_hw: tuple[int, int]) -> tuple[int, int]:
     h, w = (int(v) for v in size_hw)
     if h <= 0 or w <= 0:
-        raise ValueError(f"resize: target size must be positive (H, W), got {tuple(size_hw)}")
+        raise InputError(f"resize: target size must be positive (H, W), got {tuple(size_hw)}")
     return h, w
 
 

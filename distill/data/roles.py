@@ -26,7 +26,7 @@ from typing import Any
 import yaml
 from omegaconf import DictConfig, OmegaConf
 
-from distill.config import ConfigError
+from distill.config import ConfigError, check_option
 
 ROLE_KEYS = {"path", "scenes", "seed", "frames", "sequence_length"}
 
@@ -48,6 +48,9 @@ def role_spec(cfg: Any, role: str) -> dict[str, Any]:
         raise ConfigError(f"roles.{role}: unknown keys {unknown}; known keys {sorted(ROLE_KEYS)}")
     if not spec.get("path") and not spec.get("scenes"):
         raise ConfigError(f"roles.{role}: give path (a frame store) or scenes (synthetic)")
+    if not spec.get("path"):
+        for scene in spec["scenes"]:
+            check_option("scene", str(scene), f"roles.{role}.scenes")
     return spec
 
 

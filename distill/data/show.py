@@ -24,6 +24,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from distill.config import ConfigError, to_dataclass
 from distill.core.classes import CLASSES, IGNORE_INDEX
+from distill.core.errors import InputError
 from distill.data import colorize as cz
 from distill.data.depth import invalid_fraction
 from distill.data.framestore import (
@@ -63,14 +64,14 @@ def select_frames(store: FrameStore, frame: Any = None, count: int = 4,
             raise FrameStoreError(f"{store.root}: no frames to show"
                                   + (f" in split '{split}'" if split else ""))
         if count < 1:
-            raise ValueError(f"count must be at least 1, got {count}")
+            raise InputError(f"count must be at least 1, got {count}")
         if count >= len(pool):
             return pool
         picks = np.unique(np.rint(np.linspace(0, len(pool) - 1, count)).astype(int))
         return [pool[i] for i in picks]
     specs = list(frame) if isinstance(frame, list | tuple | ListConfig) else [frame]
     if not specs:
-        raise ValueError("frame: the list of frames is empty")
+        raise InputError("frame: the list of frames is empty")
     return [_resolve(store, spec) for spec in specs]
 
 
@@ -220,7 +221,7 @@ def scan_points(ranges: np.ndarray, lidar: Lidar) -> tuple[np.ndarray, np.ndarra
     r = np.asarray(ranges, np.float64)
     a = lidar.angles.astype(np.float64)
     if r.shape != a.shape:
-        raise ValueError(f"scan has {r.size} ranges, the lidar block describes {a.size} beams")
+        raise InputError(f"scan has {r.size} ranges, the lidar block describes {a.size} beams")
     with np.errstate(invalid="ignore"):
         hit = np.isfinite(r) & (r >= lidar.range_min) & (r <= lidar.range_max)
     no_return = np.isposinf(r)
@@ -358,9 +359,9 @@ def contact_sheet(store: FrameStore | str | os.PathLike, refs: Sequence[FrameRef
     if not isinstance(store, FrameStore):
         store = FrameStore(store)
     if not refs:
-        raise ValueError("contact_sheet: no frames given")
+        raise InputError("contact_sheet: no frames given")
     if not max_depth > 0:
-        raise ValueError(f"max_depth must be positive, got {max_depth}")
+        raise InputError(f"max_depth must be positive, got {max_depth}")
     meta = store.meta
     cols = sheet_columns(meta)
     frames = [store.read(ref) for ref in refs]

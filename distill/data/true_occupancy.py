@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from distill.core.errors import InputError
 from distill.data.occupancy_map import OCCUPIED, OccupancyMap
 
 DYNAMIC_HEADER = ["index", "object", "class", "cx", "cy", "radius", "z0", "z1"]
@@ -77,12 +78,12 @@ def read_dynamic(path: str | Path) -> dict[int, np.ndarray]:
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
         if reader.fieldnames != DYNAMIC_HEADER:
-            raise ValueError(f"{path}: header must be {DYNAMIC_HEADER}, got {reader.fieldnames}")
+            raise InputError(f"{path}: header must be {DYNAMIC_HEADER}, got {reader.fieldnames}")
         for lineno, row in enumerate(reader, start=2):
             try:
                 rows[int(row["index"])].append([float(row[k]) for k in DYNAMIC_HEADER[1:]])
             except (TypeError, ValueError) as e:
-                raise ValueError(f"{path}:{lineno}: bad row {row} ({e})") from e
+                raise InputError(f"{path}:{lineno}: bad row {row} ({e})") from e
     return {k: np.array(v, np.float64) for k, v in rows.items()}
 
 
@@ -103,7 +104,7 @@ def true_grid(static: OccupancyMap, dynamic: np.ndarray | None, grid: Grid,
     offsets. The map's origin yaw must be 0 (world-aligned), as the synthetic world writes.
     """
     if abs(static.origin[2]) > 1e-9:
-        raise ValueError("true_grid: the static map must be world-aligned (origin yaw 0)")
+        raise InputError("true_grid: the static map must be world-aligned (origin yaw 0)")
     x0, x1, y0, y1 = grid.cell_bounds()
     rows, cols = static.shape
     c_first, c_last = _overlap_range(x0, x1, static.origin[0], static.resolution, cols)

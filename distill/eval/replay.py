@@ -31,7 +31,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from distill.config import runtime_base
+from distill.config import check_option, runtime_base
+from distill.core.errors import InputError
 from distill.data.framestore import FrameStore
 from distill.eval.truth import (
     CAUSES,
@@ -68,7 +69,7 @@ class LabelBackend:
 
     def infer(self, rgb: np.ndarray) -> Inference:
         if self.current is None:
-            raise ValueError("backend=labels: the frame has no teacher label")
+            raise InputError("backend=labels: the frame has no teacher label")
         return Inference(np.asarray(self.current, np.float32), self.kind, None, 0.0)
 
 
@@ -80,11 +81,18 @@ class StoreSource:
         self.store = FrameStore(path)
         self.seq = seq or self.store.sequences[0]
         if self.seq not in self.store.sequences:
-            raise ValueError(f"seq={self.seq}: not in {self.store.root} (sequences "
+            raise InputError(f"seq={self.seq}: not in {self.store.root} (sequences "
                              f"{self.store.sequences})")
         self.max_frames = max_frames
         self.name = f"{self.store.root} / {self.seq}"
         self.teacher_kind = self.store.meta.teacher_kind
+        # why the LiDAR cannot be replayed from this store (None: it can)
+        self.no_lidar = None
+        if not self.store.has("scan"):
+            self.no_lidar = f"{self.store.root} has no LiDAR scans (no 'scan' modality)"
+        elif self.store.meta.lidar is None:
+            self.no_lidar = (f"{self.store.root / 'dataset.yaml'} has scans but no lidar block "
+                             f"(beam angles, range limits, T_base_lidar; docs/frame_store.md)")
         self.truth_map = None
         self.dynamic: dict[int, np.ndarray] = {}
         if (self.store.root / self.seq / "map.yaml").is_file():
@@ -106,7 +114,7 @@ class StoreSource:
         for info in store.frame_infos(self.seq)[:self.max_frames]:
             fr = store.read(FrameRef(self.seq, info.index), mods)
             if fr.pose is None:
-                raise ValueError(f"{store.root}/{self.seq}: frame {info.index} has no pose; "
+                raise InputError(f"{store.root}/{self.seq}: frame {info.index} has no pose; "
                                  f"the costmap needs the robot pose (frames.csv x, y, yaw)")
             out = (RuntimeFrame(fr.stamp_ns * 1e-9, fr.pose, meta.camera.K,
                                 meta.T_base_camera, fr.rgb, fr.tof, fr.conf, fr.scan, spec,
@@ -126,7 +134,7 @@ class BagSource:
 
     def __init__(self, bag: Any, options: Any, max_frames: int | None = None):
         if not (options.topics.odom or options.tf_chain):
-            raise ValueError("rosbag: the costmap needs the robot pose: set rosbag.topics.odom "
+            raise InputError("rosbag: the costmap needs the robot pose: set rosbag.topics.odom "
                              "or rosbag.tf_chain (e.g. [odom, base_link])")
         self.bag, self.options = bag, options
         self.max_frames = max_frames
@@ -147,7 +155,7 @@ class BagSource:
                 if self.max_frames is not None and n >= self.max_frames:
                     break
                 if frame["pose"] is None:
-                    raise ValueError(f"{self.name}: frame {fi} has no pose within "
+                    raise InputError(f"{self.name}: frame {fi} has no pose within "
                                      f"rosbag.max_skew_ms.pose")
                 yield (RuntimeFrame(frame["stamp"] * 1e-9, frame["pose"], meta.camera.K,
                                     meta.T_base_camera, arr["rgb"], arr["tof"], arr["conf"],
@@ -169,7 +177,7 @@ class SyntheticSource:
         self.world = SyntheticWorld(wc, seed=seed)
         self.n, self.start = int(frames), int(start)
         if self.n < 1 or self.start < 0:
-            raise ValueError(f"synthetic: frames must be >= 1 and start >= 0, got {frames}, "
+            raise InputError(f"synthetic: frames must be >= 1 and start >= 0, got {frames}, "
                              f"{start}")
         self.name = f"synthetic {scene} (seed {seed})"
         self.teacher_kind = wc.teacher.kind
@@ -244,7 +252,7 @@ def replay(source: Any, configs: list[str], backend: Any = None,
         source = StoreSource(source)
     unknown = [c for c in configs if c not in CONFIGS]
     if unknown:
-        raise ValueError(f"configs {unknown}: known configurations {list(CONFIGS)}")
+        raise InputError(f"configs {unknown}: known configurations {list(CONFIGS)}")
     if reference not in configs:
         configs = [reference, *configs]
     labels = backend if isinstance(backend, LabelBackend) else None
@@ -268,7 +276,7 @@ def replay(source: Any, configs: list[str], backend: Any = None,
     sink = None
     if bag:
         if out is None:
-            raise ValueError("bag=true needs an output folder")
+            raise InputError("bag=true needs an output folder")
         import shutil
 
         from distill.runtime.ros_messages import BagSink
@@ -413,6 +421,12 @@ def _mean(v: list[float] | None) -> float | None:
     return float(a.mean()) if len(a) else None
 
 
+def _pct_change(a: float, ref: float) -> float | None:
+    """``a`` against ``ref`` in per cent; None when the reference marks nothing (no
+    percentage of zero)."""
+    return float(100 * (a / ref - 1)) if ref > 0 else None
+
+
 def _ratio(a: float | None, b: float | None) -> float | None:
     return None if a is None or not b else a / b
 
@@ -425,7 +439,7 @@ def _summary(m: dict[str, list[float]], ref: dict[str, list[float]], last) -> di
         "occupied_mean": float(occ.mean()), "occupied_std": float(occ.std()),
         "inflated_mean": _mean(m.get("inflated")),
         "occupied_delta_vs_ref": float(occ.mean() - ref_occ.mean()),
-        "occupied_delta_vs_ref_pct": float(100 * (occ.mean() / max(ref_occ.mean(), 1e-9) - 1)),
+        "occupied_delta_vs_ref_pct": _pct_change(occ.mean(), ref_occ.mean()),
         "jitter": _mean(m.get("jitter")), "centroid_drift_m": _mean(m.get("centroid_drift_m")),
         "iou_ref": _mean(m.get("iou_ref")), "detection_ref": _mean(m.get("detection_ref")),
         "fpr_ref": _mean(m.get("fpr_ref")),
@@ -471,6 +485,11 @@ def _f(v: Any, pct: bool = False) -> str:
     return f"{100 * v:.1f}%" if pct else f"{v:.3g}"
 
 
+def _pct(v: float | None) -> str:
+    """A change in per cent; ``-`` when the reference marks nothing to compare with."""
+    return "-" if v is None else f"{v:+.0f}%"
+
+
 def table(result: dict[str, Any]) -> str:
     ref = result["reference"]
     head = ["config", "occupied", f"vs {ref}", "jitter", "flicker", "drift m", f"IoU {ref}",
@@ -485,7 +504,7 @@ def table(result: dict[str, Any]) -> str:
     lines += ["", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for c, s in result["configs"].items():
         row = [c, f"{s['occupied_mean']:.0f} +- {s['occupied_std']:.0f}",
-               f"{s['occupied_delta_vs_ref']:+.0f} ({s['occupied_delta_vs_ref_pct']:+.0f}%)",
+               f"{s['occupied_delta_vs_ref']:+.0f} ({_pct(s['occupied_delta_vs_ref_pct'])})",
                _f(s["jitter"]), _f(s.get("flicker")), _f(s["centroid_drift_m"]),
                _f(s["iou_ref"]), _f(s["detection_ref"], True), _f(s["fpr_ref"], True)]
         if result["truth"]:
@@ -560,7 +579,7 @@ def side_by_side(results: dict[str, dict[str, Any]]) -> str:
         row = [c]
         for n in names:
             s = results[n]["configs"][c]
-            row += [f"{s['occupied_mean']:.0f}", f"{s['occupied_delta_vs_ref_pct']:+.0f}%"]
+            row += [f"{s['occupied_mean']:.0f}", _pct(s["occupied_delta_vs_ref_pct"])]
             if truth:
                 row += [_f(s["precision"], True), _f(s.get("precision_1cell"), True),
                         _f(s.get("recall_observable"), True), _f(s["recall"], True)]
@@ -569,9 +588,12 @@ def side_by_side(results: dict[str, dict[str, Any]]) -> str:
 
 
 def _backend(kind: str, path: str | None, teacher_kind: str | None):
+    kinds = ("labels", "onnx", "torch", "tensorrt", "none")
+    if kind not in kinds:
+        raise InputError(f"backend.kind={kind}: one of {', '.join(kinds)}")
     if kind == "labels":
         if teacher_kind is None:
-            raise ValueError("backend.kind=labels needs teacher labels in the source (a frame "
+            raise InputError("backend.kind=labels needs teacher labels in the source (a frame "
                          "store labelled with distill label); for a bag or an unlabelled store "
                          "use backend.kind=onnx backend.path=<bundle>, or configs without "
                          "learned depth with backend.kind=none")
@@ -584,7 +606,7 @@ def run(cfg: Any) -> int:
     base = runtime_base(cfg, "run")   # bad settings are reported before a frame is read
     kind = str(cfg.backend.kind)
     if cfg.get("store") and cfg.rosbag.get("bag"):
-        raise ValueError("give store=<frame store> or rosbag.bag=<bag>, not both")
+        raise InputError("give store=<frame store> or rosbag.bag=<bag>, not both")
     if cfg.get("store"):
         sources = {Path(str(cfg.store)).name: StoreSource(str(cfg.store), cfg.get("seq"),
                                                           cfg.get("max_frames"))}
@@ -602,12 +624,14 @@ def run(cfg: Any) -> int:
         sources = {name: BagSource(bag, opts, cfg.get("max_frames"))}
     elif cfg.synthetic.get("scenes"):
         syn = cfg.synthetic
+        for sc in syn.scenes:
+            check_option("scene", str(sc), "run.synthetic.scenes")
         sources = {str(sc): SyntheticSource(str(sc), int(syn.frames), int(syn.seed),
                                             tuple(syn.size) if syn.get("size") else None,
                                             int(syn.get("start") or 0))
                    for sc in syn.scenes}
     else:
-        raise ValueError("give store=<frame store>, rosbag.bag=<bag> (with rosbag.topics.*) "
+        raise InputError("give store=<frame store>, rosbag.bag=<bag> (with rosbag.topics.*) "
                          "or synthetic.scenes=[corridor,lobby]")
     results = {}
     root = Path(str(cfg.out)) if cfg.get("out") else Path("runs") / "run"
@@ -615,8 +639,14 @@ def run(cfg: Any) -> int:
         backend = _backend(kind, cfg.backend.get("path"), src.teacher_kind)
         needs_model = [c for c in configs if CONFIGS.get(c, {}).get("use_learned")]
         if needs_model and backend is None:
-            raise ValueError(f"configs {needs_model} need a depth model: backend.kind=onnx "
+            raise InputError(f"configs {needs_model} need a depth model: backend.kind=onnx "
                              f"backend.path=export/<name> (or backend.kind=labels)")
+        needs_lidar = [c for c in configs if CONFIGS.get(c, {}).get("use_lidar", True)]
+        if needs_lidar and getattr(src, "no_lidar", None):
+            without = [c for c in CONFIGS if not CONFIGS[c].get("use_lidar", True)]
+            raise InputError(f"configs {needs_lidar} use the LiDAR, but {src.no_lidar}; "
+                             f"add it, or replay configurations without it "
+                             f"(configs=[{','.join(without)}])")
         out = root if (cfg.get("out") and len(sources) == 1) else root / name
         results[name] = replay(src, configs, backend, str(cfg.reference), base=base,
                                out=out, bag=bool(cfg.get("bag", False)))

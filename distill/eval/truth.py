@@ -43,6 +43,7 @@ import cv2
 import numpy as np
 
 from distill.core.classes import CLASSES, IGNORE_INDEX
+from distill.core.errors import InputError
 from distill.data.occupancy_map import OccupancyMap
 from distill.data.true_occupancy import Grid, true_grid
 from distill.runtime.costmap import LETHAL, shift_window
@@ -429,7 +430,7 @@ def _full_shape(frame: Any, gt: np.ndarray | None) -> tuple[int, int]:
     for a in (frame.tof, frame.labels, gt, frame.rgb):
         if a is not None:
             return tuple(np.asarray(a).shape[:2])
-    raise ValueError("truth: the frame has no image to size the depth grid")
+    raise InputError("truth: the frame has no image to size the depth grid")
 
 
 @dataclass

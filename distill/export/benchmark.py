@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from distill.core.errors import InputError
+
 BACKENDS = ("pytorch", "onnxruntime", "tensorrt")
 
 
@@ -62,7 +64,7 @@ def measure(backend: str, path: str, h: int, w: int, warmup: int, runs: int
         runner = EngineRunner(path)
         times = _time(lambda a: runner.run(["depth"], {"image": a}), x, warmup, runs)
     else:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        raise InputError(f"backend must be one of {BACKENDS}, got {backend!r}")
     return {"times_s": times, "peak_rss_mb": peak_rss_mb()}
 
 

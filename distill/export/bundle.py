@@ -28,7 +28,7 @@ from distill.export.fp16 import to_fp16
 from distill.export.int8 import Int8Config, to_int8
 from distill.export.onnx_export import INPUT, UNCERTAINTY, export_onnx, output_names
 from distill.export.parity import ParityThresholds, compare, reference_outputs, run_artifact
-from distill.models.checkpoint import phase_checkpoint
+from distill.models.checkpoint import resolve as ckpt_resolve
 
 log = logging.getLogger(__name__)
 
@@ -44,19 +44,6 @@ def sha256(path: Path) -> str:
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
-
-
-def resolve_checkpoint(value: str, cfg: DictConfig) -> Path:
-    """A checkpoint file, or a phase name of ``experiment`` (its best.pt, else last.pt)."""
-    p = Path(value)
-    if p.is_file():
-        return p
-    run_dir = Path(str(cfg.runs_root)) / str(cfg.experiment) / value
-    found = phase_checkpoint(run_dir)
-    if found is None:
-        raise ConfigError(f"checkpoint={value}: neither a file nor a phase with checkpoints "
-                          f"({run_dir / 'checkpoints'})")
-    return found
 
 
 def frame_stores(train_cfg: DictConfig, data: str | None) -> list[str]:
@@ -120,7 +107,8 @@ def export_bundle(cfg: DictConfig) -> dict[str, Any]:
     """Write the bundle; returns the manifest."""
     from distill.eval.predictors import CheckpointPredictor
 
-    ck_path = resolve_checkpoint(str(cfg.checkpoint), cfg)
+    ck_path = ckpt_resolve(str(cfg.checkpoint), str(cfg.runs_root), str(cfg.experiment),
+                           "checkpoint")
     pred = CheckpointPredictor(ck_path, weights=str(cfg.weights))
     train_cfg = pred.config
     if pred.input_size is None:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import torch
 
+from distill.core.errors import InputError
+
 
 def berhu_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
                threshold: float = 0.2) -> torch.Tensor:
@@ -33,7 +35,7 @@ def berhu_per_pixel(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor
     """The per-pixel berHu values (0 outside ``mask``) and the valid-pixel count, as
     :func:`berhu_loss` averages them (its checks and its batch-wide ``c``)."""
     if not threshold > 0.0:
-        raise ValueError(f"berHu threshold must be > 0, got {threshold}")
+        raise InputError(f"berHu threshold must be > 0, got {threshold}")
     if pred.shape != target.shape or pred.shape != mask.shape:
         raise ValueError(f"berHu: pred {tuple(pred.shape)}, target {tuple(target.shape)} and "
                          f"mask {tuple(mask.shape)} must have the same shape (B, 1, H, W)")

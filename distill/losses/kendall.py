@@ -27,6 +27,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from distill.core.errors import InputError
+
 
 def _closed_clamp(s: torch.Tensor, lo: float, hi: float) -> torch.Tensor:
     """clamp(s, lo, hi) whose gradient is 1 on [lo, hi] (boundaries included), 0 outside."""
@@ -44,7 +46,7 @@ class KendallWeights(nn.Module):
     def __init__(self, log_var_min: float = -2.0, log_var_max: float = 2.0, init: float = 0.0):
         super().__init__()
         if not log_var_min < log_var_max:
-            raise ValueError(f"log_var_min ({log_var_min}) must be < log_var_max ({log_var_max})")
+            raise InputError(f"log_var_min ({log_var_min}) must be < log_var_max ({log_var_max})")
         self.log_var_min = float(log_var_min)
         self.log_var_max = float(log_var_max)
         start = min(max(float(init), self.log_var_min), self.log_var_max)

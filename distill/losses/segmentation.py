@@ -8,6 +8,7 @@ import torch
 import torch.nn.functional as F
 
 from distill.core.classes import IGNORE_INDEX
+from distill.core.errors import InputError
 
 
 def segmentation_ce(logits: torch.Tensor, labels: torch.Tensor,
@@ -39,13 +40,13 @@ def segmentation_ce(logits: torch.Tensor, labels: torch.Tensor,
     bad = ~ignored & ((labels < 0) | (labels >= n_classes))
     if bool(bad.any()):
         values = sorted({int(v) for v in labels[bad].unique()[:5]})
-        raise ValueError(f"segmentation labels hold {int(bad.sum())} pixels outside "
+        raise InputError(f"segmentation labels hold {int(bad.sum())} pixels outside "
                          f"[0, {n_classes}) that are not ignore_index {ignore_index}: {values}")
     weight = None
     if class_weights is not None:
         weight = torch.as_tensor(class_weights, dtype=torch.float32, device=logits.device)
         if weight.shape != (n_classes,):
-            raise ValueError(f"class_weights has shape {tuple(weight.shape)}, expected "
+            raise InputError(f"class_weights has shape {tuple(weight.shape)}, expected "
                              f"({n_classes},) for {n_classes} logit channels")
     per_pixel = F.cross_entropy(logits.float(), labels, weight=weight,
                                 ignore_index=ignore_index, reduction="none")

@@ -18,11 +18,13 @@ from typing import Any
 import numpy as np
 import torch
 
+from distill.core.errors import InputError
+
 FORMAT = "bootstrap-distill-checkpoint"
 VERSION = 1
 
 
-class CheckpointError(ValueError):
+class CheckpointError(InputError):
     """A checkpoint is missing, truncated, not a checkpoint, or of another architecture."""
 
 
@@ -56,8 +58,13 @@ def load(path: str | os.PathLike) -> dict[str, Any]:
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - truncation shows up as many exception types
-        raise CheckpointError(f"{path}: not a readable checkpoint (truncated or not a torch "
-                              f"file: {str(e).splitlines()[0][:160]})") from e
+        if "Weights only load failed" in str(e):
+            why = ("it holds Python objects beyond tensors, which a safe (weights_only) load "
+                   "refuses: not a checkpoint written by distill train")
+        else:
+            why = "truncated, or not a torch file"
+        raise CheckpointError(f"{path}: not a readable checkpoint ({why}; "
+                              f"{path.stat().st_size} bytes)") from None
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a bootstrap-distill checkpoint (no '{FORMAT}' "
                               f"marker); a bare state dict goes to model.pretrained instead")
@@ -176,6 +183,27 @@ def load_student(path: str | os.PathLike, device: str = "cpu", weights: str = "a
     input_size = as_size(cfg.get("dataset", {}).get("size"), f"{path}: dataset.size")
     step = int((state.get("state") or {}).get("step", 0))
     return LoadedStudent(student, cfg, "ema" if use_ema else "model", step, input_size, dev)
+
+
+def resolve(value: str, runs_root: str | os.PathLike, experiment: str, key: str) -> Path:
+    """``value`` of config key ``key`` as a checkpoint file: a path, or the name of a phase
+    of ``experiment`` (:func:`phase_checkpoint`). The error says which was looked for."""
+    p = Path(value)
+    if p.is_file():
+        return p
+    looks_like_file = p.suffix in (".pt", ".pth", ".ckpt") or len(p.parts) > 1
+    if looks_like_file:
+        raise CheckpointError(f"{key}={value}: no such checkpoint file")
+    exp = Path(runs_root) / experiment
+    found = phase_checkpoint(exp / value)
+    if found is None:
+        phases = sorted(d.name for d in exp.iterdir() if phase_checkpoint(d)) \
+            if exp.is_dir() else []
+        raise CheckpointError(
+            f"{key}={value}: neither a checkpoint file nor a phase of experiment {experiment} "
+            f"with checkpoints (phases with checkpoints in {exp}: "
+            f"{', '.join(phases) if phases else 'none'})")
+    return found
 
 
 def phase_checkpoint(run_dir: str | os.PathLike) -> Path | None:

@@ -18,6 +18,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from distill.core.errors import InputError
 from distill.models.registry import register_decoder
 
 
@@ -74,10 +75,10 @@ class TransposedConvDecoder(nn.Module):
     def __init__(self, encoder_channels: Sequence[int], decoder_channels: Sequence[int]) -> None:
         super().__init__()
         if len(encoder_channels) != 4:
-            raise ValueError(f"encoder_channels: expected 4 widths (strides 4, 8, 16, 32), "
+            raise InputError(f"encoder_channels: expected 4 widths (strides 4, 8, 16, 32), "
                              f"got {list(encoder_channels)}")
         if len(decoder_channels) != 3 or any(c < 1 for c in decoder_channels):
-            raise ValueError(f"decoder_channels: expected 3 positive widths (strides 16, 8, "
+            raise InputError(f"decoder_channels: expected 3 positive widths (strides 16, 8, "
                              f"4), got {list(decoder_channels)}")
         c4, c8, c16, c32 = encoder_channels
         d16, d8, d4 = decoder_channels

@@ -15,6 +15,7 @@ from typing import TypeVar
 from torch import nn
 
 from distill.config import ConfigError
+from distill.core.errors import InputError
 
 M = TypeVar("M", bound=type[nn.Module])
 
@@ -26,7 +27,7 @@ def register_decoder(name: str) -> Callable[[M], M]:
 
     def add(cls: M) -> M:
         if name in _DECODERS and _DECODERS[name] is not cls:
-            raise ValueError(f"decoder {name!r} is already registered by "
+            raise InputError(f"decoder {name!r} is already registered by "
                              f"{_DECODERS[name].__qualname__}")
         _DECODERS[name] = cls
         return cls

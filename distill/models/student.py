@@ -37,6 +37,7 @@ from torch import Tensor, nn
 
 from distill.config import ConfigError, to_dataclass
 from distill.core.classes import CLASSES
+from distill.core.errors import InputError
 from distill.models.registry import get_decoder
 
 FEATURE_STRIDES = (4, 8, 16, 32)
@@ -103,18 +104,18 @@ def read_state_dict(path: str | Path) -> dict[str, Tensor]:
     unpickles arbitrary objects (``weights_only=True``); errors name the file."""
     path = Path(path).expanduser()
     if not path.is_file():
-        raise FileNotFoundError(f"model.pretrained: {path} is not a file")
+        raise InputError(f"model.pretrained: {path} is not a file")
     if path.suffix == ".safetensors":
         from safetensors.torch import load_file
 
         try:
             return dict(load_file(str(path), device="cpu"))
         except Exception as err:  # safetensors raises its own error types
-            raise ValueError(f"{path}: not a readable safetensors file ({err})") from err
+            raise InputError(f"{path}: not a readable safetensors file ({err})") from err
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # UnpicklingError, RuntimeError (bad zip), EOFError, ...
-        raise ValueError(f"{path}: not a PyTorch state dict or checkpoint readable with "
+        raise InputError(f"{path}: not a PyTorch state dict or checkpoint readable with "
                          f"torch.load(weights_only=True) ({type(err).__name__}: {err})") from err
 
     def is_state_dict(x: Any) -> bool:
@@ -127,7 +128,7 @@ def read_state_dict(path: str | Path) -> dict[str, Tensor]:
         for key in _CHECKPOINT_KEYS:
             if is_state_dict(obj.get(key)):
                 return dict(obj[key])
-    raise ValueError(f"{path}: expected a state dict (parameter names -> tensors) or a "
+    raise InputError(f"{path}: expected a state dict (parameter names -> tensors) or a "
                      f"checkpoint with one under {list(_CHECKPOINT_KEYS)}; got "
                      f"{type(obj).__name__}"
                      + (f" with keys {sorted(map(str, obj))[:10]}" if isinstance(obj, Mapping)
@@ -179,13 +180,13 @@ def load_pretrained(encoder: nn.Module, path: str | Path) -> PretrainedReport:
             matched[target] = value
     path_text = str(Path(path).expanduser())
     if not matched:
-        raise ValueError(f"{path_text}: none of its {len(cleaned)} keys fit the backbone "
+        raise InputError(f"{path_text}: none of its {len(cleaned)} keys fit the backbone "
                          f"(file keys start {sorted(cleaned)[:3]}, backbone keys start "
                          f"{sorted(own)[:3]}); is it a checkpoint of a different backbone?")
     wrong = [f"{k} {tuple(v.shape)} (backbone {tuple(own[k].shape)})"
              for k, v in matched.items() if v.shape != own[k].shape]
     if wrong:
-        raise ValueError(f"{path_text}: {len(wrong)} tensors have the wrong shape for this "
+        raise InputError(f"{path_text}: {len(wrong)} tensors have the wrong shape for this "
                          f"backbone, e.g. {'; '.join(wrong[:3])}")
     result = encoder.load_state_dict(matched, strict=False)
     report = PretrainedReport(path_text, len(matched), sorted(result.missing_keys),
@@ -359,7 +360,7 @@ def param_groups(model: Student, lr: float, encoder_lr_mult: float = 0.1,
     weight decay on 1-d parameters (biases, norm weights). Every parameter is in exactly
     one group, frozen ones included (they join in once unfrozen). Groups carry a ``name``."""
     if not lr > 0 or not encoder_lr_mult >= 0 or not weight_decay >= 0:
-        raise ValueError(f"param_groups: expected lr > 0, encoder_lr_mult >= 0, "
+        raise InputError(f"param_groups: expected lr > 0, encoder_lr_mult >= 0, "
                          f"weight_decay >= 0; got {lr}, {encoder_lr_mult}, {weight_decay}")
     groups = {
         "encoder.decay": (lr * encoder_lr_mult, weight_decay),

@@ -6,12 +6,14 @@ from pathlib import Path
 
 import numpy as np
 
+from distill.core.errors import InputError
+
 
 def save_gif(frames: list[np.ndarray], path: str | Path, max_frames: int = 60,
              duration_ms: int = 100) -> None:
     """Write RGB uint8 ``frames`` as a looping GIF, evenly thinned to at most ``max_frames``."""
     if not frames:
-        raise ValueError(f"{path}: no frames to animate")
+        raise InputError(f"{path}: no frames to animate")
     from PIL import Image
 
     pick = frames[:: max(1, int(np.ceil(len(frames) / max_frames)))]

@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 import yaml
 
+from distill.core.errors import InputError
 from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
 
 KINDS = ("metric_depth", "relative_depth", "relative_disparity")
@@ -49,7 +50,7 @@ class InputSpec:
     def prepare(self, rgb: np.ndarray) -> np.ndarray:
         """(H, W, 3) uint8 RGB -> (1, 3, h, w) float32 normalised."""
         if rgb.ndim != 3 or rgb.shape[2] != 3:
-            raise ValueError(f"rgb must be (H, W, 3), got {rgb.shape}")
+            raise InputError(f"rgb must be (H, W, 3), got {rgb.shape}")
         h, w = self.size
         x = rgb if rgb.shape[:2] == (h, w) else cv2.resize(rgb, (w, h),
                                                            interpolation=cv2.INTER_AREA)
@@ -80,11 +81,11 @@ def read_spec(path: str | Path) -> ModelSpec:
         if not mf.is_file():
             if (p / "model.onnx").is_file():   # a folder with the model only: as a bare .onnx
                 return ModelSpec(p / "model.onnx", InputSpec((0, 0)), source=str(p))
-            raise ValueError(f"{p}: not an export bundle (no manifest.json and no model.onnx)")
+            raise InputError(f"{p}: not an export bundle (no manifest.json and no model.onnx)")
         try:
             m = json.loads(mf.read_text())
         except json.JSONDecodeError as e:
-            raise ValueError(f"{mf}: not valid JSON ({e})") from e
+            raise InputError(f"{mf}: not valid JSON ({e})") from e
         inp = m.get("input") or {}
         size = tuple(inp["size"]) if inp.get("size") else (0, 0)
         kind = ((m.get("outputs") or {}).get("depth") or {}).get("kind", "metric_depth")
@@ -95,14 +96,14 @@ def read_spec(path: str | Path) -> ModelSpec:
         y = yaml.safe_load(p.read_text()) or {}
         for key in ("model", "input"):
             if key not in y:
-                raise ValueError(f"{p}: missing '{key}' (model file and input size)")
+                raise InputError(f"{p}: missing '{key}' (model file and input size)")
         inp = y["input"]
         if "size" not in inp:
-            raise ValueError(f"{p}: input.size [H, W] is required")
+            raise InputError(f"{p}: input.size [H, W] is required")
         out = y.get("output") or {}
         kind = out.get("kind", "relative_disparity")
         if kind not in KINDS:
-            raise ValueError(f"{p}: output.kind must be one of {KINDS}, got {kind!r}")
+            raise InputError(f"{p}: output.kind must be one of {KINDS}, got {kind!r}")
         model = (p.parent / y["model"]) if not Path(y["model"]).is_absolute() else \
             Path(y["model"])
         return ModelSpec(model, InputSpec(tuple(inp["size"]),
@@ -111,7 +112,7 @@ def read_spec(path: str | Path) -> ModelSpec:
                          out.get("name"), out.get("seg_name"), kind, str(p), y)
     if p.suffix == ".onnx":
         return ModelSpec(p, InputSpec((0, 0)), None, None, "metric_depth", str(p))
-    raise ValueError(f"{p}: expected an export bundle folder, a model YAML or an .onnx file")
+    raise InputError(f"{p}: expected an export bundle folder, a model YAML or an .onnx file")
 
 
 class OnnxBackend:
@@ -128,7 +129,7 @@ class OnnxBackend:
 
         self.spec = read_spec(path)
         if not self.spec.model.is_file():
-            raise ValueError(f"{self.spec.model}: model file is missing")
+            raise InputError(f"{self.spec.model}: model file is missing")
         opts = ort.SessionOptions()
         opts.log_severity_level = 3
         if threads:
@@ -139,7 +140,7 @@ class OnnxBackend:
         self.input_name = inp.name
         if self.spec.input.size == (0, 0):
             if not all(isinstance(d, int) for d in inp.shape[2:4]):
-                raise ValueError(f"{self.spec.model}: dynamic input size; give it in a YAML")
+                raise InputError(f"{self.spec.model}: dynamic input size; give it in a YAML")
             self.spec.input.size = tuple(int(d) for d in inp.shape[2:4])
         names = [o.name for o in self.session.get_outputs()]
         self.depth_name = self.spec.depth_output or ("depth" if "depth" in names else names[0])
@@ -172,11 +173,11 @@ class TorchBackend:
 
             from distill.models.checkpoint import load_student
         except ImportError as e:
-            raise ValueError("backend=torch needs PyTorch and the training extras") from e
+            raise InputError("backend=torch needs PyTorch and the training extras") from e
         self.torch = torch
         self.loaded = load_student(checkpoint, device)
         if self.loaded.input_size is None:
-            raise ValueError(f"{checkpoint}: no input size in its config")
+            raise InputError(f"{checkpoint}: no input size in its config")
         self.input = InputSpec(self.loaded.input_size)
 
     def infer(self, rgb: np.ndarray) -> Inference:
@@ -206,7 +207,7 @@ class TensorRTBackend:
         self.spec = read_spec(bundle)
         engine = Path(bundle) / "model.engine"
         if not engine.is_file():
-            raise ValueError(f"{engine}: no engine in the bundle (build it on the robot, "
+            raise InputError(f"{engine}: no engine in the bundle (build it on the robot, "
                              f"see its README.md)")
         self.runner = EngineRunner(engine)
 
@@ -224,12 +225,12 @@ def build_backend(kind: str | None, path: str | None = None, **kw: Any):
     ``none``."""
     if kind in (None, "none"):
         return None
+    if kind not in ("onnx", "torch", "tensorrt"):
+        raise InputError(f"backend.kind={kind}: one of onnx, torch, tensorrt or none")
     if not path:
-        raise ValueError(f"backend {kind}: give the model's path")
+        raise InputError(f"backend.kind={kind}: give the model's path (backend.path=...)")
     if kind == "onnx":
         return OnnxBackend(path, kw.get("providers"), kw.get("threads"))
     if kind == "torch":
         return TorchBackend(path, kw.get("device", "cpu"))
-    if kind == "tensorrt":
-        return TensorRTBackend(path)
-    raise ValueError(f"backend must be onnx, torch, tensorrt or none, got {kind!r}")
+    return TensorRTBackend(path)

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from distill.core.errors import InputError
+
 
 @dataclass
 class CloudConfig:
@@ -26,11 +28,11 @@ class CloudConfig:
 
     def __post_init__(self) -> None:
         if not self.z_min < self.z_max:
-            raise ValueError(f"cloud: need z_min < z_max, got {self.z_min}, {self.z_max}")
+            raise InputError(f"cloud: need z_min < z_max, got {self.z_min}, {self.z_max}")
         if self.voxel is not None and not self.voxel > 0:
-            raise ValueError(f"cloud.voxel must be > 0 or null, got {self.voxel}")
+            raise InputError(f"cloud.voxel must be > 0 or null, got {self.voxel}")
         if self.stride is not None and self.stride < 1:
-            raise ValueError(f"cloud.stride must be >= 1 or null, got {self.stride}")
+            raise InputError(f"cloud.stride must be >= 1 or null, got {self.stride}")
 
 
 def auto_stride(K: np.ndarray, cell: float, max_range: float) -> int:
@@ -78,7 +80,7 @@ class BackProjector:
         into the (strided) grid: ``(points, maps, index)``. ``raised=(mask, z)``: the pixels
         of ``mask`` need a height of at least ``z`` (the floor-plane test of learned depth)."""
         if depth.shape != self.shape:
-            raise ValueError(f"depth {depth.shape} does not match the grid {self.shape}")
+            raise InputError(f"depth {depth.shape} does not match the grid {self.shape}")
         z = depth[self.sel].reshape(-1)
         keep = np.flatnonzero((z > 0) & (z < np.inf))   # NaN fails both tests
         zk = z[keep]

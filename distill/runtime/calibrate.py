@@ -49,6 +49,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from distill.core.errors import InputError
 from distill.core.scale import affine_fit, median_scale
 
 RULES = ("median", "lsq", "robust")
@@ -74,20 +75,20 @@ class CalibrationConfig:
 
     def __post_init__(self) -> None:
         if self.rule not in RULES:
-            raise ValueError(f"calibration.rule: one of {RULES}, got {self.rule!r}")
+            raise InputError(f"calibration.rule: one of {RULES}, got {self.rule!r}")
         if self.kind not in KINDS:
-            raise ValueError(f"calibration.kind: one of {KINDS}, got {self.kind!r}")
+            raise InputError(f"calibration.kind: one of {KINDS}, got {self.kind!r}")
         if not 0.0 < self.smoothing <= 1.0:
-            raise ValueError(f"calibration.smoothing must be in (0, 1], got {self.smoothing}")
+            raise InputError(f"calibration.smoothing must be in (0, 1], got {self.smoothing}")
         if self.gate_ratio is not None and not self.gate_ratio > 1.0:
-            raise ValueError(f"calibration.gate_ratio must be > 1, got {self.gate_ratio}")
+            raise InputError(f"calibration.gate_ratio must be > 1, got {self.gate_ratio}")
         if self.max_samples < 16:
-            raise ValueError(f"calibration.max_samples must be >= 16, got {self.max_samples}")
+            raise InputError(f"calibration.max_samples must be >= 16, got {self.max_samples}")
         if self.metric_policy not in METRIC_POLICIES:
-            raise ValueError(f"calibration.metric_policy: one of {METRIC_POLICIES}, got "
+            raise InputError(f"calibration.metric_policy: one of {METRIC_POLICIES}, got "
                              f"{self.metric_policy!r}")
         if not 0.0 < self.max_correction < 1.0:
-            raise ValueError(f"calibration.max_correction must be in (0, 1), got "
+            raise InputError(f"calibration.max_correction must be in (0, 1), got "
                              f"{self.max_correction}")
 
 

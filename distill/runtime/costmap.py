@@ -44,6 +44,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from distill.core.errors import InputError
+
 FREE_SPACE = 0
 MAX_NON_OBSTACLE = 252
 INSCRIBED = 253
@@ -86,7 +88,7 @@ class CostmapConfig:
         for name in ("width_cells", "height_cells"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+                raise InputError(f"{name} must be a positive integer, got {v!r}")
         for f in fields(self):
             if f.name in ("width_cells", "height_cells", "track_unknown", "class_radii",
                           "corridor_inflation"):
@@ -94,27 +96,27 @@ class CostmapConfig:
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, int | float | np.number) \
                     or not math.isfinite(v) or v < 0:
-                raise ValueError(f"{f.name} must be a finite number >= 0, got {v!r}")
+                raise InputError(f"{f.name} must be a finite number >= 0, got {v!r}")
         for name in ("resolution", "obstacle_max_range", "raytrace_max_range"):
             if getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+                raise InputError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if self.inflation_radius < self.inscribed_radius:
-            raise ValueError(f"inflation_radius ({self.inflation_radius}) must be >= "
+            raise InputError(f"inflation_radius ({self.inflation_radius}) must be >= "
                              f"inscribed_radius ({self.inscribed_radius})")
         if not isinstance(self.track_unknown, bool | np.bool_):
-            raise ValueError(f"track_unknown must be a bool, got {self.track_unknown!r}")
+            raise InputError(f"track_unknown must be a bool, got {self.track_unknown!r}")
         if not isinstance(self.corridor_inflation, bool | np.bool_):
-            raise ValueError(f"corridor_inflation must be a bool, got "
+            raise InputError(f"corridor_inflation must be a bool, got "
                              f"{self.corridor_inflation!r}")
         if self.class_radii is not None:
             radii = dict(self.class_radii)
             bad = {k: v for k, v in radii.items()
                    if not (0 <= int(k) < 255) or not (math.isfinite(float(v)) and v >= 0)}
             if bad:
-                raise ValueError(f"class_radii: class ids 0..254 to radii >= 0 m, got {bad}")
+                raise InputError(f"class_radii: class ids 0..254 to radii >= 0 m, got {bad}")
             self.class_radii = {int(k): float(v) for k, v in radii.items()}
         if not self.corridor_min <= self.corridor_max:
-            raise ValueError(f"corridor_min ({self.corridor_min}) must be <= corridor_max "
+            raise InputError(f"corridor_min ({self.corridor_min}) must be <= corridor_max "
                              f"({self.corridor_max})")
 
 
@@ -139,7 +141,7 @@ def shift_window(arr: np.ndarray, dx: int, dy: int, fill: Any) -> np.ndarray:
 def _check_mask(lethal: npt.ArrayLike) -> BoolArray:
     m = np.asarray(lethal)
     if m.ndim != 2:
-        raise ValueError(f"lethal must be a 2-D mask, got shape {m.shape}")
+        raise InputError(f"lethal must be a 2-D mask, got shape {m.shape}")
     return m.astype(bool, copy=False)
 
 
@@ -239,7 +241,7 @@ def to_occupancy_grid(costs: npt.ArrayLike) -> npt.NDArray[np.int8]:
     """
     c = np.asarray(costs)
     if c.dtype != np.uint8:
-        raise ValueError(f"costs must be uint8, got {c.dtype}")
+        raise InputError(f"costs must be uint8, got {c.dtype}")
     return _OCCUPANCY_LUT[c]
 
 
@@ -313,7 +315,7 @@ def bresenham_rays(r0: npt.ArrayLike, c0: npt.ArrayLike, r1: npt.ArrayLike,
     """
     a = [np.atleast_1d(np.asarray(v, np.int64)) for v in (r0, c0, r1, c1)]
     if len({v.shape for v in a}) != 1 or a[0].ndim != 1:
-        raise ValueError("r0, c0, r1, c1 must be 1-D and of one length")
+        raise InputError("r0, c0, r1, c1 must be 1-D and of one length")
     ray, _, _, rows, cols = _ray_cells(*a)
     return ray, rows, cols
 
@@ -408,12 +410,12 @@ class Observation:
         if self.classes is not None:
             self.classes = np.asarray(self.classes, np.uint8).reshape(-1)
             if self.classes.shape[0] != self.points_xy.shape[0]:
-                raise ValueError(f"classes has {self.classes.shape[0]} values for "
+                raise InputError(f"classes has {self.classes.shape[0]} values for "
                                  f"{self.points_xy.shape[0]} points")
         if self.origin_xy.shape != (2,):
-            raise ValueError(f"origin_xy must have 2 values, got {self.origin_xy.shape}")
+            raise InputError(f"origin_xy must have 2 values, got {self.origin_xy.shape}")
         if self.hit.shape[0] != self.points_xy.shape[0]:
-            raise ValueError(f"hit has {self.hit.shape[0]} values for "
+            raise InputError(f"hit has {self.hit.shape[0]} values for "
                              f"{self.points_xy.shape[0]} points")
 
 
@@ -496,7 +498,7 @@ class RollingCostmap:
         whole layer and counts in ``stats['window_resets']``.
         """
         if not (math.isfinite(robot_x) and math.isfinite(robot_y)):
-            raise ValueError(f"robot position must be finite, got ({robot_x}, {robot_y})")
+            raise InputError(f"robot position must be finite, got ({robot_x}, {robot_y})")
         self.robot_xy = (float(robot_x), float(robot_y))
         new = self._origin_for(robot_x, robot_y)
         dx, dy = new[0] - self.origin_cell[0], new[1] - self.origin_cell[1]
@@ -568,7 +570,7 @@ class RollingCostmap:
         ends = np.asarray(end_xy, np.float64).reshape(-1, 2)
         hit_a = np.asarray(hit, bool).reshape(-1)
         if hit_a.shape[0] != ends.shape[0]:
-            raise ValueError(f"hit has {hit_a.shape[0]} values for {ends.shape[0]} end points")
+            raise InputError(f"hit has {hit_a.shape[0]} values for {ends.shape[0]} end points")
         ends, hit_a = self._finite(ends, hit_a)
         if ends.shape[0] == 0:
             return

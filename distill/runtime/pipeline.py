@@ -33,6 +33,7 @@ import numpy as np
 import yaml
 
 from distill.core.classes import CLASS_ID
+from distill.core.errors import InputError
 from distill.core.validity import ValidityConfig, valid_mask
 from distill.runtime.backproject import BackProjector, CloudConfig, auto_stride
 from distill.runtime.calibrate import CalibrationConfig, ScaleCalibrator, ScaleEstimate, apply_scale
@@ -128,13 +129,13 @@ def _read_named(path: Path) -> dict[str, Any]:
     ``class_radii``."""
     spec = yaml.safe_load(path.read_text()) or {}
     if not isinstance(spec, dict) or not set(spec) <= _TOP_KEYS:
-        raise ValueError(f"{path}: expected a mapping with keys from {sorted(_TOP_KEYS)}, got "
+        raise InputError(f"{path}: expected a mapping with keys from {sorted(_TOP_KEYS)}, got "
                          f"{sorted(spec) if isinstance(spec, dict) else type(spec).__name__}")
     cm = dict(spec.get("costmap") or {})
     if "class_radii" in cm:
         unknown = [k for k in cm["class_radii"] if k not in CLASS_ID]
         if unknown:
-            raise ValueError(f"{path}: costmap.class_radii: unknown classes {unknown}; "
+            raise InputError(f"{path}: costmap.class_radii: unknown classes {unknown}; "
                              f"classes are {list(CLASS_ID)}")
         cm["class_radii"] = {CLASS_ID[k]: float(v) for k, v in cm["class_radii"].items()}
     if cm:
@@ -144,7 +145,7 @@ def _read_named(path: Path) -> dict[str, Any]:
 
 def _named_configs() -> dict[str, dict[str, Any]]:
     if not RUNTIME_CONF.is_dir():
-        raise ValueError(f"{RUNTIME_CONF}: the runtime's named configurations are missing")
+        raise InputError(f"{RUNTIME_CONF}: the runtime's named configurations are missing")
     return {p.stem: _read_named(p) for p in sorted(RUNTIME_CONF.glob("*.yaml"))}
 
 
@@ -153,7 +154,7 @@ CONFIGS: dict[str, dict[str, Any]] = _named_configs()
 
 def named_config(name: str, base: PipelineConfig | None = None) -> PipelineConfig:
     if name not in CONFIGS:
-        raise ValueError(f"runtime configuration {name!r}: one of {list(CONFIGS)}")
+        raise InputError(f"runtime configuration {name!r}: one of {list(CONFIGS)}")
     spec = dict(CONFIGS[name])
     base = base or PipelineConfig()
     cm = spec.pop("costmap", None)
@@ -199,7 +200,7 @@ def with_settings(cfg: PipelineConfig, values: dict[str, Any], where: str) -> Pi
     known = flat_settings(cfg)
     unknown = sorted(set(values) - set(known))
     if unknown:
-        raise ValueError(f"{where}: unknown settings {unknown}; known: {sorted(known)}")
+        raise InputError(f"{where}: unknown settings {unknown}; known: {sorted(known)}")
     sections: dict[str, dict[str, Any]] = {}
     top: dict[str, Any] = {}
     for key, v in values.items():
@@ -207,7 +208,7 @@ def with_settings(cfg: PipelineConfig, values: dict[str, Any], where: str) -> Pi
         if old is not None and v is not None:
             number = isinstance(old, float) and isinstance(v, int) and not isinstance(v, bool)
             if not number and type(v) is not type(old):
-                raise ValueError(f"{where}: {key} must be a {type(old).__name__} like {old!r}, "
+                raise InputError(f"{where}: {key} must be a {type(old).__name__} like {old!r}, "
                                  f"got {v!r}")
             if number:
                 v = float(v)
@@ -223,7 +224,7 @@ def with_settings(cfg: PipelineConfig, values: dict[str, Any], where: str) -> Pi
         return replace(cfg, **top, **{s: replace(getattr(cfg, s), **kv)
                                       for s, kv in sections.items()})
     except (TypeError, ValueError) as e:
-        raise ValueError(f"{where}: {e}") from None
+        raise InputError(f"{where}: {e}") from None
 
 
 @dataclass
@@ -278,7 +279,7 @@ class FusionPipeline:
             self.cfg = for_model_kind(self.cfg, kind)
         self.backend = backend
         if self.cfg.use_learned and backend is None:
-            raise ValueError("use_learned needs a depth backend (or use L, S or L+S)")
+            raise InputError("use_learned needs a depth backend (or use L, S or L+S)")
         self.calibrator = ScaleCalibrator(self.cfg.calibration)
         self.costmap: RollingCostmap | None = None
         self._projector: BackProjector | None = None
@@ -356,7 +357,7 @@ class FusionPipeline:
             learned = pred = inf_labels = uncertain = None
             if cfg.use_learned:
                 if frame.rgb is None:
-                    raise ValueError("use_learned: the frame has no rgb image")
+                    raise InputError("use_learned: the frame has no rgb image")
                 inf = self.backend.infer(frame.rgb)
                 inf_labels = inf.labels
                 t["inference"] = inf.seconds * 1e3
@@ -524,4 +525,4 @@ class FusionPipeline:
             return tuple(np.asarray(frame.tof).shape[:2])
         if frame.rgb is not None:
             return tuple(frame.rgb.shape[:2])
-        raise ValueError("a depth configuration needs a ToF image or an rgb image")
+        raise InputError("a depth configuration needs a ToF image or an rgb image")

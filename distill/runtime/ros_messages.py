@@ -19,6 +19,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from distill.core.errors import InputError
 from distill.core.validity import clean_depth
 from distill.runtime.backproject import pointcloud2
 from distill.runtime.costmap import to_occupancy_grid
@@ -27,7 +28,7 @@ IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
 
 
-class MessageError(ValueError):
+class MessageError(InputError):
     """A message that cannot be decoded (the text names the message and the field)."""
 
 
@@ -35,7 +36,7 @@ def quaternion_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
     """3x3 rotation of a quaternion (normalised first)."""
     n = math.sqrt(x * x + y * y + z * z + w * w)
     if n == 0:
-        raise ValueError("zero-length quaternion")
+        raise InputError("zero-length quaternion")
     x, y, z, w = x / n, y / n, z / n, w / n
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],

@@ -53,6 +53,7 @@ import cv2
 import numpy as np
 
 from distill.core.classes import FLOOR, GLASS, WALL
+from distill.core.errors import InputError
 from distill.runtime.costmap import shift_window
 
 # the glass rule: the least |cos| between a fitted pane's normal and the line of sight (75
@@ -79,28 +80,28 @@ class SafeguardConfig:
 
     def __post_init__(self) -> None:
         if self.floor_margin is not None and not 0.0 < self.floor_margin < 1.0:
-            raise ValueError(f"safeguards.floor_margin must be in (0, 1) or null, got "
+            raise InputError(f"safeguards.floor_margin must be in (0, 1) or null, got "
                              f"{self.floor_margin}")
         if self.edge_ratio is not None and not self.edge_ratio > 1.0:
-            raise ValueError(f"safeguards.edge_ratio must be > 1 (a depth ratio) or null, got "
+            raise InputError(f"safeguards.edge_ratio must be > 1 (a depth ratio) or null, got "
                              f"{self.edge_ratio}")
         if self.persistence is not None:
             p = tuple(int(v) for v in self.persistence)
             if len(p) != 2 or not 1 <= p[0] <= p[1] <= 8:
-                raise ValueError(f"safeguards.persistence must be [k, n] with 1 <= k <= n <= 8 "
+                raise InputError(f"safeguards.persistence must be [k, n] with 1 <= k <= n <= 8 "
                                  f"or null, got {self.persistence}")
             self.persistence = p
         if self.uncertainty_ratio is not None and not self.uncertainty_ratio > 0.0:
-            raise ValueError(f"safeguards.uncertainty_ratio must be > 0 (a fraction of the "
+            raise InputError(f"safeguards.uncertainty_ratio must be > 0 (a fraction of the "
                              f"depth) or null, got {self.uncertainty_ratio}")
         if self.edge_window not in (3, 5, 7):
-            raise ValueError(f"safeguards.edge_window must be 3, 5 or 7 (pixels of the "
+            raise InputError(f"safeguards.edge_window must be 3, 5 or 7 (pixels of the "
                              f"working grid), got {self.edge_window}")
         if not isinstance(self.glass_span, int) or self.glass_span < 0:
-            raise ValueError(f"safeguards.glass_span must be an integer >= 0 (columns of the "
+            raise InputError(f"safeguards.glass_span must be an integer >= 0 (columns of the "
                              f"working grid), got {self.glass_span}")
         if self.tof_edge_ratio is not None and not self.tof_edge_ratio > 1.0:
-            raise ValueError(f"safeguards.tof_edge_ratio must be > 1 (a depth ratio) or null, "
+            raise InputError(f"safeguards.tof_edge_ratio must be > 1 (a depth ratio) or null, "
                              f"got {self.tof_edge_ratio}")
 
     @classmethod

@@ -19,6 +19,7 @@ from omegaconf import OmegaConf
 from tqdm import tqdm
 
 from distill.config import compose, runtime_base, to_dataclass
+from distill.core.errors import InputError
 from distill.data.synthetic.world import SyntheticWorld, world_config
 from distill.runtime.pipeline import FusionPipeline, PipelineConfig, named_config
 from distill.sim.controller import MppiConfig
@@ -105,16 +106,16 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
     ep = to_dataclass(EpisodeConfig, OmegaConf.to_container(cfg.episode), "sim.episode")
     sources = [str(s) for s in cfg.sources]
     if not sources:
-        raise ValueError("sim.sources is empty: give e.g. sources=[gt,student]")
+        raise InputError("sim.sources is empty: give e.g. sources=[gt,student]")
     pcfg = pipeline_config(str(cfg.config), robot.radius, runtime_base(cfg, "sim"))
     seeds = [int(cfg.seed_offset) + i for i in range(int(cfg.seeds))]
     if not seeds:
-        raise ValueError(f"sim.seeds must be >= 1, got {cfg.seeds}")
+        raise InputError(f"sim.seeds must be >= 1, got {cfg.seeds}")
     out = Path(str(cfg.out)) if cfg.get("out") else Path("runs") / "sim"
     gif_source = str(cfg.gif_source) if cfg.get("gif_source") else sources[0]
     gif_seed = int(cfg.gif_seed) if cfg.get("gif_seed") is not None else seeds[0]
     if cfg.get("gif") and (gif_source not in sources or gif_seed not in seeds):
-        raise ValueError(f"gif_source={gif_source} / gif_seed={gif_seed}: not among the "
+        raise InputError(f"gif_source={gif_source} / gif_seed={gif_seed}: not among the "
                          f"sources {sources} and seeds {seeds}")
     worlds = {seeds[0]: build_world(cfg, seeds[0])}
     kind = worlds[seeds[0]].cfg.teacher.kind

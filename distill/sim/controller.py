@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from distill.core.errors import InputError
 from distill.runtime.costmap import INSCRIBED, MAX_NON_OBSTACLE, NO_INFORMATION
 from distill.sim.robot import RobotConfig, step
 
@@ -46,10 +47,10 @@ class MppiConfig:
     def __post_init__(self) -> None:
         for k in ("samples", "horizon"):
             if int(getattr(self, k)) < 1:
-                raise ValueError(f"mppi.{k} must be >= 1, got {getattr(self, k)}")
+                raise InputError(f"mppi.{k} must be >= 1, got {getattr(self, k)}")
         for k in ("temperature", "noise_v", "noise_w"):
             if not getattr(self, k) > 0:
-                raise ValueError(f"mppi.{k} must be > 0, got {getattr(self, k)}")
+                raise InputError(f"mppi.{k} must be > 0, got {getattr(self, k)}")
 
 
 class Controller:
@@ -63,7 +64,7 @@ class Controller:
         self.goal = torch.tensor(goal, dtype=torch.float32)
         p = torch.as_tensor(np.asarray(path, np.float32).reshape(-1, 2))
         if len(p) < 2:
-            raise ValueError("the path needs at least two points")
+            raise InputError("the path needs at least two points")
         self.seg_a, self.seg_d = p[:-1], p[1:] - p[:-1]
         self.seg_len2 = (self.seg_d ** 2).sum(1).clamp_min(1e-12)
         self.grid = torch.zeros((1, 1))

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from distill.core.errors import InputError
 from distill.data.synthetic.world import SyntheticWorld
 from distill.runtime.pipeline import FusionPipeline, LidarSpec, RuntimeFrame
 from distill.sim.collision import clearance
@@ -51,18 +52,18 @@ class EpisodeConfig:
     def __post_init__(self) -> None:
         for k in ("dt", "timeout_s", "goal_tolerance", "stuck_window_s", "robot_height"):
             if not getattr(self, k) > 0:
-                raise ValueError(f"episode.{k} must be > 0, got {getattr(self, k)}")
+                raise InputError(f"episode.{k} must be > 0, got {getattr(self, k)}")
         if not self.recovery_s >= 0 or int(self.max_recoveries) < 0:
-            raise ValueError(f"episode: recovery_s and max_recoveries must be >= 0, got "
+            raise InputError(f"episode: recovery_s and max_recoveries must be >= 0, got "
                              f"{self.recovery_s}, {self.max_recoveries}")
         for k in ("start", "goal"):
             v = getattr(self, k)
             if v is not None:
                 if len(v) != 2:
-                    raise ValueError(f"episode.{k} must be [x, y] or null, got {v}")
+                    raise InputError(f"episode.{k} must be [x, y] or null, got {v}")
                 setattr(self, k, tuple(float(x) for x in v))
         if len(self.pose_noise) != 3:
-            raise ValueError(f"episode.pose_noise must be [std x, std y, std yaw], got "
+            raise InputError(f"episode.pose_noise must be [std x, std y, std yaw], got "
                              f"{self.pose_noise}")
         self.pose_noise = tuple(float(v) for v in self.pose_noise)
 
@@ -139,7 +140,7 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
     min_clear = clearance(world.scene, 0.0, state[:2], robot.radius, cfg.robot_height,
                           person_clear)
     if min_clear < 0:
-        raise ValueError(f"episode {seed}: the robot's footprint at its start "
+        raise InputError(f"episode {seed}: the robot's footprint at its start "
                          f"({pose[0]:.2f}, {pose[1]:.2f}) overlaps an obstacle of scene "
                          f"{world.scene.name}; set episode.start=[x, y] in free space")
     ctrl = Controller(robot, mppi, cfg.dt, tuple(goal), path, seed=seed)

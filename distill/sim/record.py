@@ -17,6 +17,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from distill.core.errors import InputError
 from distill.data.framestore import FrameStoreError, FrameStoreWriter, StoreMeta
 from distill.data.synthetic.generate import SYNTH_MODALITIES
 from distill.data.synthetic.occupancy import static_map
@@ -31,7 +32,7 @@ class EpisodeRecorder:
                  val_fraction: float = 0.1, overwrite: bool = False, source: str = ""):
         self.root = Path(root)
         if not 0.0 <= val_fraction < 1.0:
-            raise ValueError(f"sim.record_val_fraction must be in [0, 1), got {val_fraction}")
+            raise InputError(f"sim.record_val_fraction must be in [0, 1), got {val_fraction}")
         if (self.root / "dataset.yaml").exists() and not overwrite:
             raise FrameStoreError(f"sim.record={self.root}: a frame store exists already "
                                   f"(record_overwrite=true replaces it)")

@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from distill.core.errors import InputError
+
 
 @dataclass
 class RobotConfig:
@@ -27,9 +29,9 @@ class RobotConfig:
     def __post_init__(self) -> None:
         for k in ("radius", "v_max", "w_max", "a_max", "alpha_max"):
             if not getattr(self, k) > 0:
-                raise ValueError(f"robot.{k} must be > 0, got {getattr(self, k)}")
+                raise InputError(f"robot.{k} must be > 0, got {getattr(self, k)}")
         if not self.v_min <= 0:
-            raise ValueError(f"robot.v_min must be <= 0, got {self.v_min}")
+            raise InputError(f"robot.v_min must be <= 0, got {self.v_min}")
 
 
 def _clip(a: Any, lo: Any, hi: Any) -> Any:

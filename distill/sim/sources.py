@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from distill.core.errors import InputError
 from distill.eval.replay import LabelBackend
 from distill.runtime.backend import build_backend
 
@@ -26,11 +27,11 @@ class DepthSource:
 
     def __init__(self, name: str, bundle: str | None = None, teacher_kind: str = "relative_depth"):
         if name not in SOURCES:
-            raise ValueError(f"sim.sources: {name!r} is not one of {list(SOURCES)}")
+            raise InputError(f"sim.sources: {name!r} is not one of {list(SOURCES)}")
         self.name = name
         if name == "student":
             if not bundle:
-                raise ValueError("source student needs bundle=export/<name> (an export bundle: "
+                raise InputError("source student needs bundle=export/<name> (an export bundle: "
                                  "distill export checkpoint=...)")
             self.backend: Any = build_backend("onnx", bundle, threads=1)
         else:

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from distill.config import ConfigError
+from distill.core.errors import InputError
 from distill.data.framestore import TEACHER_KINDS, Frame
 
 
@@ -66,7 +67,7 @@ _INTERP = {"cubic": cv2.INTER_CUBIC, "linear": cv2.INTER_LINEAR, "area": cv2.INT
 def preprocess(rgb: np.ndarray, spec: TeacherInput) -> np.ndarray:
     """(B, H, W, 3) uint8 -> (B, 3, h, w) float32, resized and normalised."""
     if rgb.ndim != 4 or rgb.shape[-1] != 3 or rgb.dtype != np.uint8:
-        raise ValueError(f"teacher input must be (B, H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+        raise InputError(f"teacher input must be (B, H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
     h, w = rgb.shape[1:3]
     nh, nw = spec.network_size(h, w)
     mean = np.asarray(spec.mean, np.float32)
@@ -85,7 +86,7 @@ def to_frame_size(raw: np.ndarray, h: int, w: int, where: str) -> np.ndarray:
     if raw.ndim == 4 and raw.shape[1] == 1:
         raw = raw[:, 0]
     if raw.ndim != 3:
-        raise ValueError(f"{where}: expected depth output (B, H, W) or (B, 1, H, W), got "
+        raise InputError(f"{where}: expected depth output (B, H, W) or (B, 1, H, W), got "
                          f"{raw.shape}")
     if raw.shape[1:] == (h, w):
         return raw

@@ -36,6 +36,7 @@ from tqdm import tqdm
 
 from distill import __version__
 from distill.config import ConfigError, to_dataclass
+from distill.core.errors import DistillError
 from distill.core.metrics import DepthMetrics, SegMetrics
 from distill.data.dataset import FrameDataset, LoaderConfig, MixedDataset, build_dataset
 from distill.losses.objective import DistillObjective, LossConfig
@@ -47,7 +48,7 @@ from distill.train.schedule import warmup_cosine
 log = logging.getLogger(__name__)
 
 
-class TrainingError(RuntimeError):
+class TrainingError(DistillError, RuntimeError):
     """The run cannot go on (for example too many non-finite losses in a row)."""
 
 
@@ -211,15 +212,15 @@ def _worker_options(num_workers: int) -> dict[str, Any]:
 def _quiet_worker(_worker_id: int) -> None:
     """Loader workers use one OpenCV thread (torch already gives them one): on a small
     machine their thread pools would otherwise compete with the training step's. They
-    ignore SIGINT/SIGTERM: a Ctrl-C reaches the whole process group, and the trainer stops
-    them itself after saving (they exit with it in any case)."""
+    ignore SIGINT: a terminal's Ctrl-C reaches the whole process group, and the trainer
+    stops them itself after saving. SIGTERM keeps its default, which is how the loader
+    (and the interpreter at exit) ends a worker that does not answer."""
     import signal
 
     import cv2
 
     cv2.setNumThreads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def _wrap(module: torch.nn.Module, info: DistInfo, device: torch.device,
@@ -324,20 +325,6 @@ def encoder_plan(cfg: DictConfig, tc: TrainerConfig) -> EncoderPlan:
         return EncoderPlan("random", source, 0, 1.0)
     return EncoderPlan("pretrained", source or "trainer.encoder_init=pretrained",
                        int(tc.freeze_encoder_epochs), float(tc.encoder_lr_mult))
-
-
-def resolve_init(init_from: str, cfg: DictConfig) -> Path:
-    """``init_from`` is a checkpoint file, or a phase name of this experiment."""
-    p = Path(init_from)
-    if p.suffix == ".pt" or p.exists():
-        return p
-    run_dir = Path(cfg.runs_root) / str(cfg.experiment) / init_from
-    found = ckpt.phase_checkpoint(run_dir)
-    if found is None:
-        raise ckpt.CheckpointError(f"init_from={init_from}: neither a checkpoint file nor a "
-                                   f"finished phase ({run_dir / 'checkpoints'} has no best.pt "
-                                   f"or last.pt)")
-    return found
 
 
 # --------------------------------------------------------------------------- validation
@@ -625,7 +612,8 @@ def _restore(run: TrainingRun) -> None:
     path = _resume_path(run)
     if path is None:
         if run.cfg.get("init_from"):
-            init = resolve_init(str(run.cfg.init_from), run.cfg)
+            init = ckpt.resolve(str(run.cfg.init_from), run.cfg.runs_root,
+                                str(run.cfg.experiment), "init_from")
             missing, unexpected = ckpt.load_weights(run.student, ckpt.load(init), init)
             run.report["init_from"] = {"path": str(init), "missing": missing,
                                        "unexpected": unexpected}

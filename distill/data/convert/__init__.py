@@ -23,6 +23,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from distill.config import ConfigError
+from distill.core.errors import InputError
 from distill.data.framestore import Camera, FrameStoreError
 
 T = TypeVar("T")
@@ -253,7 +254,7 @@ def target_size(resize_to: Any, rgb_hw: tuple[int, int], depth_hw: tuple[int, in
     """
     if resize_to is None:
         if tuple(rgb_hw) != tuple(depth_hw):
-            raise ValueError(
+            raise InputError(
                 f"{where}: depth is {depth_hw[1]}x{depth_hw[0]} but rgb is "
                 f"{rgb_hw[1]}x{rgb_hw[0]}; depth must be registered to rgb. If it is registered "
                 f"at another resolution set resize_to=rgb, resize_to=depth or resize_to=[H,W]")

@@ -29,6 +29,7 @@ from omegaconf import DictConfig
 from tqdm import tqdm
 
 from distill.config import ConfigError, to_dataclass
+from distill.core.errors import InputError
 from distill.data.convert import (
     REPORT_FILE,
     ConvertReport,
@@ -140,7 +141,7 @@ def read_tum(path: Path) -> tuple[np.ndarray, list[tuple[float, float, float]]]:
         parts = line.replace(",", " ").split()
         try:
             if len(parts) != 8:
-                raise ValueError(f"{len(parts)} fields")
+                raise InputError(f"{len(parts)} fields")
             stamp = int(Decimal(parts[0]) * 1_000_000_000)
             tx, ty, _tz, qx, qy, qz, qw = (float(v) for v in parts[1:])
         except (ValueError, InvalidOperation) as e:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import re
 
 from distill.core.classes import CLASS_ID, CLASSES, IGNORE_INDEX, OTHER
+from distill.core.errors import InputError
 
 FLOOR_NAMES = ("floor", "floor mat", "rug", "carpet", "bath mat", "door mat", "doormat")
 
@@ -101,7 +102,7 @@ def class_of(name: str, overrides: dict[str, str] | None = None) -> tuple[int, b
     if cls == "ignore":
         return IGNORE_INDEX, True
     if cls not in CLASS_ID:
-        raise ValueError(f"class table: name {name!r} maps to {cls!r}, expected one of "
+        raise InputError(f"class table: name {name!r} maps to {cls!r}, expected one of "
                          f"{list(CLASSES)} or 'ignore'")
     return CLASS_ID[cls], True
 

@@ -177,7 +177,6 @@ class BagFrames:
                                              str(out))
         self.seq = seq = opt.sequence or self.paths[0].stem
         self.reader = _open_reader(self.paths, opt.typestore)
-        self.reader.open()
         try:
             self.conns = _connections(self.reader, topics, opt.tf_chain is not None,
                                       self.paths[0])
@@ -282,7 +281,24 @@ def _check_options(opt: RosbagOptions) -> None:
         skew_ns(opt.max_skew_ms, key, "convert_rosbag")
 
 
+BAG_SUFFIXES = (".bag", ".mcap", ".db3")
+
+
+def _check_bag_path(p: Path) -> None:
+    """A ROS 1 ``.bag`` file, a ROS 2 bag folder (``metadata.yaml``), or a single ROS 2
+    ``.mcap`` / ``.db3`` file; anything else is named before rosbags sees it."""
+    if p.is_dir():
+        if not (p / "metadata.yaml").is_file():
+            raise FrameStoreError(f"{p}: a folder, but not a ROS 2 bag (it has no "
+                                  f"metadata.yaml); give the bag folder or a .bag/.mcap file")
+        return
+    if p.suffix not in BAG_SUFFIXES:
+        raise FrameStoreError(f"{p}: not a ROS bag (a '{p.suffix or 'no'}' suffix; expected "
+                              f"a ROS 1 .bag file, a ROS 2 bag folder or a .mcap/.db3 file)")
+
+
 def _open_reader(paths: list[Path], typestore: str):
+    """An opened rosbags ``AnyReader``; a file rosbags cannot read is a FrameStoreError."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
@@ -291,7 +307,16 @@ def _open_reader(paths: list[Path], typestore: str):
     except KeyError:
         raise ConfigError(f"convert_rosbag: typestore {typestore!r} unknown; one of "
                           f"{[s.name.lower() for s in Stores]}") from None
-    return AnyReader(paths, default_typestore=store)
+    for p in paths:
+        _check_bag_path(p)
+    try:
+        reader = AnyReader(paths, default_typestore=store)
+        reader.open()
+    except Exception as e:  # noqa: BLE001 - rosbags raises a reader error per storage kind
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise FrameStoreError(f"{', '.join(str(p) for p in paths)}: not a readable ROS bag "
+                              f"({first})") from None
+    return reader
 
 
 def _connections(reader, topics: RosbagTopics, use_tf: bool, where: Path) -> dict[str, list]:

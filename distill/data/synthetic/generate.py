@@ -33,6 +33,7 @@ import yaml
 from tqdm import tqdm
 
 from distill.core.classes import CLASSES
+from distill.core.errors import InputError
 from distill.data.depth import TOF_MAX_RANGE, invalid_mask
 from distill.data.framestore import (
     Frame,
@@ -266,7 +267,7 @@ def generate(job: SynthJob, progress: bool = True) -> dict[str, Any]:
     is reused and any other is refused (:func:`existing`).
     """
     if job.frames < 1:
-        raise ValueError(f"frames must be >= 1, got {job.frames}")
+        raise InputError(f"frames must be >= 1, got {job.frames}")
     reuse = existing(job)
     if reuse is not None:
         return reuse
@@ -407,19 +408,19 @@ def _fmt(v: float | None) -> str:
 
 def job_from_config(cfg: Any) -> SynthJob:
     if cfg.get("out") in (None, "", "???"):
-        raise ValueError("out: give the output folder, e.g. out=data/synthetic/corridor")
+        raise InputError("out: give the output folder, e.g. out=data/synthetic/corridor")
     workers = int(cfg.get("workers", 2))
     if workers < 0:
         workers = os.cpu_count() or 1
     ext = str(cfg.get("rgb_format", "png")).lower().lstrip(".")
     if ext not in ("png", "jpg"):
-        raise ValueError(f"rgb_format: expected png or jpg, got {ext!r}")
+        raise InputError(f"rgb_format: expected png or jpg, got {ext!r}")
     from distill.config import to_dataclass
 
     extra = tuple(cfg.get("extra_modalities") or ())
     unknown = sorted(set(extra) - set(EXTRA_MODALITIES))
     if unknown:
-        raise ValueError(f"extra_modalities: {unknown} unknown; choose from "
+        raise InputError(f"extra_modalities: {unknown} unknown; choose from "
                          f"{list(EXTRA_MODALITIES)}")
     return SynthJob(out=Path(str(cfg.out)), frames=int(cfg.frames),
                     sequence_length=int(cfg.get("sequence_length", 300)),

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from distill.core.errors import InputError
+
 
 @dataclass(frozen=True)
 class Material:
@@ -86,7 +88,7 @@ class MaterialTable:
 
     def id(self, name: str) -> int:
         if name not in MATERIAL_ID:
-            raise KeyError(f"unknown material {name!r}; known: {sorted(MATERIAL_ID)}")
+            raise InputError(f"unknown material {name!r}; known: {sorted(MATERIAL_ID)}")
         return MATERIAL_ID[name]
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from distill.core.classes import FLOOR, FURNITURE, GLASS, OTHER, PERSON, WALL
+from distill.core.errors import InputError
 from distill.data.synthetic.materials import TABLE
 from distill.data.synthetic.raycast import Primitives
 from distill.data.synthetic.surface import Light
@@ -182,7 +183,7 @@ class SceneBuilder:
         elif abs(x1 - x0) < 1e-9:
             self.box((x0 - h, min(y0, y1), z0), (x0 + h, max(y0, y1), z1), material, cls)
         else:
-            raise ValueError("walls must be axis-aligned")
+            raise InputError("walls must be axis-aligned")
 
     def glass_wall(self, x0, x1, y, material="glass_clear", pane=1.2, frame=0.06,
                    sill=0.0) -> None:

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from distill.core.classes import FURNITURE, GLASS, OTHER, WALL
+from distill.core.errors import InputError
 from distill.data.synthetic.scene import Pedestrian, Scene, SceneBuilder
 
 _CLOTHES = ("clothes_light", "clothes_dark", "clothes_colour")
@@ -298,7 +299,7 @@ def nav_corridor(cfg: NavCorridorConfig, rng: np.random.Generator) -> Scene:
     b.wall(L + m + t / 2, -hw - t, L + m + t / 2, hw + t, "wall_paint_grey", t)
     for i, p in enumerate(cfg.pillars):
         if len(p) != 4 or p[1] not in (1, -1) or not 0 < p[2] < cfg.width or p[3] <= 0:
-            raise ValueError(f"scene.pillars[{i}]: [x, side +1|-1, depth (0, width), length "
+            raise InputError(f"scene.pillars[{i}]: [x, side +1|-1, depth (0, width), length "
                              f"> 0] expected, got {list(p)}")
         x, side, depth, length = (float(v) for v in p)
         inner = side * (hw - depth)

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from distill.core.errors import InputError
 from distill.data.synthetic.materials import TABLE
 from distill.data.synthetic.surface import View
 
@@ -54,12 +55,12 @@ class TeacherSimConfig:
 
 def _check(cfg: TeacherSimConfig) -> None:
     if cfg.kind not in KINDS:
-        raise ValueError(f"teacher_sim.kind: expected one of {KINDS}, got {cfg.kind!r}")
+        raise InputError(f"teacher_sim.kind: expected one of {KINDS}, got {cfg.kind!r}")
     if not 0 < cfg.scale_min <= cfg.scale_max:
-        raise ValueError(f"teacher_sim: need 0 < scale_min <= scale_max, got "
+        raise InputError(f"teacher_sim: need 0 < scale_min <= scale_max, got "
                          f"{cfg.scale_min}, {cfg.scale_max}")
     if cfg.kind == "relative_disparity" and cfg.shift_min < 0:
-        raise ValueError(f"teacher_sim.shift_min must be >= 0 (raw disparity stays positive), "
+        raise InputError(f"teacher_sim.shift_min must be >= 0 (raw disparity stays positive), "
                          f"got {cfg.shift_min}")
 
 

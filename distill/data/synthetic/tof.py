@@ -51,6 +51,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from distill.core.errors import InputError
 from distill.data.depth import invalid_fraction  # noqa: F401  (re-exported for callers)
 from distill.data.synthetic.materials import TABLE
 from distill.data.synthetic.surface import View
@@ -113,17 +114,17 @@ class TofResult:
 def _check(cfg: TofConfig) -> None:
     """Reject configs the model cannot honour, naming the field."""
     if not 0 <= cfg.min_range < cfg.max_range:
-        raise ValueError(f"tof: need 0 <= min_range < max_range, got {cfg.min_range}, "
+        raise InputError(f"tof: need 0 <= min_range < max_range, got {cfg.min_range}, "
                          f"{cfg.max_range}")
     if not 0 < cfg.conf_amplitude_low < cfg.conf_amplitude_high:
-        raise ValueError(f"tof: need 0 < conf_amplitude_low < conf_amplitude_high, got "
+        raise InputError(f"tof: need 0 < conf_amplitude_low < conf_amplitude_high, got "
                          f"{cfg.conf_amplitude_low}, {cfg.conf_amplitude_high}")
     for name in ("mixed_prob", "flying_removal_prob"):
         if not 0 <= getattr(cfg, name) <= 1:
-            raise ValueError(f"tof.{name}: expected a probability in [0, 1], "
+            raise InputError(f"tof.{name}: expected a probability in [0, 1], "
                              f"got {getattr(cfg, name)}")
     if cfg.gain <= 0 or cfg.amplitude_ref <= 0:
-        raise ValueError(f"tof: gain and amplitude_ref must be > 0, got {cfg.gain}, "
+        raise InputError(f"tof: gain and amplitude_ref must be > 0, got {cfg.gain}, "
                          f"{cfg.amplitude_ref}")
 
 
@@ -147,7 +148,7 @@ def _illumination(h: int, w: int, shape: str, ax: float, ay: float,
     elif shape == "none":
         inside = np.ones((h, w), bool)
     else:
-        raise ValueError(f"tof.mask_shape: expected ellipse | hexagon | none, got {shape!r}")
+        raise InputError(f"tof.mask_shape: expected ellipse | hexagon | none, got {shape!r}")
     inside = np.broadcast_to(inside, (h, w))
     illum = np.where(inside, np.exp(-falloff * rho2), 0.0).astype(np.float32)
     illum.setflags(write=False)

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from distill.core.errors import InputError
+
 
 @dataclass
 class TrajectoryConfig:
@@ -38,7 +40,7 @@ def poses(path: np.ndarray, loop: bool, times: np.ndarray, cfg: TrajectoryConfig
     pts, s = _resample(np.asarray(path, np.float64), loop)
     total = float(s[-1])
     if total < 1e-6:
-        raise ValueError("scene path has zero length")
+        raise InputError("scene path has zero length")
     start = rng.uniform(0, 1) if cfg.start_fraction is None else cfg.start_fraction
     dist = start * total + cfg.speed * np.asarray(times, np.float64)
     if loop:

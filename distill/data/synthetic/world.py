@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from distill.config import to_dataclass
+from distill.core.errors import InputError
 from distill.data.framestore import Camera, Lidar
 from distill.data.synthetic import rig as rig_mod
 from distill.data.synthetic.lidar import simulate_scan
@@ -52,7 +53,7 @@ def world_config(cfg: Any) -> WorldConfig:
     scene = get("scene") or {}
     name = scene.get("name", "corridor")
     if name not in SCENES:
-        raise ValueError(f"scene.name: unknown scene {name!r}; known: {sorted(SCENES)}")
+        raise InputError(f"scene.name: unknown scene {name!r}; known: {sorted(SCENES)}")
     params = {k: v for k, v in dict(scene).items() if k != "name"}
     to_dataclass(SCENES[name][0], params, f"scene ({name})")
     return WorldConfig(
