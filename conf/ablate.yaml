@@ -13,3 +13,4 @@ experiment: ablation # runs/<experiment>/<phase>/ and runs/<experiment>/report.m
 only: null           # --only v5,v7: run only these phases (their inputs must be finished)
 from_phase: null     # --from v5: start the plan at this phase
 dry_run: false       # --dry-run: print the plan and stop
+overwrite: false     # replace finished phases trained at another scale (refused otherwise)

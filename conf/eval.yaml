@@ -15,7 +15,8 @@ device: cpu
 
 data: null           # shortcut for dataset.path
 split: ${dataset.split}            # split of dataset.yaml; null = every frame
-out: null            # default runs/eval/<source>: metrics.json, metrics.md, tb/, worst_frames.png
+out: null            # default runs/eval/<source>/<data>_<split>: metrics.json, metrics.md, tb/,
+                     # worst_frames.png
 batch_size: ${dataset.loader.batch_size}   # shortcuts: dataset.loader.* works the same
 num_workers: ${dataset.loader.num_workers}
 progress: true

@@ -60,7 +60,8 @@ gif: true                   # animate one episode (top view: costmap, footprint,
 gif_every: 3                # one picture every n control steps
 gif_source: null            # which source's episode; null: the first
 gif_seed: null              # which seed; null: the first
-out: null                   # default runs/sim: table.md, sim.json, episode.gif
+out: null                   # default runs/sim/<scene>_<config>_<sources>_seeds<a>-<b>: table.md,
+                            # sim.json, episode.gif
 record: null                # a folder: every episode's frames written as a frame store (a route
                             # recording to fine-tune a specialist on; one sequence per episode)
 record_val_fraction: 0.1    # the last episodes held out as the store's val split

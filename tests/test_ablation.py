@@ -145,8 +145,8 @@ def test_a_rerun_skips_finished_phases_and_an_edit_reruns_only_its_dependents(
     exp = smoke_ablation / "runs" / "ablation"
     before = (exp / "report.json").read_text()
     assert _ablate(smoke_ablation) == 0
-    out = capsys.readouterr().out
-    assert "== " not in out  # nothing trained again
+    out, err = capsys.readouterr()
+    assert "== " not in out + err  # nothing trained again
     assert json.loads((exp / "report.json").read_text())["phases"] == json.loads(before)["phases"]
     # an edited V5 (here: one more override on that phase) re-runs V5, V7 and V8 only
     g = yaml.safe_load(Path(load_graph("ablation").path).read_text())
@@ -167,6 +167,21 @@ def test_a_rerun_skips_finished_phases_and_an_edit_reruns_only_its_dependents(
     assert main(["ablate", "scale=smoke", f"runs_root={smoke_ablation}/runs",
                  f"data_root={smoke_ablation}/data", "--dry-run", "--only", "v7,v8"]) == 0
     assert "keep" in capsys.readouterr().out
+
+
+def test_another_scale_does_not_replace_finished_phases_by_accident(smoke_ablation, capsys):
+    """Right after a smoke run, a bare ablate (the paper's scale) would replace every phase:
+    the dry run says so loudly, the real run refuses without overwrite=true."""
+    where = [f"runs_root={smoke_ablation}/runs", f"data_root={smoke_ablation}/data"]
+    assert main(["ablate", *where, "--dry-run"]) == 0
+    out, err = capsys.readouterr()
+    assert "SCALE DIFFERS" in err and "pass scale=smoke" in err
+    assert "scale smoke -> paper" in out
+    assert main(["ablate", *where]) == 2
+    err = capsys.readouterr().err
+    assert "trained at scale smoke" in err and "overwrite=true" in err
+    assert main(["ablate", *where, "--dry-run", "overwrite=true"]) == 0
+    assert "SCALE DIFFERS" not in capsys.readouterr().err
 
 
 def _small_graph(path: Path) -> Path:

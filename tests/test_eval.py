@@ -36,8 +36,8 @@ from distill.eval.predictors import (
 )
 from distill.train.trainer import train
 
-STABLE_KEYS = {"source", "data", "frames", "truth", "depth", "bands", "regions", "seg", "worst",
-               "config"}
+STABLE_KEYS = {"source", "data", "frames", "bad_frames_skipped", "truth", "depth", "bands",
+               "regions", "seg", "worst", "config"}
 
 
 # --------------------------------------------------------------------------- helpers
@@ -198,11 +198,13 @@ def test_truth_gt_on_a_store_without_gt_gives_none_everywhere(tmp_path):
     assert all(r["depth"][k] is None for k in DEPTH_KEYS)
     assert r["seg"] is None and r["worst"] == []
     out = tmp_path / "out"
+    out.mkdir()
+    (out / "worst_frames.png").write_bytes(b"an earlier run's picture")
     write_outputs(r, out, "empty")
     m = json.loads((out / "metrics.json").read_text())
     assert m["depth"]["rmse"] is None and "_worst_images" not in m
     assert "| - | - |" in (out / "metrics.md").read_text()
-    assert not (out / "worst_frames.png").exists()
+    assert not (out / "worst_frames.png").exists()   # the stale picture is not passed off
 
 
 def test_tof_truth_uses_only_valid_tof_pixels(tmp_path):
@@ -573,3 +575,21 @@ def test_eval_reads_the_dataset_keys_it_composes():
     cfg = compose("eval", ["batch_size=3", "split=null"])
     assert cfg.batch_size == 3 and cfg.split is None
     assert compose("eval", []).split == "val"
+
+
+@pytest.mark.parametrize("workers", [0, 1])
+def test_skipped_bad_frames_are_counted_and_shown(tmp_path, capsys, workers):
+    """dataset.on_error=skip replaces a corrupt frame by the next good one; the count
+    reaches metrics.json and the table also when loader workers read the frames."""
+    store = tmp_path / "s"
+    with FrameStoreWriter(store, make_meta()) as w:
+        for i in range(4):
+            w.write("seq", i, i * 33_000_000, (0.1 * i, 0.0, 0.0), **frame_arrays(i))
+    bad = store / "seq" / "rgb" / "000003.png"   # in the val split (seq[2:])
+    bad.write_bytes(bad.read_bytes()[:20])
+    out = tmp_path / "o"
+    assert main(["eval", "teacher_labels=true", f"data={store}", "dataset.on_error=skip",
+                 f"num_workers={workers}", f"out={out}", "progress=false"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["bad_frames_skipped"] == 1
+    assert "1 bad frames skipped" in capsys.readouterr().out

@@ -35,7 +35,7 @@ from distill.config import ConfigError, compose, conf_dir
 
 log = logging.getLogger(__name__)
 
-ABLATE_KEYS = ("graph", "only", "from_phase", "dry_run")
+ABLATE_KEYS = ("graph", "only", "from_phase", "dry_run", "overwrite")
 # settings that change neither the weights nor the metrics
 NEUTRAL_KEYS = ("trainer.progress", "run_dir", "runs_root", "data_root", "resume",
                 "trainer.image_every_steps", "trainer.log_every_steps",
@@ -213,6 +213,7 @@ class Step:
     reason: str = ""
     current: bool = True   # finished with this fingerprint (what a "keep" phase must be)
     status: str = ""       # phase.json's status when the plan was made
+    old_scale: str | None = None   # a rerun replacing a finished phase of another scale
 
     @property
     def run_dir(self) -> Path:
@@ -264,7 +265,13 @@ def plan(graph: Graph, base: list[str], experiment: str, only: list[str] | None 
         if name not in selected:
             action, reason = "keep", "not selected" + ("" if current else f" (would {action})")
         status = str(st.get("status", "")) if action in ("resume", "skip", "keep") else ""
-        steps.append(Step(ph, cfg, fp, action, reason, current, status))
+        old_scale = None
+        if action == "rerun" and st.get("status") in ("trained", "done"):
+            old = _trained_scale(Path(str(cfg.run_dir)))
+            old_scale = old if old and old != str(cfg.scale.name) else None
+            if old_scale:
+                reason = f"scale {old_scale} -> {cfg.scale.name}"
+        steps.append(Step(ph, cfg, fp, action, reason, current, status, old_scale))
     by_name = {s.phase.name: s for s in steps}
     for s in steps:
         if s.action in ("keep", "skip"):
@@ -274,6 +281,34 @@ def plan(graph: Graph, base: list[str], experiment: str, only: list[str] | None 
                 raise ConfigError(f"{s.phase.name} needs {dep}, which is not finished with its "
                                   f"current config; include it (drop --only/--from)")
     return steps
+
+
+def _trained_scale(run_dir: Path) -> str | None:
+    """The scale a phase was trained at (its config.yaml), or None when unknown."""
+    f = run_dir / "config.yaml"
+    if not f.is_file():
+        return None
+    try:
+        return str(((yaml.safe_load(f.read_text()) or {}).get("scale") or {}).get("name"))
+    except yaml.YAMLError:
+        return None
+
+
+def scale_guard(steps: list[Step], scale: str, overwrite: bool, dry_run: bool) -> str | None:
+    """Finished phases of another scale are not replaced by accident (a smoke run followed
+    by a bare ``distill ablate`` would start the paper's days of training): the real run
+    refuses without ``overwrite=true``; a dry run returns the warning to print loudly."""
+    other = [s for s in steps if s.old_scale is not None]
+    if not other or overwrite:
+        return None
+    scales = sorted({s.old_scale for s in other})
+    msg = (f"the finished phases {[s.phase.name for s in other]} were trained at scale "
+           f"{', '.join(scales)}, and this plan replaces them at scale {scale}; pass "
+           f"scale={scales[0]} to continue with the finished runs, or overwrite=true to "
+           f"replace them (they move to .replaced/)")
+    if not dry_run:
+        raise ConfigError(msg)
+    return msg
 
 
 def format_plan(steps: list[Step]) -> str:
@@ -418,9 +453,13 @@ def run(cfg: DictConfig, overrides: list[str]) -> int:
     experiment = str(cfg.experiment)
     steps = plan(graph, base, experiment, only, cfg.get("from_phase"))
     experiment_dir = Path(str(cfg.runs_root)) / experiment
+    warning = scale_guard(steps, str(cfg.scale.name), bool(cfg.get("overwrite")),
+                          bool(cfg.get("dry_run")))
     if int(os.environ.get("RANK", "0")) == 0:
         print(f"ablation {graph.path} -> {experiment_dir} (scale {cfg.scale.name})")
         print(format_plan(steps))
+        if warning:
+            log.warning(f"SCALE DIFFERS: {warning}")
     if cfg.get("dry_run"):
         return 0
     run_plan(graph, steps, experiment_dir, bool(cfg.trainer.progress))

@@ -193,8 +193,11 @@ def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = No
     per_frame: list[dict[str, Any]] = []
     worst: list[dict[str, Any]] = []
     crop = None
+    bad_frames = 0   # items replaced because their frame was bad (dataset.on_error=skip)
     for batch in tqdm(loader, desc=f"eval {getattr(predictor, 'name', '')}", unit="batch",
                       disable=not progress):
+        if "n_skipped" in batch:   # summed from the batches: exact with loader workers too
+            bad_frames += int(torch.as_tensor(batch["n_skipped"]).sum())
         pred: Prediction = predictor.predict(batch)
         depth = np.asarray(pred.depth, np.float32)
         hw = tuple(batch["image"].shape[-2:])
@@ -239,6 +242,7 @@ def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = No
     per_frame.sort(key=lambda r: -r["rmse"])
     result = {
         "frames": n,
+        "bad_frames_skipped": bad_frames,
         "truth": truth_counts,
         "depth": whole.compute(),
         "bands": {k: m.compute() for k, m in bands.items()},
@@ -263,8 +267,9 @@ def markdown(result: dict[str, Any], title: str) -> str:
     lines = [f"# {title}", "",
              f"{result['frames']} frames; truth: {result['truth']['gt']} true depth, "
              f"{result['truth']['tof']} valid ToF, {result['truth']['none']} none; "
-             f"{d['skipped']} skipped (no valid truth pixel); alignment "
-             f"{result['config']['alignment']}", "",
+             f"{d['skipped']} without a valid truth pixel; "
+             f"{result.get('bad_frames_skipped', 0)} bad frames skipped (dataset.on_error=skip); "
+             f"alignment {result['config']['alignment']}", "",
              "| " + " | ".join(DEPTH_KEYS) + " |", "|" + "---|" * len(DEPTH_KEYS),
              "| " + " | ".join(_fmt(d[k]) for k in DEPTH_KEYS) + " |", ""]
     rows = [(name, b) for name, b in result["bands"].items()]
@@ -311,6 +316,8 @@ def write_outputs(result: dict[str, Any], out: Path, title: str, step: int = 0) 
             tb.add_scalar("eval/miou", result["seg"]["miou"], step)
     if worst:
         worst_frames_png(out / "worst_frames.png", worst, result["config"]["max_depth"])
+    else:   # no frame with valid truth: an earlier run's picture must not pass for this one
+        (out / "worst_frames.png").unlink(missing_ok=True)
 
 
 def _slug(predictor: Predictor) -> str:
@@ -334,7 +341,10 @@ def run(cfg: Any) -> int:
                       progress=bool(cfg.get("progress", True)))
     result = {"source": predictor.describe(),
               "data": {"paths": paths, "split": cfg.get("split")}, **result}
-    out = Path(str(cfg.out)) if cfg.get("out") else Path("runs") / "eval" / _slug(predictor)
+    # named after what it holds: the source, the data and the split
+    data_name = "+".join(Path(p).name for p in paths) or "data"
+    out = Path(str(cfg.out)) if cfg.get("out") else \
+        Path("runs") / "eval" / _slug(predictor) / f"{data_name}_{cfg.get('split')}"
     title = f"{predictor.name} on {', '.join(Path(p).name for p in paths)} ({cfg.get('split')})"
     write_outputs(result, out, title)
     print(markdown(result, title))

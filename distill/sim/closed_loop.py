@@ -111,7 +111,9 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
     seeds = [int(cfg.seed_offset) + i for i in range(int(cfg.seeds))]
     if not seeds:
         raise InputError(f"sim.seeds must be >= 1, got {cfg.seeds}")
-    out = Path(str(cfg.out)) if cfg.get("out") else Path("runs") / "sim"
+    # named after what it holds, so runs of other sources, configurations or seeds stay
+    out = Path(str(cfg.out)) if cfg.get("out") else Path("runs") / "sim" / (
+        f"{cfg.scene.name}_{cfg.config}_{'+'.join(sources)}_seeds{seeds[0]}-{seeds[-1]}")
     gif_source = str(cfg.gif_source) if cfg.get("gif_source") else sources[0]
     gif_seed = int(cfg.gif_seed) if cfg.get("gif_seed") is not None else seeds[0]
     if cfg.get("gif") and (gif_source not in sources or gif_seed not in seeds):
