@@ -227,8 +227,8 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             bar.update()
             t = time.perf_counter()
             bar.set_postfix_str(f"{scene} seed {seed}: {'+'.join(shared)}")
-            ref_run = replay(src, shared, None, REFERENCE, base=bases["base"]) if shared \
-                else None
+            ref_run = replay(src, shared, None, REFERENCE, base=bases["base"],
+                             progress=False) if shared else None
             bar.update(1 if shared else 0)
             truth_mode[scene] = (ref_run or {}).get("truth_mode")
             runs = {}
@@ -236,14 +236,16 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             for v in variants:
                 if shared and sensor_variant(variants[v]):
                     bar.set_postfix_str(f"{scene} seed {seed}: {'+'.join(shared)} {v}")
-                    sensor_runs[v] = replay(src, shared, None, REFERENCE, base=bases[v])
+                    sensor_runs[v] = replay(src, shared, None, REFERENCE, base=bases[v],
+                                            progress=False)
                     bar.update()
             for m in models if learned else ():
                 backend = LabelBackend(src.teacher_kind) if models[m]["kind"] == "labels" \
                     else MemoBackend(backends[m])
                 for v in variants:
                     bar.set_postfix_str(f"{scene} seed {seed}: {m} {v}")
-                    runs[m, v] = replay(src, learned, backend, learned[0], base=bases[v])
+                    runs[m, v] = replay(src, learned, backend, learned[0], base=bases[v],
+                                        progress=False)
                     bar.update()
             ref = ref_run["configs"][REFERENCE]
             for m in models:

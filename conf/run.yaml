@@ -36,3 +36,4 @@ out: null             # default runs/run/<source>: metrics.json, table.md, overl
 bag: false            # also write out/replay_bag: an mcap ROS 2 bag with /<config>/fused_depth
                       # (Image 32FC1), /<config>/obstacles (PointCloud2), /<config>/costmap
                       # (OccupancyGrid)
+progress: true        # a bar over the frames (stderr)

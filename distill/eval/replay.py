@@ -243,11 +243,23 @@ def _centroid(cells: set[tuple[int, int]]) -> np.ndarray | None:
     return np.asarray(list(cells), np.float64).mean(0)
 
 
+def _length(source: Any) -> int | None:
+    """How many frames ``source`` will give, where it knows (a bag does not)."""
+    if isinstance(source, StoreSource):
+        return len(source.store.frame_infos(source.seq)[:source.max_frames])
+    if isinstance(source, SyntheticSource):
+        return source.n
+    if isinstance(source, FrameListSource):
+        return len(source)
+    return source.max_frames if isinstance(source, BagSource) else None
+
+
 def replay(source: Any, configs: list[str], backend: Any = None,
            reference: str = "L", base: PipelineConfig | None = None, out: Path | None = None,
-           bag: bool = False) -> dict[str, Any]:
+           bag: bool = False, progress: bool = True) -> dict[str, Any]:
     """Replay ``source`` (a :class:`StoreSource`, a :class:`SyntheticSource` or a frame
-    store path) through one pipeline per configuration; returns the metrics."""
+    store path) through one pipeline per configuration; returns the metrics. ``progress``:
+    a bar over the frames (on stderr)."""
     if isinstance(source, str | Path):
         source = StoreSource(source)
     unknown = [c for c in configs if c not in CONFIGS]
@@ -286,6 +298,10 @@ def replay(source: Any, configs: list[str], backend: Any = None,
         sink = BagSink(out / "replay_bag")
     frames = source.frames(with_gt=True) if scene_truth is not None else \
         ((*f, None) for f in source.frames())
+    from tqdm import tqdm
+
+    frames = tqdm(frames, total=_length(source), unit="frame", disable=not progress,
+                  desc=f"replay {getattr(source, 'name', '')} ({len(configs)} configs)")
     for frame, teacher, moving, gt in frames:
         if labels is not None:
             labels.current = teacher
@@ -649,7 +665,8 @@ def run(cfg: Any) -> int:
                              f"(configs=[{','.join(without)}])")
         out = root if (cfg.get("out") and len(sources) == 1) else root / name
         results[name] = replay(src, configs, backend, str(cfg.reference), base=base,
-                               out=out, bag=bool(cfg.get("bag", False)))
+                               out=out, bag=bool(cfg.get("bag", False)),
+                               progress=bool(cfg.get("progress", True)))
         print(table(results[name]))
         print(f"wrote {out / 'metrics.json'}, {out / 'table.md'}, "
               f"{out / 'costmap_overlay.png'}, {out / 'costmap_overlay.gif'}"

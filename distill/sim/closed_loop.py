@@ -10,6 +10,7 @@ successful episodes, as the paper's table), collisions, and the failures by kind
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,8 @@ from distill.sim.episode import OUTCOMES, EpisodeConfig, EpisodeResult, run_epis
 from distill.sim.robot import RobotConfig
 from distill.sim.sources import DepthSource
 from distill.sim.topview import TopView
+
+log = logging.getLogger(__name__)
 
 SOURCE_NAMES = {"gt": "Ground truth", "student": "Student (ONNX Runtime)",
                 "teacher": "Simulated teacher", "blind": "Blind (no depth)"}
@@ -133,17 +136,25 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
     episodes: dict[str, list[EpisodeResult]] = {s: [] for s in sources}
     frames: list[np.ndarray] = []
     every = int(cfg.get("gif_every") or 1)
-    bar = tqdm(total=len(sources) * len(seeds), desc="episodes", disable=not progress or None)
+    log.info(f"sim: {len(sources) * len(seeds)} episodes ({', '.join(sources)} x seeds "
+             f"{seeds[0]}..{seeds[-1]}) in {cfg.scene.name} under {cfg.config}, up to "
+             f"{ep.timeout_s:.0f} s simulated each; out {out}")
+    bar = tqdm(total=len(sources) * len(seeds), desc="episodes", unit="episode",
+               disable=not progress)
     for seed in seeds:
         world = worlds.pop(seed) if seed in worlds else build_world(cfg, seed)
         for s in sources:
             src = depth[s]
             record = TopView(robot.radius, pcfg.costmap.resolution, robot_height=ep.robot_height) \
                 if cfg.get("gif") and s == gif_source and seed == gif_seed else None
-            on_frame = None
             if recorder is not None:
                 recorder.begin(f"{s}_seed{seed:04d}")
-                on_frame = recorder.add
+
+            def on_frame(k, f, s=s, seed=seed):
+                if recorder is not None:
+                    recorder.add(k, f)
+                if k % 10 == 0:   # the bar moves within an episode too
+                    bar.set_postfix_str(f"{s} seed {seed}: {k * ep.dt:.0f} s simulated")
             res = run_episode(world, src, FusionPipeline(pcfg, src.backend), robot, mppi, ep,
                               seed, record, every, on_frame)
             if recorder is not None:
