@@ -33,7 +33,7 @@ backend:
                       # (the store's teacher labels, calibrated per frame) | none
   path: null
 out: null             # default runs/run/<source>: metrics.json, table.md, overlay PNG/GIF
-bag: false            # also write out/replay_bag: an mcap ROS 2 bag with /<config>/fused_depth
-                      # (Image 32FC1), /<config>/obstacles (PointCloud2), /<config>/costmap
-                      # (OccupancyGrid)
+bag: false            # also write out/replay_bag: an mcap ROS 2 bag with /<ns>/fused_depth
+                      # (Image 32FC1), /<ns>/obstacles (PointCloud2), /<ns>/costmap
+                      # (OccupancyGrid); <ns> = the config in lower case, + as _ (/l_d/costmap)
 progress: true        # a bar over the frames (stderr)

@@ -400,7 +400,21 @@ def test_checkpoint_predictor_and_cli(student, checkpoint_result, tmp_path, caps
     assert (out / "metrics.md").read_text().startswith("# ")
     assert list((out / "tb").glob("events.out.tfevents.*"))
     img = cv2.imread(str(out / "worst_frames.png"))
-    assert img is not None and img.shape[0] == 2 * 64 and img.shape[1] == 4 * 96
+    # column headers, one captioned row (the two val frames are neighbours: one example),
+    # colour bars
+    assert img is not None and img.shape[0] == 22 + (18 + 64) + 30 and img.shape[1] == 4 * 96
+
+
+def test_the_worst_frames_are_not_neighbours():
+    from distill.eval.evaluate import WORST_MIN_GAP, _keep_worst
+
+    worst = []
+    for i, rmse in [(10, 0.5), (11, 0.6), (12, 0.4), (40, 0.3), (41, 0.2), (90, 0.1)]:
+        worst = _keep_worst(worst, {"id": f"a/{i:06d}", "rmse": rmse}, 3)
+    assert [w["id"] for w in worst] == ["a/000011", "a/000040", "a/000090"]
+    worst = _keep_worst(worst, {"id": "b/000011", "rmse": 0.35}, 3)   # another sequence
+    assert [w["id"] for w in worst] == ["a/000011", "b/000011", "a/000040"]
+    assert WORST_MIN_GAP > 1
 
 
 class _Wrap(torch.nn.Module):

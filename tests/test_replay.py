@@ -54,8 +54,15 @@ def test_learned_depth_adds_coverage_over_lidar_and_truth_says_how_much_is_real(
 
     gif = Image.open(tmp_path / "costmap_overlay.gif")
     assert gif.n_frames > 1
-    png = np.asarray(Image.open(tmp_path / "costmap_overlay.png"))
-    assert (png == (60, 140, 255)).all(-1).any()      # learned-depth cells in their colour
+    png = np.asarray(Image.open(tmp_path / "costmap_overlay.png").convert("RGB"))
+    # one panel per configuration side by side (120-cell windows at 3 px, 4 px gaps), with
+    # a header and a legend row
+    assert png.shape[1] == 3 * 360 + 2 * 4 and png.shape[0] == 34 + 360 + 40
+    learned = (png == (60, 140, 255)).all(-1)
+    assert learned[:, 2 * 364:].any() and not learned[34:394, :2 * 364].any()   # L+D only
+    assert (png[34:394, :360] == (255, 255, 255)).all(-1).any()   # the LiDAR's own cells
+    assert (png[34:394] == (150, 30, 30)).all(-1).any()           # truth it did not mark
+    assert (png[394:] == (60, 140, 255)).all(-1).any()            # ... and the legend
 
 
 def test_run_command_and_its_errors(glass, tmp_path, capsys):

@@ -156,20 +156,67 @@ def region_mask(batch: dict[str, Any], i: int, name: str, hyb: HybridConfig) -> 
     return ~tof_valid_mask(tof, conf, hyb.tau, hyb.d_min, hyb.d_max)
 
 
+WORST_MIN_GAP = 15   # frames of one sequence apart, so the worst frames are not one moment
+
+
+def _put(img: np.ndarray, text: str, org: tuple[int, int], scale: float = 0.4) -> None:
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (235, 235, 235), 1,
+                cv2.LINE_AA)
+
+
+def _colour_bar(width: int, vmax: float, unit: str) -> np.ndarray:
+    """A turbo bar 0..vmax under a tile, with its end and middle values."""
+    bar = np.zeros((30, width, 3), np.uint8)
+    ramp = np.linspace(1e-6, vmax, max(width - 16, 2), dtype=np.float32)[None].repeat(8, 0)
+    bar[2:10, 8:8 + ramp.shape[1]] = colorize_depth(ramp, vmax)
+    for frac, anchor in ((0.0, 8), (0.5, width // 2 - 10), (1.0, width - 40)):
+        _put(bar, f"{frac * vmax:g} {unit}", (anchor, 24), 0.35)
+    return bar
+
+
 def worst_frames_png(path: Path, worst: list[dict[str, Any]], max_depth: float) -> None:
-    """Rows of RGB | truth | prediction | |error| (0..1 m turbo) for the worst frames."""
-    rows = []
+    """The worst frames, one row each: RGB | truth | prediction | absolute error, with
+    column headers, each row's caption above it (not on the image) and colour bars for the
+    depth (0..max_depth m) and the error (0..1 m)."""
+    if not worst:
+        return
+    th, tw = worst[0]["rgb"].shape[:2]
+    heads = ["RGB", "truth (m; magenta: none)", "prediction, aligned (m)", "|error| (m)"]
+    header = np.zeros((22, 4 * tw, 3), np.uint8)
+    for j, name in enumerate(heads):
+        _put(header, name, (j * tw + 6, 15), 0.45)
+    parts = [header]
     for w in worst:
         err = np.where(w["truth"] > 0, np.abs(w["pred"] - w["truth"]), 0.0)
         tiles = [w["rgb"], colorize_depth(w["truth"], max_depth),
                  colorize_depth(w["pred"], max_depth),
                  colorize_depth(np.where(w["truth"] > 0, err + 1e-6, 0.0), 1.0)]
-        row = np.concatenate(tiles, 1)
-        cv2.putText(row, f"{w['id']}  rmse {w['rmse']:.3f} m", (4, 14),
-                    cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
-        rows.append(row)
-    if rows:
-        cv2.imwrite(str(path), cv2.cvtColor(np.concatenate(rows, 0), cv2.COLOR_RGB2BGR))
+        caption = np.zeros((18, 4 * tw, 3), np.uint8)
+        _put(caption, f"{w['id']}   rmse {w['rmse']:.3f} m", (6, 13))
+        parts += [caption, np.concatenate(tiles, 1)]
+    blank = np.zeros((30, tw, 3), np.uint8)
+    parts.append(np.concatenate([blank, _colour_bar(tw, max_depth, "m"),
+                                 _colour_bar(tw, max_depth, "m"), _colour_bar(tw, 1.0, "m")],
+                                1))
+    cv2.imwrite(str(path), cv2.cvtColor(np.concatenate(parts, 0), cv2.COLOR_RGB2BGR))
+
+
+def _keep_worst(worst: list[dict[str, Any]], new: dict[str, Any], k: int
+                ) -> list[dict[str, Any]]:
+    """The ``k`` worst frames by RMSE, at most one per ``WORST_MIN_GAP`` frames of a
+    sequence: a neighbour of a worse frame is a near-duplicate, not another example."""
+    seq, _, idx = str(new["id"]).rpartition("/")
+
+    def near(w: dict[str, Any]) -> bool:
+        s, _, i = str(w["id"]).rpartition("/")
+        return s == seq and idx.isdigit() and i.isdigit() and \
+            abs(int(i) - int(idx)) < WORST_MIN_GAP
+
+    close = [w for w in worst if near(w)]
+    if any(w["rmse"] >= new["rmse"] for w in close):
+        return worst
+    kept = [w for w in worst if not near(w)] + [new]
+    return sorted(kept, key=lambda w: -w["rmse"])[:k]
 
 
 def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = None,
@@ -225,10 +272,9 @@ def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = No
                 fid = str(batch["id"][i])
                 per_frame.append({"id": fid, "rmse": r["rmse"], "abs_rel": r["abs_rel"]})
                 if cfg.worst_k > 0:
-                    worst.append({"id": fid, "rmse": r["rmse"],
-                                  "rgb": denormalize_image(batch["image"][i]),
-                                  "truth": np.where(valid, truth, 0.0), "pred": p_al.copy()})
-                    worst = sorted(worst, key=lambda w: -w["rmse"])[:cfg.worst_k]
+                    worst = _keep_worst(worst, {
+                        "id": fid, "rmse": r["rmse"], "rgb": denormalize_image(batch["image"][i]),
+                        "truth": np.where(valid, truth, 0.0), "pred": p_al.copy()}, cfg.worst_k)
         if pred.seg is not None:
             labels = batch["seg"]
             if bool((labels != 255).any()):

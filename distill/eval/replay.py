@@ -362,7 +362,8 @@ def replay(source: Any, configs: list[str], backend: Any = None,
             _add(m, "learned_fraction", r.learned_fraction)
             last[c] = r
         if out is not None:
-            gif.append(overlay(results, pipes, configs))
+            gif.append(overlay(results, pipes, configs, cells, truth, frames_done,
+                               frame.pose[2], getattr(source, "name", "")))
         if sink is not None:
             for c, r in results.items():
                 sink.write(c, r, pipes[c].cfg.costmap.resolution)
@@ -550,36 +551,91 @@ def table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def overlay(results: dict[str, Any], pipes: dict[str, FusionPipeline], configs: list[str]
-            ) -> np.ndarray:
-    """The costmap of the richest configuration, cells coloured by the source that first
-    explains them: LiDAR (white), ToF (orange), learned depth (blue); inflation in grey."""
-    def rank(c: str) -> int:   # LiDAR only, then with the ToF, then with learned depth
-        f = CONFIGS[c]
-        return 2 if f["use_learned"] else (1 if f["use_tof"] else 0)
+# the overlay's colours (RGB) and what they mean, in the legend's order
+OVERLAY_COLOURS = {"LiDAR": (255, 255, 255), "ToF": (255, 150, 40), "learned": (60, 140, 255),
+                   "inflated": (70, 70, 70), "truth (not marked)": (150, 30, 30)}
+OVERLAY_SCALE = 3   # pixels per costmap cell
 
-    order = sorted(configs, key=rank)
-    top = results[order[-1]]
-    img = np.zeros((*top.costmap.shape, 3), np.uint8)
-    infl = (top.costmap > 0) & (top.costmap < LETHAL)
-    img[infl] = (60, 60, 60)
-    colours = {0: (255, 255, 255), 1: (255, 150, 40), 2: (60, 140, 255)}
-    oc = pipes[order[-1]].costmap.origin_cell
-    painted = np.zeros(top.costmap.shape, bool)
-    for c in order:
-        r = results[c]
-        dx, dy = np.array(pipes[c].costmap.origin_cell) - np.array(oc)
-        rr, cc = np.nonzero(r.costmap == LETHAL)
-        rr, cc = rr + dy, cc + dx
-        ok = (rr >= 0) & (rr < img.shape[0]) & (cc >= 0) & (cc < img.shape[1])
-        rr, cc = rr[ok], cc[ok]
-        new = ~painted[rr, cc]
-        img[rr[new], cc[new]] = colours[rank(c)]
-        painted[rr, cc] = True
-    h, w = img.shape[:2]
-    img[h // 2 - 1:h // 2 + 2, w // 2 - 1:w // 2 + 2] = (255, 60, 60)   # the robot
-    img = img[::-1]   # rows index +y: north up
-    return cv2.resize(img, (w * 3, h * 3), interpolation=cv2.INTER_NEAREST)
+
+def _rank(c: str) -> int:
+    """0: LiDAR only, 1: with the ToF, 2: with learned depth (who explains a cell first)."""
+    f = CONFIGS[c]
+    return 2 if f["use_learned"] else (1 if f["use_tof"] else 0)
+
+
+def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float = 0.42,
+          colour: tuple[int, int, int] = (230, 230, 230)) -> None:
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv2.LINE_AA)
+
+
+def _panel(c: str, results: dict[str, Any], pipes: dict[str, FusionPipeline],
+           cells: dict[str, set], truth: set | None, yaw: float) -> np.ndarray:
+    """One configuration's costmap window, north up: truth it missed, inflation, its
+    lethal cells coloured by the sources that explain them (a cell the LiDAR-only
+    configuration also marks is LiDAR's), the robot's footprint and heading, a 1 m bar and
+    its numbers for this frame."""
+    r, pipe = results[c], pipes[c]
+    h, w = r.costmap.shape
+    ox, oy = pipe.costmap.origin_cell
+    img = np.zeros((h, w, 3), np.uint8)
+    if truth:
+        rr = np.array([t[0] - oy for t in truth])
+        cc = np.array([t[1] - ox for t in truth])
+        ok = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+        img[rr[ok], cc[ok]] = OVERLAY_COLOURS["truth (not marked)"]
+    img[(r.costmap > 0) & (r.costmap < LETHAL)] = OVERLAY_COLOURS["inflated"]
+    names = ("LiDAR", "ToF", "learned")
+    own = cells[c]
+    for cell in own:
+        rank = min([_rank(o) for o in cells if _rank(o) <= _rank(c) and cell in cells[o]]
+                   or [_rank(c)])
+        img[cell[0] - oy, cell[1] - ox] = OVERLAY_COLOURS[names[rank]]
+    img = np.ascontiguousarray(img[::-1])   # rows index +y: north up
+    k = OVERLAY_SCALE
+    img = cv2.resize(img, (w * k, h * k), interpolation=cv2.INTER_NEAREST)
+    res = pipe.cfg.costmap.resolution
+    cx, cy = (w // 2) * k + k // 2, (h - 1 - h // 2) * k + k // 2
+    rad = max(2, int(round(pipe.cfg.costmap.footprint_radius / res * k)))
+    cv2.circle(img, (cx, cy), rad, (255, 60, 60), 1, cv2.LINE_AA)
+    tip = (int(round(cx + 1.6 * rad * math.cos(yaw))), int(round(cy - 1.6 * rad * math.sin(yaw))))
+    cv2.line(img, (cx, cy), tip, (255, 60, 60), 2, cv2.LINE_AA)
+    bar = int(round(1.0 / res * k))   # 1 m
+    y0 = h * k - 12
+    cv2.line(img, (10, y0), (10 + bar, y0), (230, 230, 230), 2)
+    _text(img, "1 m", (10 + bar // 2 - 10, y0 - 6))
+    head = np.full((34, w * k, 3), 25, np.uint8)
+    _text(head, c, (6, 14), 0.5)
+    numbers = f"{len(own)} lethal cells"
+    if truth is not None:
+        prec = len(own & truth) / len(own) if own else float("nan")
+        numbers += f", precision {100 * prec:.0f} %" if own else ", precision -"
+    _text(head, numbers, (6, 29))
+    return np.concatenate([head, img], 0)
+
+
+def overlay(results: dict[str, Any], pipes: dict[str, FusionPipeline], configs: list[str],
+            cells: dict[str, set] | None = None, truth: set | None = None, frame: int = 0,
+            yaw: float = 0.0, title: str = "") -> np.ndarray:
+    """One panel per configuration side by side (LiDAR only first, learned depth last),
+    with a legend, the frame number and ``title``: RGB uint8."""
+    if cells is None:
+        cells = {c: _cells(results[c].costmap, pipes[c].costmap.origin_cell) for c in configs}
+    order = sorted(configs, key=_rank)
+    panels = [_panel(c, results, pipes, cells, truth, yaw) for c in order]
+    gap = np.full((panels[0].shape[0], 4, 3), 90, np.uint8)
+    row = np.concatenate([x for p in panels for x in (p, gap)][:-1], 1)
+    foot = np.full((40, row.shape[1], 3), 25, np.uint8)
+    _text(foot, f"{title}  frame {frame}".strip(), (6, 15), 0.45)
+    x = 6
+    for name, colour in OVERLAY_COLOURS.items():
+        if name.startswith("truth") and truth is None:
+            continue
+        cv2.rectangle(foot, (x, 24), (x + 10, 34), colour, -1)
+        _text(foot, name, (x + 14, 34))
+        x += 14 + 8 * len(name) + 12
+    cv2.circle(foot, (x + 5, 29), 5, (255, 60, 60), 1, cv2.LINE_AA)
+    _text(foot, "robot, heading", (x + 14, 34))
+    return np.concatenate([row, foot], 0)
 
 
 def side_by_side(results: dict[str, dict[str, Any]]) -> str:

@@ -195,7 +195,8 @@ class RosMessages:
 
 class BagSink:
     """An mcap (or sqlite3) ROS 2 bag of the runtime's outputs, one topic set per
-    configuration: ``/<config>/fused_depth``, ``/<config>/obstacles``, ``/<config>/costmap``."""
+    configuration: ``/<ns>/fused_depth``, ``/<ns>/obstacles``, ``/<ns>/costmap``, where
+    ``<ns>`` is the configuration's name in lower case with ``+`` as ``_`` (``/l_d/...``)."""
 
     def __init__(self, path, storage: str = "mcap"):
         from rosbags.rosbag2 import StoragePlugin, Writer
