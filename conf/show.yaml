@@ -6,7 +6,8 @@ count: 4            # frames shown when frame is null
 split: null         # with frame null: pick the frames from this split of dataset.yaml
 out: null           # PNG path; null: <store>/contact_sheet.png
 max_depth: 6.0      # metres at the top of the shared depth colour scale (0..max_depth)
-lidar_extent: null  # half-width of the LiDAR top view in metres; null: fit the returns
+lidar_extent: null  # half-width of the LiDAR top view in metres; null: the farthest return of
+                    # the frames shown (one range for every row)
 panel_height: 1.6   # inches per panel (width follows the camera aspect)
 dpi: 100
 hybrid: {}          # overrides of distill.data.hybrid.HybridConfig fields (empty: its defaults)

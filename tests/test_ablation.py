@@ -279,3 +279,22 @@ def test_a_role_or_budget_no_phase_uses_leaves_the_fingerprints_alone(tmp_path):
     assert d["v6"] == a["v6"] and d["route"] != a["route"]
     e = fps("ablation", [*base, "scale.budgets.route.max_steps=7"])
     assert {k for k in main if e[k] != main[k]} == {"route"}
+
+
+def test_report_bars_have_units_and_say_n_a():
+    """The report's panels: units on the axis, a value on every bar, n/a where a phase has
+    none, and a delta1 axis that shows the spread near 1 instead of full bars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from distill.eval.report import UNITS, _bars
+
+    fig, (a, b) = plt.subplots(1, 2)
+    line = _bars(a, ["V3", "V4"], [None, 1.25], "#4878a8", 0.2, UNITS["rmse"], "RMSE")
+    assert a.get_ylabel() == "RMSE (m)" and line is not None
+    assert [t.get_text() for t in a.texts] == ["n/a", "1.25"]
+    _bars(b, ["V3", "V4"], [0.93, 0.97], "#55a868", None, UNITS["delta1"], "delta1")
+    assert b.get_ylim()[0] > 0.8
+    plt.close(fig)

@@ -78,7 +78,10 @@ def test_ground_truth_reaches_the_goal_and_a_blind_robot_collides(tmp_path):
     from PIL import Image
 
     gif = Image.open(tmp_path / "episode.gif")
-    assert gif.n_frames > 10 and gif.size == (480, 480)   # the 120-cell window, 4 px a cell
+    # the 120-cell window at 4 px a cell, a title strip above and the legend below
+    assert gif.n_frames > 10 and gif.size == (480, 22 + 480 + 42)
+    png = np.asarray(Image.open(tmp_path / "episode.png").convert("RGB"))
+    assert (png[:22] > 200).any() and (png[-42:] == (230, 60, 230)).all(-1).any()  # title, legend
 
 
 def test_a_blocked_corridor_ends_stuck_after_the_recoveries(tmp_path):

@@ -258,6 +258,8 @@ def _draw_scan(ax, panel: _Panel, meta: StoreMeta, extent: float | None) -> None
     ax.set_aspect("equal")
     ax.grid(True, linewidth=0.3, alpha=0.6)
     ax.tick_params(labelsize=5, length=1.5, pad=1)
+    ax.set_xlabel("y, left (m)", fontsize=5, labelpad=0.5)
+    ax.set_ylabel("x, forward (m)", fontsize=5, labelpad=0.5)
     for axis in (ax.xaxis, ax.yaxis):
         axis.set_major_locator(MaxNLocator(nbins=4, steps=[1, 2, 5, 10]))
     panel.title = (f"LiDAR top view [m]\n{len(pts)} hits  {len(ends)} no return"
@@ -327,6 +329,25 @@ def _footer(fig, cols: list[str], width_in: float, max_depth: float, d_max: floa
                                                                    cz.SOURCE_NAMES, strict=True)]
         fig.legend(handles=handles, ncol=3, title="target source", title_fontsize=_TITLE_FONT,
                    bbox_to_anchor=(x / width_in, 0.04 / H), **legend_kw)
+        x += 2.2
+    if "teacher_raw" in cols:
+        cax = fig.add_axes((x / width_in, bar_y, 1.3 / width_in, bar_h))
+        sm = ScalarMappable(Normalize(0.0, 1.0), ListedColormap(cz.INFERNO_LUT / 255.0))
+        cb = fig.colorbar(sm, cax=cax, orientation="horizontal", ticks=[0.0, 1.0])
+        cb.ax.set_xticklabels(["p2", "p98"])
+        cb.set_label("teacher raw (unitless,\nper frame)", fontsize=_TITLE_FONT, labelpad=1)
+        cb.ax.tick_params(labelsize=5.5, length=2, pad=1)
+        x += 1.6
+    if "lidar" in cols:
+        from matplotlib.lines import Line2D
+
+        handles = [Line2D([], [], ls="none", marker="o", ms=2.5, color="crimson",
+                          label="LiDAR return"),
+                   Line2D([], [], color="0.45", lw=0.8, label="no return (to range max)"),
+                   Line2D([], [], ls="none", marker="^", ms=4, color="black", label="robot"),
+                   Line2D([], [], ls="--", lw=0.6, color="tab:blue", label="camera view")]
+        fig.legend(handles=handles, ncol=2, title="LiDAR top view", title_fontsize=_TITLE_FONT,
+                   bbox_to_anchor=(x / width_in, 0.04 / H), **legend_kw)
 
 
 def footer_width(cols: list[str]) -> float:
@@ -336,6 +357,8 @@ def footer_width(cols: list[str]) -> float:
     w += 1.6 if "conf" in cols else 0.0
     w += 2.5 if "seg" in cols else 0.0
     w += 2.2 if "source" in cols else 0.0
+    w += 1.6 if "teacher_raw" in cols else 0.0
+    w += 2.6 if "lidar" in cols else 0.0
     return w
 
 
@@ -347,7 +370,8 @@ def contact_sheet(store: FrameStore | str | os.PathLike, refs: Sequence[FrameRef
 
     ``hybrid_cfg`` is a :class:`distill.data.hybrid.HybridConfig` (None: its defaults; its
     ``d_max`` is also the ToF validity limit of the ToF panel); ``lidar_extent`` is the
-    half-width of the top view in metres (None: fit the returns).
+    half-width of the top view in metres (None: the farthest return of the frames shown, one
+    range for every row).
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -365,6 +389,13 @@ def contact_sheet(store: FrameStore | str | os.PathLike, refs: Sequence[FrameRef
     meta = store.meta
     cols = sheet_columns(meta)
     frames = [store.read(ref) for ref in refs]
+    if lidar_extent is None and meta.lidar is not None:
+        # one range for every row, so the top views compare: the farthest return shown
+        far = [float(np.max(np.hypot(p[:, 0], p[:, 1]))) for p in
+               (scan_points(f.scan, meta.lidar)[0] for f in frames if f.scan is not None)
+               if len(p)]
+        lidar_extent = min(meta.lidar.range_max, max(1.0, 1.15 * max(far))) if far else \
+            meta.lidar.range_max
 
     img_w = panel_height * meta.camera.width / meta.camera.height
     scan_side = panel_height - _TICKS_B    # the top view is square, its tick labels outside

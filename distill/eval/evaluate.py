@@ -157,6 +157,8 @@ def region_mask(batch: dict[str, Any], i: int, name: str, hyb: HybridConfig) -> 
 
 
 WORST_MIN_GAP = 15   # frames of one sequence apart, so the worst frames are not one moment
+# worst_frames.png's layout: the column headers, a row's caption, the colour bars (pixels)
+WORST_HEADER, WORST_CAPTION, WORST_BARS = 22, 18, 30
 
 
 def _put(img: np.ndarray, text: str, org: tuple[int, int], scale: float = 0.4) -> None:
@@ -166,11 +168,13 @@ def _put(img: np.ndarray, text: str, org: tuple[int, int], scale: float = 0.4) -
 
 def _colour_bar(width: int, vmax: float, unit: str) -> np.ndarray:
     """A turbo bar 0..vmax under a tile, with its end and middle values."""
-    bar = np.zeros((30, width, 3), np.uint8)
+    bar = np.zeros((WORST_BARS, width, 3), np.uint8)
     ramp = np.linspace(1e-6, vmax, max(width - 16, 2), dtype=np.float32)[None].repeat(8, 0)
     bar[2:10, 8:8 + ramp.shape[1]] = colorize_depth(ramp, vmax)
-    for frac, anchor in ((0.0, 8), (0.5, width // 2 - 10), (1.0, width - 40)):
-        _put(bar, f"{frac * vmax:g} {unit}", (anchor, 24), 0.35)
+    ticks = ((0.0, 8), (0.5, width // 2 - 10), (1.0, width - 40)) if width >= 160 else \
+        ((0.0, 4), (1.0, width - 34))   # a narrow tile: its ends only
+    for frac, anchor in ticks:
+        _put(bar, f"{frac * vmax:g} {unit}", (anchor, 24), 0.35 if width >= 160 else 0.3)
     return bar
 
 
@@ -181,20 +185,22 @@ def worst_frames_png(path: Path, worst: list[dict[str, Any]], max_depth: float) 
     if not worst:
         return
     th, tw = worst[0]["rgb"].shape[:2]
-    heads = ["RGB", "truth (m; magenta: none)", "prediction, aligned (m)", "|error| (m)"]
-    header = np.zeros((22, 4 * tw, 3), np.uint8)
+    wide = tw >= 240
+    heads = ["RGB", "truth (m; magenta: none)", "prediction, aligned (m)", "|error| (m)"] \
+        if wide else ["RGB", "truth", "prediction", "|error|"]
+    header = np.zeros((WORST_HEADER, 4 * tw, 3), np.uint8)
     for j, name in enumerate(heads):
-        _put(header, name, (j * tw + 6, 15), 0.45)
+        _put(header, name, (j * tw + 4, 15), 0.45 if wide else 0.35)
     parts = [header]
     for w in worst:
         err = np.where(w["truth"] > 0, np.abs(w["pred"] - w["truth"]), 0.0)
         tiles = [w["rgb"], colorize_depth(w["truth"], max_depth),
                  colorize_depth(w["pred"], max_depth),
                  colorize_depth(np.where(w["truth"] > 0, err + 1e-6, 0.0), 1.0)]
-        caption = np.zeros((18, 4 * tw, 3), np.uint8)
-        _put(caption, f"{w['id']}   rmse {w['rmse']:.3f} m", (6, 13))
+        caption = np.zeros((WORST_CAPTION, 4 * tw, 3), np.uint8)
+        _put(caption, f"{w['id']}   rmse {w['rmse']:.3f} m", (6, 13), 0.4 if wide else 0.33)
         parts += [caption, np.concatenate(tiles, 1)]
-    blank = np.zeros((30, tw, 3), np.uint8)
+    blank = np.zeros((WORST_BARS, tw, 3), np.uint8)
     parts.append(np.concatenate([blank, _colour_bar(tw, max_depth, "m"),
                                  _colour_bar(tw, max_depth, "m"), _colour_bar(tw, 1.0, "m")],
                                 1))

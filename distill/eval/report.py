@@ -14,7 +14,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from distill.eval.evaluate import band_name
+from distill.eval.evaluate import WORST_BARS, WORST_CAPTION, WORST_HEADER, band_name
 
 TEACHER = "teacher"
 
@@ -119,39 +119,77 @@ def markdown(rep: dict[str, Any], graph: Any) -> str:
     return "\n".join(lines)
 
 
+# axis labels of the report's metrics (what the number is, in which unit)
+UNITS = {"rmse": "RMSE (m)", "mae": "MAE (m)", "abs_rel": "AbsRel (fraction)",
+         "delta1": "delta1 (fraction within 1.25x)", "rel10": "within 10 % (fraction)",
+         "miou": "mIoU (fraction)", "sq_rel": "SqRel (m)"}
+
+
+def _bars(ax: Any, labels: list[str], vals: list[float | None], colour: str,
+          teacher: float | None, ylabel: str, title: str) -> Any:
+    """One metric over the phases: labelled bars (n/a where a phase has no value), the
+    teacher as a dashed line, units on the axis, ticks that do not collide."""
+    xs = range(len(labels))
+    ax.bar(xs, [v if v is not None else 0.0 for v in vals], color=colour)
+    known = [v for v in vals if v is not None] + ([teacher] if teacher is not None else [])
+    top = max(known) if known else 1.0
+    for x, v in zip(xs, vals, strict=True):
+        ax.annotate("n/a" if v is None else f"{v:.3g}", (x, v or 0.0), ha="center",
+                    va="bottom", fontsize=6, xytext=(0, 2), textcoords="offset points")
+    line = None
+    if teacher is not None:
+        line = ax.axhline(teacher, color="#c44e52", ls="--", lw=1)
+    if ylabel.startswith("delta1") and known:   # near 1 for every phase: show the spread
+        ax.set_ylim(max(0.0, min(known) - 0.1), 1.02)
+    else:
+        ax.set_ylim(0, top * 1.18 if top > 0 else 1.0)
+    ax.set_xticks(list(xs), labels, rotation=45, ha="right", fontsize=7)
+    ax.set_ylabel(ylabel, fontsize=7)
+    ax.tick_params(axis="y", labelsize=7)
+    ax.set_title(title, fontsize=9)
+    return line
+
+
 def plots(rep: dict[str, Any], graph: Any, out: Path) -> None:
+    """report_metrics.png (the main table's columns per phase) and report_near_range.png
+    (the near-range band on its role): units on the axes, the teacher's value as a dashed
+    line named in one legend outside the panels."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     names = list(rep["phases"])
+    labels = [n.upper() for n in names]
     columns = graph.report.get("main", {}).get("columns") or [["General RMSE", "general", "rmse"]]
-    fig, axes = plt.subplots(1, len(columns), figsize=(3.2 * len(columns), 3), squeeze=False)
+    fig, axes = plt.subplots(1, len(columns), figsize=(3.2 * len(columns), 3.4), squeeze=False)
+    line = None
     for ax, (title, role, metric) in zip(axes[0], columns, strict=True):
         vals = [_value(rep["phases"][n]["eval"], role, metric) for n in names]
-        ax.bar(range(len(names)), [v if v is not None else 0 for v in vals], color="#4878a8")
-        if rep["teacher"] and _value(rep["teacher"], role, metric) is not None:
-            ax.axhline(_value(rep["teacher"], role, metric), color="#c44e52", ls="--",
-                       label="teacher")
-            ax.legend(fontsize=7)
-        ax.set_xticks(range(len(names)), [n.upper() for n in names], rotation=45, fontsize=7)
-        ax.set_title(title, fontsize=9)
-    fig.tight_layout()
+        teacher = _value(rep["teacher"], role, metric) if rep["teacher"] else None
+        line = _bars(ax, labels, vals, "#4878a8", teacher, UNITS.get(metric, metric),
+                     title) or line
+    if line is not None:
+        fig.legend([line], ["teacher"], loc="upper right", fontsize=7, frameon=False)
+    fig.suptitle("Students per ablation phase (validation split of each role)", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.94))
     fig.savefig(out / "report_metrics.png", dpi=110)
     plt.close(fig)
     near = graph.report.get("near_range", {})
     role = near.get("role", "corridor")
     show = [n for n in (near.get("phases") or names) if n in rep["phases"]]
-    fig, axes = plt.subplots(1, 4, figsize=(12, 3))
+    fig, axes = plt.subplots(1, 4, figsize=(12, 3.4))
+    line = None
     for ax, m in zip(axes, ("rmse", "mae", "abs_rel", "delta1"), strict=True):
         vals = [_value(rep["phases"][n]["eval"], role, m, near=True) for n in show]
-        ax.bar(range(len(show)), [v if v is not None else 0 for v in vals], color="#55a868")
-        if rep["teacher"] and _value(rep["teacher"], role, m, near=True) is not None:
-            ax.axhline(_value(rep["teacher"], role, m, near=True), color="#c44e52", ls="--")
-        ax.set_xticks(range(len(show)), [n.upper() for n in show], fontsize=8)
-        ax.set_title(f"{m} ({rep['band']} m)", fontsize=9)
-    fig.tight_layout()
+        teacher = _value(rep["teacher"], role, m, near=True) if rep["teacher"] else None
+        line = _bars(ax, [n.upper() for n in show], vals, "#55a868", teacher,
+                     UNITS.get(m, m), f"{m}, {rep['band']} m") or line
+    if line is not None:
+        fig.legend([line], ["teacher"], loc="upper right", fontsize=7, frameon=False)
+    fig.suptitle(f"Near-range depth on {role} (pixels with truth in {rep['band']} m)",
+                 fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.92))
     fig.savefig(out / "report_near_range.png", dpi=110)
     plt.close(fig)
 
@@ -173,7 +211,11 @@ def error_maps(rep: dict[str, Any], graph: Any, steps: list[Any], out: Path) -> 
         img = cv2.imread(str(png)) if png.is_file() else None
         if img is None:
             continue
-        row = img[:height[name]]
+        # worst_frames.png: column headers, then the first row's caption and images; its
+        # colour bars are its last rows
+        top = WORST_HEADER + WORST_CAPTION + height[name]
+        row = np.concatenate([img[:top], img[-WORST_BARS:]], 0) \
+            if img.shape[0] > top + WORST_BARS else img
         label = np.zeros((16, row.shape[1], 3), np.uint8)
         cv2.putText(label, name.upper(), (4, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
                     (255, 255, 255), 1, cv2.LINE_AA)

@@ -160,7 +160,9 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
             if recorder is not None:
                 recorder.end(world)
             if record is not None:
-                frames = res.frames
+                title = (f"{SOURCE_NAMES.get(s, s)}, seed {seed}: {res.outcome} after "
+                         f"{res.time_s:.1f} s ({cfg.config}, {cfg.scene.name})")
+                frames = TopView.caption(res.frames, title, ep.dt * every)
                 res.frames = []
             episodes[s].append(res)
             bar.update(1)

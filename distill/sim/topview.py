@@ -3,6 +3,8 @@
 North up, the costmap window filling the picture: free cells dark, inflation in grey,
 inscribed cells orange, lethal cells white; the true obstacles outlined in red; sampled
 rollouts in blue, the chosen plan in yellow; the footprint in green; the goal in magenta.
+:meth:`TopView.caption` adds the title (source, seed, outcome, time), the step's time, a
+1 m bar and the legend once the episode's outcome is known.
 """
 
 from __future__ import annotations
@@ -13,6 +15,16 @@ import cv2
 import numpy as np
 
 from distill.runtime.costmap import INSCRIBED, LETHAL
+
+LEGEND = [("lethal", (255, 255, 255), "box"), ("inscribed", (230, 140, 40), "box"),
+          ("inflation", (110, 110, 110), "box"), ("true obstacle", (220, 50, 50), "edge"),
+          ("rollouts", (70, 110, 220), "line"), ("plan", (250, 220, 40), "line"),
+          ("robot", (60, 220, 90), "ring"), ("goal", (230, 60, 230), "dot")]
+
+
+def _put(img: np.ndarray, text: str, org: tuple[int, int], scale: float = 0.42) -> None:
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (235, 235, 235), 1,
+                cv2.LINE_AA)
 
 
 class TopView:
@@ -66,4 +78,40 @@ class TopView:
         cv2.line(img, tuple(int(v) for v in c), tuple(int(v) for v in tip), (60, 220, 90), 2,
                  **kw)
         cv2.circle(img, tuple(int(v) for v in px(goal)[0]), 6 * 16, (230, 60, 230), -1, **kw)
-        return np.ascontiguousarray(img[::-1])
+        img = np.ascontiguousarray(img[::-1])
+        bar = int(round(1.0 / self.res * s))   # 1 m
+        y0 = img.shape[0] - 12
+        cv2.line(img, (10, y0), (10 + bar, y0), (235, 235, 235), 2)
+        _put(img, "1 m", (10 + bar // 2 - 10, y0 - 6))
+        return img
+
+    @staticmethod
+    def caption(frames: list[np.ndarray], title: str, seconds_per_frame: float
+                ) -> list[np.ndarray]:
+        """``frames`` with a header (``title``, the frame's time) and the legend below."""
+        if not frames:
+            return frames
+        w = frames[0].shape[1]
+        foot = np.full((42, w, 3), 25, np.uint8)
+        x, y = 6, 14
+        for name, colour, kind in LEGEND:
+            width = 14 + 8 * len(name) + 10
+            if x + width > w:
+                x, y = 6, y + 18
+            if kind == "box":
+                cv2.rectangle(foot, (x, y - 9), (x + 9, y), colour, -1)
+            elif kind == "edge":
+                cv2.rectangle(foot, (x, y - 9), (x + 9, y), colour, 1)
+            elif kind == "line":
+                cv2.line(foot, (x, y - 4), (x + 10, y - 4), colour, 2)
+            else:
+                cv2.circle(foot, (x + 5, y - 4), 4, colour, -1 if kind == "dot" else 1,
+                           cv2.LINE_AA)
+            _put(foot, name, (x + 14, y))
+            x += width
+        out = []
+        for i, f in enumerate(frames):
+            head = np.full((22, w, 3), 25, np.uint8)
+            _put(head, f"{title}   t = {i * seconds_per_frame:.1f} s", (6, 15), 0.45)
+            out.append(np.concatenate([head, f, foot], 0))
+        return out
