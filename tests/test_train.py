@@ -350,3 +350,29 @@ def test_ctrl_c_saves_resume_says_so_and_a_finished_run_keeps_its_results(store,
     _, err = p.communicate(timeout=120)
     assert p.returncode == 143 and "SIGTERM: stopped at step" in err, err
     assert f"resuming from {last} at step {step + 3} of 2000" in err
+
+
+def test_bad_frames_skipped_in_training_are_counted(tmp_path, capsys):
+    """dataset.on_error=skip: a corrupt frame is replaced, and the count reaches the result,
+    metrics.json and the summary line, also through a loader worker."""
+    from conftest import frame_arrays, make_meta
+
+    from distill.cli.main import main
+    from distill.data.framestore import FrameStoreWriter
+
+    store = tmp_path / "s"
+    with FrameStoreWriter(store, make_meta()) as w:
+        for i in range(4):
+            w.write("seq", i, i * 33_000_000, (0.1 * i, 0.0, 0.0), **frame_arrays(i))
+    bad = store / "seq" / "rgb" / "000001.png"   # in the train split (seq[0:2])
+    bad.write_bytes(bad.read_bytes()[:20])
+    args = [f"data={store}", f"runs_root={tmp_path}/runs", "model=mobilenetv3_small",
+            "dataset.size=[32,32]", "dataset.loader.batch_size=2", "trainer.max_steps=2",
+            "trainer.progress=false", "trainer.val_every_epochs=null",
+            "trainer.image_every_steps=null", "dataset.on_error=skip",
+            "dataset.loader.num_workers=1"]
+    assert main(["train", *args]) == 0
+    m = json.loads((tmp_path / "runs" / "default" / "main" / "metrics.json").read_text())
+    assert m["bad_frames_skipped"] == 2   # the bad frame's item, once per step
+    out, err = capsys.readouterr()
+    assert "2 bad frames replaced" in out and "replaced a bad frame" in err

@@ -499,7 +499,8 @@ def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
     if done is not None:
         return done
     _open_logs(run)
-    running, val_metrics = _loop(run, hooks, stop)
+    running, val_metrics, bad = _loop(run, hooks, stop)
+    run.report["bad_frames_skipped"] = bad
     return _finish(run, running, val_metrics)
 
 
@@ -718,11 +719,14 @@ class _StepLog:
         self.run = run
         self.running: dict[str, float] = {}
         self.t_last, self.n_last = time.perf_counter(), 0
+        self.bad_frames = 0   # items replaced because their frame was bad (on_error=skip)
 
     def __call__(self, bar: Any, batch: dict[str, Any], out: Any, loss: Any,
                  grad_norm: float) -> dict[str, float]:
         run, tc, step, tb = self.run, self.run.tc, self.run.state.step, self.run.tb
         self.n_last += batch["image"].shape[0] * run.info.world_size
+        if "n_skipped" in batch:   # from the batches: exact with loader workers too
+            self.bad_frames += int(torch.as_tensor(batch["n_skipped"]).sum())
         terms = loss.scalars()
         log_now = step % tc.log_every_steps == 0 or step == 1
         if run.info.enabled and log_now:
@@ -757,11 +761,12 @@ ETA_AFTER_STEPS = 10   # the log states the estimated time once this many steps 
 
 
 def _loop(run: TrainingRun, hooks: Hooks, stop: StopSignals | None = None
-          ) -> tuple[dict[str, float], dict[str, Any] | None]:
+          ) -> tuple[dict[str, float], dict[str, Any] | None, int]:
     """Train from ``run.state.step`` to ``run.total``: epochs of the resumable sampler,
     the encoder frozen for the plan's first epochs, validation and checkpoints on their
     schedules; a stop signal ends it at a step boundary with ``last.pt`` saved. Returns the
-    running loss terms and the last validation metrics."""
+    running loss terms, the last validation metrics and the bad frames skipped (this
+    session, all ranks)."""
     tc, state, spe = run.tc, run.state, run.steps_per_epoch
     run.module.train()
     bar = tqdm(total=run.total, initial=state.step, desc="train", unit="step",
@@ -815,7 +820,11 @@ def _loop(run: TrainingRun, hooks: Hooks, stop: StopSignals | None = None
     bar.close()
     if tc.val_every_epochs or tc.val_every_steps:  # the final weights are always validated
         val_metrics = run.run_validation() or val_metrics
-    return step_log.running, val_metrics
+    bad = int(all_reduce_sum(np.array([step_log.bad_frames], np.float64), run.info)[0])
+    if bad and run.info.main:
+        log.warning(f"{bad} training items replaced a bad frame (dataset.on_error=skip); "
+                    f"dataset.on_error=raise names the first one")
+    return step_log.running, val_metrics, bad
 
 
 def _duration(seconds: float) -> str:
@@ -944,7 +953,8 @@ def run(cfg: DictConfig) -> int:
     result = train(cfg)
     if int(os.environ.get("RANK", "0")) == 0:
         val = result.get("val") or {}
-        print(f"trained {result['steps']} steps ({result['skipped_nonfinite']} skipped); "
+        print(f"trained {result['steps']} steps ({result['skipped_nonfinite']} non-finite "
+              f"skipped, {result.get('bad_frames_skipped', 0)} bad frames replaced); "
               f"val rmse {val.get('val/rmse')}, abs_rel {val.get('val/abs_rel')}, "
               f"miou {val.get('val/miou')}; run folder {cfg.run_dir}")
     return 0
