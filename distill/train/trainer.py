@@ -953,8 +953,13 @@ def run(cfg: DictConfig) -> int:
     result = train(cfg)
     if int(os.environ.get("RANK", "0")) == 0:
         val = result.get("val") or {}
+
+        def num(key: str) -> str:
+            v = val.get(key)
+            return "-" if v is None else f"{v:.4g}"
+
         print(f"trained {result['steps']} steps ({result['skipped_nonfinite']} non-finite "
               f"skipped, {result.get('bad_frames_skipped', 0)} bad frames replaced); "
-              f"val rmse {val.get('val/rmse')}, abs_rel {val.get('val/abs_rel')}, "
-              f"miou {val.get('val/miou')}; run folder {cfg.run_dir}")
+              f"val rmse {num('val/rmse')} m, abs_rel {num('val/abs_rel')}, "
+              f"miou {num('val/miou')}; run folder {cfg.run_dir}")
     return 0
