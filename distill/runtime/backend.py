@@ -115,6 +115,21 @@ def read_spec(path: str | Path) -> ModelSpec:
     raise InputError(f"{p}: expected an export bundle folder, a model YAML or an .onnx file")
 
 
+def ort_session(model: Path, providers: list[str] | None = None, threads: int | None = None):
+    """An ONNX Runtime session for ``model`` (CPU unless ``providers`` says otherwise); a
+    missing file is an :class:`InputError` naming it."""
+    import onnxruntime as ort
+
+    if not Path(model).is_file():
+        raise InputError(f"{model}: model file is missing")
+    opts = ort.SessionOptions()
+    opts.log_severity_level = 3
+    if threads:
+        opts.intra_op_num_threads = int(threads)
+    return ort.InferenceSession(str(model), opts,
+                                providers=providers or ["CPUExecutionProvider"])
+
+
 class OnnxBackend:
     name = "onnxruntime"
 
@@ -125,17 +140,8 @@ class OnnxBackend:
 
     def __init__(self, path: str | Path, providers: list[str] | None = None,
                  threads: int | None = None):
-        import onnxruntime as ort
-
         self.spec = read_spec(path)
-        if not self.spec.model.is_file():
-            raise InputError(f"{self.spec.model}: model file is missing")
-        opts = ort.SessionOptions()
-        opts.log_severity_level = 3
-        if threads:
-            opts.intra_op_num_threads = int(threads)
-        self.session = ort.InferenceSession(str(self.spec.model), opts,
-                                            providers=providers or ["CPUExecutionProvider"])
+        self.session = ort_session(self.spec.model, providers, threads)
         inp = self.session.get_inputs()[0]
         self.input_name = inp.name
         if self.spec.input.size == (0, 0):

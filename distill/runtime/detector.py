@@ -1,0 +1,225 @@
+"""An ONNX object detector for the runtime's class-aware inflation (the paper's stack P2).
+
+The detector runs through ONNX Runtime like the depth backends. A small YAML says what the
+exported model is::
+
+    model: yolov8n.onnx          # relative to the YAML
+    input: {size: [640, 640], mean: [0, 0, 0], std: [1, 1, 1]}   # RGB / 255, then this
+    layout: yolov8               # yolov8: (1, 4 + C, N) cx, cy, w, h, C class scores
+                                 # yolov5: (1, N, 5 + C) cx, cy, w, h, objectness, C scores
+    classes: [person, bicycle, ..., chair, ...]   # the detector's class names, by id
+    class_map: {person: person, chair: furniture, dining table: furniture}
+    score_threshold: 0.25
+    iou_threshold: 0.45          # non-maximum suppression, per class
+    max_detections: 100
+
+Boxes come in the model's input pixels and are scaled back to the image. Detector classes
+missing from ``class_map`` are dropped. :func:`boxes_to_labels` paints the boxes onto a
+label grid (255: none) in the paper's priority, person > glass > furniture > wall, so the
+runtime can use them as ``RuntimeFrame.labels``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+
+from distill.core.classes import CLASS_ID, IGNORE_INDEX
+from distill.core.errors import InputError
+from distill.runtime.backend import InputSpec, ort_session
+
+LAYOUTS = ("yolov8", "yolov5")
+# who wins where boxes overlap: the paper's class-aware order, the most important last
+PRIORITY = ("other", "floor", "wall", "furniture", "glass", "person")
+
+
+@dataclass
+class DetectorSpec:
+    model: Path
+    input: InputSpec
+    classes: list[str]
+    class_map: dict[str, str]
+    layout: str = "yolov8"
+    score_threshold: float = 0.25
+    iou_threshold: float = 0.45
+    max_detections: int = 100
+    source: str = ""
+
+
+@dataclass
+class Detections:
+    """Boxes in the image's pixels (x0, y0, x1, y1), their scores and our class ids."""
+
+    boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
+    scores: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    classes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))
+    seconds: float = 0.0
+
+    def __len__(self) -> int:
+        return len(self.scores)
+
+
+def read_detector_spec(path: str | Path) -> DetectorSpec:
+    """The detector's YAML; every missing or wrong field is named with the file."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: detector YAML not found")
+    try:
+        y = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise InputError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(y, dict):
+        raise InputError(f"{p}: expected a mapping, got {type(y).__name__}")
+    known = {"model", "input", "layout", "classes", "class_map", "score_threshold",
+             "iou_threshold", "max_detections"}
+    unknown = sorted(set(y) - known)
+    if unknown:
+        raise InputError(f"{p}: unknown keys {unknown}; known keys are {sorted(known)}")
+    for key in ("model", "input", "classes", "class_map"):
+        if key not in y:
+            raise InputError(f"{p}: '{key}' is required")
+    inp = y["input"] or {}
+    if "size" not in inp:
+        raise InputError(f"{p}: input.size [H, W] is required")
+    layout = str(y.get("layout", "yolov8"))
+    if layout not in LAYOUTS:
+        raise InputError(f"{p}: layout {layout!r}: one of {list(LAYOUTS)}")
+    classes = [str(c) for c in y["classes"]]
+    cmap = {str(k): str(v) for k, v in (y["class_map"] or {}).items()}
+    not_ours = sorted({v for v in cmap.values() if v not in CLASS_ID})
+    if not_ours:
+        raise InputError(f"{p}: class_map maps to unknown classes {not_ours}; ours are "
+                         f"{list(CLASS_ID)}")
+    not_theirs = sorted(k for k in cmap if k not in classes)
+    if not_theirs:
+        raise InputError(f"{p}: class_map names {not_theirs}, which are not in classes")
+    model = Path(y["model"])
+    model = model if model.is_absolute() else p.parent / model
+    spec = DetectorSpec(model, InputSpec(tuple(int(v) for v in inp["size"]),
+                                         tuple(inp.get("mean", (0.0, 0.0, 0.0))),
+                                         tuple(inp.get("std", (1.0, 1.0, 1.0)))),
+                        classes, cmap, layout, float(y.get("score_threshold", 0.25)),
+                        float(y.get("iou_threshold", 0.45)), int(y.get("max_detections", 100)),
+                        str(p))
+    if not 0.0 <= spec.score_threshold <= 1.0 or not 0.0 < spec.iou_threshold <= 1.0:
+        raise InputError(f"{p}: score_threshold in [0, 1] and iou_threshold in (0, 1] are "
+                         f"expected, got {spec.score_threshold} and {spec.iou_threshold}")
+    return spec
+
+
+def nms(boxes: np.ndarray, scores: np.ndarray, iou: float) -> np.ndarray:
+    """Indices kept by greedy non-maximum suppression (``boxes`` x0, y0, x1, y1), best
+    first."""
+    order = np.argsort(-scores, kind="stable")
+    area = np.clip(boxes[:, 2] - boxes[:, 0], 0, None) * np.clip(boxes[:, 3] - boxes[:, 1],
+                                                                 0, None)
+    keep = []
+    while len(order):
+        i = order[0]
+        keep.append(i)
+        rest = order[1:]
+        x0 = np.maximum(boxes[i, 0], boxes[rest, 0])
+        y0 = np.maximum(boxes[i, 1], boxes[rest, 1])
+        x1 = np.minimum(boxes[i, 2], boxes[rest, 2])
+        y1 = np.minimum(boxes[i, 3], boxes[rest, 3])
+        inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
+        union = area[i] + area[rest] - inter
+        order = rest[inter <= iou * np.maximum(union, 1e-12)]
+    return np.asarray(keep, np.int64)
+
+
+def decode(raw: np.ndarray, spec: DetectorSpec, image_hw: tuple[int, int]) -> Detections:
+    """The model's output for one image -> mapped, thresholded, suppressed detections."""
+    a = np.asarray(raw, np.float32)[0]
+    c = len(spec.classes)
+    if spec.layout == "yolov8":
+        pred = a.T                                   # (N, 4 + C)
+        box, cls_scores = pred[:, :4], pred[:, 4:4 + c]
+    else:
+        box, cls_scores = a[:, :4], a[:, 5:5 + c] * a[:, 4:5]   # objectness x class score
+    best = cls_scores.argmax(1) if len(cls_scores) else np.zeros(0, np.int64)
+    score = cls_scores[np.arange(len(best)), best] if len(best) else np.zeros(0, np.float32)
+    ours = np.array([CLASS_ID.get(spec.class_map.get(n, ""), -1) for n in spec.classes])
+    mapped = ours[best] if len(best) else np.zeros(0, np.int64)
+    ok = (score >= spec.score_threshold) & (mapped >= 0)
+    box, score, mapped = box[ok], score[ok], mapped[ok]
+    h, w = spec.input.size
+    sy, sx = image_hw[0] / h, image_hw[1] / w
+    xyxy = np.stack([(box[:, 0] - box[:, 2] / 2) * sx, (box[:, 1] - box[:, 3] / 2) * sy,
+                     (box[:, 0] + box[:, 2] / 2) * sx, (box[:, 1] + box[:, 3] / 2) * sy], 1)
+    xyxy = np.clip(xyxy, 0, [image_hw[1], image_hw[0], image_hw[1], image_hw[0]])
+    keep: list[int] = []
+    for k in np.unique(mapped):   # suppression per class
+        idx = np.nonzero(mapped == k)[0]
+        keep += idx[nms(xyxy[idx], score[idx], spec.iou_threshold)].tolist()
+    keep = sorted(keep, key=lambda i: -score[i])[:spec.max_detections]
+    return Detections(xyxy[keep].astype(np.float32), score[keep].astype(np.float32),
+                      mapped[keep].astype(np.uint8))
+
+
+class OnnxDetector:
+    """``detect(rgb) -> Detections`` through ONNX Runtime, configured by a detector YAML
+    (see the module docstring). The output's shape is checked against the layout and the
+    class list when the model loads."""
+
+    name = "onnx-detector"
+
+    def __init__(self, path: str | Path, providers: list[str] | None = None,
+                 threads: int | None = None):
+        self.spec = read_detector_spec(path)
+        self.session = ort_session(self.spec.model, providers, threads)
+        self.input_name = self.session.get_inputs()[0].name
+        out = self.session.get_outputs()[0]
+        self.output_name = out.name
+        shape = list(out.shape)
+        c = len(self.spec.classes)
+        want = 4 + c if self.spec.layout == "yolov8" else 5 + c
+        axis = 1 if self.spec.layout == "yolov8" else 2
+        if len(shape) != 3 or (isinstance(shape[axis], int) and shape[axis] != want):
+            layout = "(1, 4 + C, N)" if self.spec.layout == "yolov8" else "(1, N, 5 + C)"
+            raise InputError(f"{self.spec.source}: output {out.name!r} has shape {shape}; "
+                             f"layout {self.spec.layout} with {c} classes expects {layout} "
+                             f"with {want} on axis {axis}")
+
+    def detect(self, rgb: np.ndarray) -> Detections:
+        t0 = time.perf_counter()
+        (raw,) = self.session.run([self.output_name],
+                                  {self.input_name: self.spec.input.prepare(rgb)})
+        dets = decode(raw, self.spec, rgb.shape[:2])
+        dets.seconds = time.perf_counter() - t0
+        return dets
+
+
+def boxes_to_labels(dets: Detections, shape_hw: tuple[int, int],
+                    image_hw: tuple[int, int] | None = None,
+                    masks: list[np.ndarray] | None = None) -> np.ndarray:
+    """A (H, W) uint8 label grid (255: no detection) of ``shape_hw`` (the depth grid) from
+    boxes in ``image_hw`` pixels (default: the same grid). Overlaps go to the class that
+    matters most (:data:`PRIORITY`); ``masks`` (one boolean image-sized mask per box, from a
+    segmenter) restrict each box to its mask."""
+    h, w = shape_hw
+    ih, iw = image_hw or shape_hw
+    labels = np.full((h, w), IGNORE_INDEX, np.uint8)
+    rank = {CLASS_ID[n]: i for i, n in enumerate(PRIORITY)}
+    order = sorted(range(len(dets)), key=lambda i: rank.get(int(dets.classes[i]), -1))
+    sx, sy = w / iw, h / ih
+    for i in order:
+        x0, y0, x1, y1 = dets.boxes[i]
+        c0, r0 = int(np.floor(x0 * sx)), int(np.floor(y0 * sy))
+        c1, r1 = int(np.ceil(x1 * sx)), int(np.ceil(y1 * sy))
+        if c1 <= c0 or r1 <= r0:
+            continue
+        if masks is None:
+            labels[r0:r1, c0:c1] = dets.classes[i]
+        else:
+            m = masks[i] if masks[i].shape == (h, w) else cv2.resize(
+                masks[i].astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+            box = np.zeros((h, w), bool)
+            box[r0:r1, c0:c1] = True
+            labels[box & m] = dets.classes[i]
+    return labels
