@@ -1,0 +1,169 @@
+"""A promptable ONNX segmenter (SAM-style) that refines detector boxes into masks, run only
+when an event asks for it (the paper's stack P3, "semantics triggered, not always on").
+
+Two ONNX models, as segment-anything's exporter writes them: an image encoder
+(``image`` (1, 3, S, S) -> ``image_embeddings``) and a prompt decoder taking the
+embeddings, ``point_coords`` (1, K, 2), ``point_labels`` (1, K), ``mask_input``
+(1, 1, 4e, 4e), ``has_mask_input`` (1,) and ``orig_im_size`` (2,), returning ``masks``
+(1, 1, H, W) logits (> 0: inside) and ``iou_predictions``. A box is the prompt pair
+(x0, y0) label 2 and (x1, y1) label 3. A YAML says where they are::
+
+    encoder: sam_vit_b_encoder.onnx
+    decoder: sam_vit_b_decoder.onnx
+    input: {size: [1024, 1024]}     # ImageNet mean/std unless given
+
+The image is resized to the input size (segment-anything pads the long side instead; the
+box coordinates are scaled the same way, so the prompt still falls on the object).
+
+:class:`~distill.runtime.trigger.EventTrigger` decides when to run it, and
+:class:`MaskCache` carries the masks of the last refinement forward by the detector's boxes
+between events.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+
+from distill.core.errors import InputError
+from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
+from distill.runtime.backend import InputSpec, ort_session
+from distill.runtime.detector import Detections, box_iou
+
+DECODER_INPUTS = ("image_embeddings", "point_coords", "point_labels", "mask_input",
+                  "has_mask_input", "orig_im_size")
+
+
+@dataclass
+class SegmenterSpec:
+    encoder: Path
+    decoder: Path
+    input: InputSpec
+    source: str = ""
+
+
+def read_segmenter_spec(path: str | Path) -> SegmenterSpec:
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: segmenter YAML not found")
+    try:
+        y = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise InputError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(y, dict):
+        raise InputError(f"{p}: expected a mapping, got {type(y).__name__}")
+    unknown = sorted(set(y) - {"encoder", "decoder", "input"})
+    if unknown:
+        raise InputError(f"{p}: unknown keys {unknown}; known keys are "
+                         f"['decoder', 'encoder', 'input']")
+    for key in ("encoder", "decoder"):
+        if key not in y:
+            raise InputError(f"{p}: '{key}' (an ONNX file) is required")
+    inp = y.get("input") or {}
+    size = tuple(int(v) for v in inp.get("size", (1024, 1024)))
+    spec = InputSpec(size, tuple(inp.get("mean", IMAGENET_MEAN)),
+                     tuple(inp.get("std", IMAGENET_STD)))
+
+    def rel(f: str) -> Path:
+        return Path(f) if Path(f).is_absolute() else p.parent / f
+
+    return SegmenterSpec(rel(y["encoder"]), rel(y["decoder"]), spec, str(p))
+
+
+class OnnxSegmenter:
+    """``masks(rgb, boxes) -> list of (H, W) bool``: one image encoding, one prompt decoding
+    per box. ``calls`` counts the refinements (for the trigger's cost)."""
+
+    name = "onnx-segmenter"
+
+    def __init__(self, path: str | Path, providers: list[str] | None = None,
+                 threads: int | None = None):
+        self.spec = read_segmenter_spec(path)
+        self.encoder = ort_session(self.spec.encoder, providers, threads)
+        self.decoder = ort_session(self.spec.decoder, providers, threads)
+        names = [i.name for i in self.decoder.get_inputs()]
+        missing = [n for n in DECODER_INPUTS if n not in names]
+        if missing:
+            raise InputError(f"{self.spec.source}: decoder {self.spec.decoder.name} lacks "
+                             f"the inputs {missing} (a SAM prompt decoder takes "
+                             f"{list(DECODER_INPUTS)})")
+        shape = self.decoder.get_inputs()[names.index("mask_input")].shape
+        self.mask_side = int(shape[-1]) if isinstance(shape[-1], int) else 256
+        self.calls = 0
+        self.seconds = 0.0
+
+    def masks(self, rgb: np.ndarray, boxes: np.ndarray) -> list[np.ndarray]:
+        t0 = time.perf_counter()
+        h, w = rgb.shape[:2]
+        (emb,) = self.encoder.run(None, {self.encoder.get_inputs()[0].name:
+                                         self.spec.input.prepare(rgb)})
+        sh, sw = self.spec.input.size
+        scale = np.array([sw / w, sh / h], np.float32)
+        out = []
+        for box in np.asarray(boxes, np.float32).reshape(-1, 4):
+            coords = (box.reshape(2, 2) * scale)[None].astype(np.float32)
+            feed = {"image_embeddings": emb, "point_coords": coords,
+                    "point_labels": np.array([[2, 3]], np.float32),
+                    "mask_input": np.zeros((1, 1, self.mask_side, self.mask_side), np.float32),
+                    "has_mask_input": np.zeros(1, np.float32),
+                    "orig_im_size": np.array([h, w], np.float32)}
+            masks = self.decoder.run(["masks"], feed)[0]
+            m = np.asarray(masks)[0, 0] > 0
+            if m.shape != (h, w):
+                m = cv2.resize(m.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+            out.append(m)
+        self.calls += 1
+        self.seconds += time.perf_counter() - t0
+        return out
+
+
+def _shift(m: np.ndarray, dy: int, dx: int) -> np.ndarray:
+    """``m`` moved by (dy, dx) pixels; what leaves the image is gone, what enters is empty."""
+    out = np.zeros_like(m)
+    h, w = m.shape
+    ys, yd = (slice(0, h - dy), slice(dy, h)) if dy >= 0 else (slice(-dy, h), slice(0, h + dy))
+    xs, xd = (slice(0, w - dx), slice(dx, w)) if dx >= 0 else (slice(-dx, w), slice(0, w + dx))
+    out[yd, xd] = m[ys, xs]
+    return out
+
+
+@dataclass
+class MaskCache:
+    """The masks of the last refinement, carried forward by the detector's boxes: a box
+    that continues a refined one (same class, IoU >= ``iou``) takes its mask moved with the
+    box's centre; a box without one keeps the whole box."""
+
+    iou: float = 0.3
+    boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
+    classes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))
+    masks: list[np.ndarray] = field(default_factory=list)
+
+    def store(self, dets: Detections, masks: list[np.ndarray]) -> None:
+        self.boxes, self.classes, self.masks = dets.boxes.copy(), dets.classes.copy(), masks
+
+    def carry(self, dets: Detections, image_hw: tuple[int, int]) -> list[np.ndarray]:
+        """One mask per box of ``dets``. A carried mask and its box replace the cached
+        ones, so a walking person's mask follows it frame by frame."""
+        h, w = image_hw
+        out = []
+        for i in range(len(dets)):
+            same = np.nonzero(self.classes == dets.classes[i])[0]
+            ious = box_iou(dets.boxes[i], self.boxes[same])[0] if len(same) else np.zeros(0)
+            if len(ious) and ious.max() >= self.iou:
+                j = same[int(ious.argmax())]
+                old, new = self.boxes[j], dets.boxes[i]
+                dx = int(round((new[0] + new[2] - old[0] - old[2]) / 2))
+                dy = int(round((new[1] + new[3] - old[1] - old[3]) / 2))
+                m = _shift(self.masks[j], dy, dx)
+                m = m if m.shape == (h, w) else cv2.resize(
+                    m.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+                self.boxes[j], self.masks[j] = new, m
+                out.append(m)
+            else:
+                out.append(np.ones((h, w), bool))   # boxes_to_labels keeps it to the box
+        return out

@@ -1,0 +1,63 @@
+"""Labels for the class-aware costmap from a detector, refined on demand by a segmenter.
+
+The paper's stacks: P2 is the depth model plus a detector (its boxes are the labels), P3
+adds a promptable segmenter that runs only when an event rule fires
+(:mod:`~distill.runtime.trigger`) and whose masks are carried forward by the boxes between
+events (:class:`~distill.runtime.segmenter.MaskCache`). :meth:`Semantics.labels` gives the
+label grid for ``RuntimeFrame.labels`` and what it cost.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from distill.runtime.detector import boxes_to_labels
+from distill.runtime.segmenter import MaskCache
+from distill.runtime.trigger import EventTrigger
+
+
+@dataclass
+class SemanticsStep:
+    """One frame's labels and their cost."""
+
+    labels: np.ndarray                       # (H, W) uint8 on the depth grid, 255: none
+    detections: int = 0
+    fired: list[str] = field(default_factory=list)   # the rules that ran the segmenter
+    ms: dict[str, float] = field(default_factory=dict)   # detector, segmenter (this frame)
+
+
+class Semantics:
+    """``detector.detect(rgb)`` every frame; with ``segmenter`` and ``trigger`` (P3) the
+    boxes are refined into masks when the trigger fires and carried forward otherwise."""
+
+    def __init__(self, detector: Any, segmenter: Any = None,
+                 trigger: EventTrigger | None = None):
+        self.detector, self.segmenter = detector, segmenter
+        self.trigger = trigger if trigger is not None or segmenter is None else EventTrigger()
+        self.cache = MaskCache()
+        self.frame = 0
+
+    def labels(self, rgb: np.ndarray, grid_hw: tuple[int, int], coverage: float | None = None,
+               entropy: float | None = None) -> SemanticsStep:
+        t0 = time.perf_counter()
+        dets = self.detector.detect(rgb)
+        ms = {"detector": 1e3 * (time.perf_counter() - t0), "segmenter": 0.0}
+        image_hw = rgb.shape[:2]
+        fired: list[str] = []
+        masks = None
+        if self.segmenter is not None:
+            fired = self.trigger.update(self.frame, dets, coverage, entropy)
+            if fired:
+                t1 = time.perf_counter()
+                masks = self.segmenter.masks(rgb, dets.boxes)
+                ms["segmenter"] = 1e3 * (time.perf_counter() - t1)
+                self.cache.store(dets, masks)
+            else:
+                masks = self.cache.carry(dets, image_hw)
+        self.frame += 1
+        return SemanticsStep(boxes_to_labels(dets, grid_hw, image_hw, masks), len(dets),
+                             fired, ms)

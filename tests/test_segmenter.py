@@ -1,0 +1,153 @@
+"""The on-demand segmenter: a tiny ONNX encoder and prompt decoder with SAM's signatures,
+the event rules on constructed sequences (an event runs the segmenter once, no event never),
+and masks carried forward between events."""
+
+from __future__ import annotations
+
+import numpy as np
+import onnx
+import pytest
+import yaml
+from onnx import TensorProto, helper
+
+from distill.core.classes import CLASS_ID, IGNORE_INDEX
+from distill.core.errors import InputError
+from distill.runtime.detector import Detections
+from distill.runtime.segmenter import MaskCache, OnnxSegmenter
+from distill.runtime.semantics import Semantics
+from distill.runtime.trigger import EventTrigger, TriggerConfig
+
+H, W, S = 48, 64, 32          # the image, and the encoder's input side
+PERSON, FURNITURE = CLASS_ID["person"], CLASS_ID["furniture"]
+
+
+def _const(name, value):
+    return helper.make_node("Constant", [], [name], value=helper.make_tensor(
+        name + "_v", TensorProto.FLOAT, value.shape, value.ravel().tolist()))
+
+
+def _save(path, nodes, inputs, outputs):
+    graph = helper.make_graph(nodes, path.stem, inputs, outputs)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    model.ir_version = 8
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+
+
+def _models(root, decoder_inputs=("image_embeddings", "point_coords", "point_labels",
+                                  "mask_input", "has_mask_input", "orig_im_size")):
+    """Encoder: image -> embeddings (its mean, broadcast). Decoder: SAM's inputs -> a mask
+    whose logits are > 0 in the lower half of every box's image (0 x the inputs, so the
+    graph reads them all)."""
+    f = TensorProto.FLOAT
+    _save(root / "enc.onnx",
+          [helper.make_node("ReduceMean", ["image"], ["m"], keepdims=1),
+           _const("ones", np.ones((1, 8, 4, 4), np.float32)),
+           helper.make_node("Mul", ["ones", "m"], ["image_embeddings"])],
+          [helper.make_tensor_value_info("image", f, [1, 3, S, S])],
+          [helper.make_tensor_value_info("image_embeddings", f, [1, 8, 4, 4])])
+    shapes = {"image_embeddings": [1, 8, 4, 4], "point_coords": [1, 2, 2],
+              "point_labels": [1, 2], "mask_input": [1, 1, 16, 16], "has_mask_input": [1],
+              "orig_im_size": [2]}
+    mask = np.full((1, 1, H, W), -1.0, np.float32)
+    mask[..., H // 2:, :] = 1.0
+    nodes, prev = [_const("mask", mask)], "mask"
+    for i, name in enumerate(decoder_inputs):
+        nodes += [helper.make_node("ReduceSum", [name], [f"s{i}"], keepdims=0),
+                  _const(f"z{i}", np.zeros((), np.float32)),
+                  helper.make_node("Mul", [f"s{i}", f"z{i}"], [f"p{i}"]),
+                  helper.make_node("Add", [prev, f"p{i}"], [f"a{i}"])]
+        prev = f"a{i}"
+    nodes += [helper.make_node("Identity", [prev], ["masks"]),
+              _const("iou_predictions", np.ones((1, 1), np.float32))]
+    _save(root / "dec.onnx", nodes,
+          [helper.make_tensor_value_info(n, f, shapes[n]) for n in decoder_inputs],
+          [helper.make_tensor_value_info("masks", f, [1, 1, H, W]),
+           helper.make_tensor_value_info("iou_predictions", f, [1, 1])])
+    (root / "sam.yaml").write_text(yaml.safe_dump(
+        {"encoder": "enc.onnx", "decoder": "dec.onnx", "input": {"size": [S, S]}}))
+    return root / "sam.yaml"
+
+
+def _dets(*boxes):
+    """Detections from (x0, y0, x1, y1, class) tuples."""
+    b = np.array([x[:4] for x in boxes], np.float32).reshape(-1, 4)
+    return Detections(b, np.full(len(b), 0.9, np.float32),
+                      np.array([x[4] for x in boxes], np.uint8))
+
+
+class Scripted:
+    """A detector that returns a constructed sequence, frame by frame."""
+
+    def __init__(self, frames):
+        self.frames, self.i = frames, 0
+
+    def detect(self, rgb):
+        d = self.frames[min(self.i, len(self.frames) - 1)]
+        self.i += 1
+        return d
+
+
+def test_the_segmenter_refines_a_box_into_its_mask(tmp_path):
+    seg = OnnxSegmenter(_models(tmp_path))
+    (m,) = seg.masks(np.zeros((H, W, 3), np.uint8), np.array([[10, 10, 30, 40]]))
+    assert m.shape == (H, W) and m[H // 2:].all() and not m[:H // 2].any()
+    assert seg.calls == 1
+
+
+def test_a_decoder_without_sams_inputs_is_refused(tmp_path):
+    path = _models(tmp_path, ("image_embeddings", "point_coords", "point_labels"))
+    with pytest.raises(InputError, match=r"lacks the inputs \['mask_input'"):
+        OnnxSegmenter(path)
+    with pytest.raises(InputError, match="segmenter YAML not found"):
+        OnnxSegmenter(tmp_path / "none.yaml")
+
+
+def test_an_event_runs_the_segmenter_once_and_no_event_never(tmp_path):
+    seg = OnnxSegmenter(_models(tmp_path))
+    rgb = np.zeros((H, W, 3), np.uint8)
+    # a person enters at frame 0 and walks right; nothing else happens
+    walk = [_dets((10 + 2 * k, 4, 26 + 2 * k, 44, PERSON)) for k in range(6)]
+    sem = Semantics(Scripted(walk), seg, EventTrigger(TriggerConfig(coverage_below=0.3)))
+    steps = [sem.labels(rgb, (H, W), coverage=0.6) for _ in walk]
+    assert seg.calls == 1 and [bool(s.fired) for s in steps] == [True] + [False] * 5
+    assert steps[0].fired == ["new person"] and steps[0].ms["segmenter"] > 0
+    # between events the mask moves with the box: the lower half of the box, 10 px on
+    last = steps[-1].labels
+    assert (last[H // 2:44, 20:36] == PERSON).all() and (last[:H // 2] == IGNORE_INDEX).all()
+    assert (last[:, :20] == IGNORE_INDEX).all()   # where the box was at the event
+    # furniture only, good coverage: no event, no call
+    seg2 = OnnxSegmenter(_models(tmp_path))
+    chairs = [_dets((5, 5, 20, 20, FURNITURE))] * 5
+    sem2 = Semantics(Scripted(chairs), seg2, EventTrigger(TriggerConfig(coverage_below=0.3)))
+    for _ in chairs:
+        assert sem2.labels(rgb, (H, W), coverage=0.7).fired == []
+    assert seg2.calls == 0
+
+
+def test_the_rules_fire_on_their_own_events():
+    person = _dets((10, 4, 26, 44, PERSON))
+    t = EventTrigger(TriggerConfig(coverage_below=0.3, refresh_every=4, min_gap=2))
+    fired = [t.update(k, person, coverage=c) for k, c in enumerate(
+        [0.6, 0.6, 0.2, 0.2, 0.6, 0.6, 0.6, 0.6, 0.6])]
+    # frame 0: a new person; 2: the ToF coverage dips (3: within min_gap); 6: the refresh
+    assert [k for k, f in enumerate(fired) if f] == [0, 2, 6]
+    assert fired[2] == ["ToF coverage 0.20"] and fired[6] == ["refresh"]
+    assert t.fired == 3 and t.frames == 9
+    e = EventTrigger(TriggerConfig(coverage_below=None, entropy_above=0.8,
+                                   new_track_classes=()))
+    assert e.update(0, person, entropy=0.5) == [] and e.update(1, person, entropy=1.1)
+    assert EventTrigger().update(0, Detections(), coverage=0.0) == []   # nothing to refine
+    with pytest.raises(InputError, match="unknown classes"):
+        TriggerConfig(new_track_classes=("dog",))
+
+
+def test_masks_are_carried_by_their_box_or_fall_back_to_it():
+    cache = MaskCache()
+    m = np.zeros((H, W), bool)
+    m[20:30, 10:20] = True
+    cache.store(_dets((8, 18, 22, 32, PERSON)), [m])
+    moved, other = cache.carry(_dets((13, 18, 27, 32, PERSON), (40, 0, 60, 10, FURNITURE)),
+                               (H, W))
+    assert moved[20:30, 15:25].all() and moved.sum() == m.sum()
+    assert other.all()   # no refined box of its own: the whole box
