@@ -37,3 +37,11 @@ bag: false            # also write out/replay_bag: an mcap ROS 2 bag with /<ns>/
                       # (Image 32FC1), /<ns>/obstacles (PointCloud2), /<ns>/costmap
                       # (OccupancyGrid); <ns> = the config in lower case, + as _ (/l_d/costmap)
 progress: true        # a bar over the frames (stderr)
+semantics:            # labels for the class-aware configurations (A5, A6, L+D+dyn) from a
+  kind: none          # detector: none | sim (the synthetic world's simulated detector,
+                      # synthetic.scenes only) | onnx (semantics.detector=<detector YAML>)
+  refine: false       # true: a segmenter refines the boxes when the trigger fires (P3)
+  detector: null      # onnx: the detector YAML (distill/runtime/detector.py)
+  segmenter: null     # onnx with refine: the segmenter YAML (distill/runtime/segmenter.py)
+  trigger: {}         # TriggerConfig (distill/runtime/trigger.py): trigger.coverage_below=0.2
+  sim: {}             # SimDetectorConfig (distill/data/synthetic/detector.py): sim.p_max=0.9

@@ -276,3 +276,21 @@ def test_a_store_without_a_lidar_block_is_refused_for_lidar_configs(tmp_path, ca
     assert _pct_change(6.0, 0.0) is None and _pct(None) == "-"
     assert _pct_change(6.0, 4.0) == pytest.approx(50.0)
     assert _pct(12.4) == "+12%"
+
+
+def test_detector_labels_drive_the_class_aware_configurations(tmp_path, capsys):
+    """semantics.kind=sim: the simulated detector's labels (refined on events) reach A5's
+    inflation; the cost and trigger rate are reported; a store has no render to detect
+    from, which is said in one line."""
+    out = tmp_path / "o"
+    assert main(["run", "synthetic.scenes=[lobby]", "synthetic.frames=6", "configs=[L,A5]",
+                 "semantics.kind=sim", "semantics.refine=true", "progress=false",
+                 f"out={out}"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    sem = m["semantics"]
+    assert sem["frames"] == 6 and sem["refined"] and 0 <= sem["trigger_rate"] <= 1
+    assert sem["ms_detector"] > 0 and sem["detections"] > 0
+    assert "semantics:" in capsys.readouterr().out
+    assert m["configs"]["A5"]["occupied_mean"] > 0
+    assert main(["run", "synthetic.scenes=[lobby]", "semantics.kind=magic"]) == 2
+    assert "semantics.kind=magic: one of none, sim, onnx" in capsys.readouterr().err

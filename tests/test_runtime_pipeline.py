@@ -175,3 +175,23 @@ def test_the_corridor_ablation_configurations(world):
     pipe.step(frame)
     cls = pipe.costmap.classes[pipe.costmap.layer == LETHAL]
     assert (cls != 255).any()                      # depth cells carry their class
+
+
+def test_detector_labels_drive_only_the_class_aware_inflation(world):
+    """RuntimeFrame.class_labels (a detector's) give the costmap's classes, while the
+    segmentation labels keep serving the safeguards."""
+    from distill.core.classes import PERSON
+
+    be = HalfTruth()
+    frame, truth = _frame(world, 0, be, labels=None)
+    frame.labels = truth.seg
+    frame.class_labels = np.full(truth.seg.shape, PERSON, np.uint8)   # "all person"
+    pipe = FusionPipeline(named_config("A5"), be)
+    pipe.step(frame)
+    depth_cells = (pipe.costmap.layer == LETHAL) & (pipe.costmap.classes != 255)
+    assert depth_cells.any() and (pipe.costmap.classes[depth_cells] == PERSON).all()
+    plain = FusionPipeline(named_config("A5"), be)
+    frame.class_labels = None
+    plain.step(frame)
+    cls = plain.costmap.classes[(plain.costmap.layer == LETHAL) & (plain.costmap.classes != 255)]
+    assert (cls != PERSON).any()                     # the segmentation's classes otherwise

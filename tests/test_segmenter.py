@@ -110,8 +110,9 @@ def test_an_event_runs_the_segmenter_once_and_no_event_never(tmp_path):
     walk = [_dets((10 + 2 * k, 4, 26 + 2 * k, 44, PERSON)) for k in range(6)]
     sem = Semantics(Scripted(walk), seg, EventTrigger(TriggerConfig(coverage_below=0.3)))
     steps = [sem.labels(rgb, (H, W), coverage=0.6) for _ in walk]
-    assert seg.calls == 1 and [bool(s.fired) for s in steps] == [True] + [False] * 5
-    assert steps[0].fired == ["new person"] and steps[0].ms["segmenter"] > 0
+    # confirmed over two frames, the new person runs the segmenter at frame 1, once
+    assert seg.calls == 1 and [bool(s.fired) for s in steps] == [False, True] + [False] * 4
+    assert steps[1].fired == ["new person"] and steps[1].ms["segmenter"] > 0
     # between events the mask moves with the box: the lower half of the box, 10 px on
     last = steps[-1].labels
     assert (last[H // 2:44, 20:36] == PERSON).all() and (last[:H // 2] == IGNORE_INDEX).all()
@@ -138,6 +139,14 @@ def test_the_rules_fire_on_their_own_events():
                                    new_track_classes=()))
     assert e.update(0, person, entropy=0.5) == [] and e.update(1, person, entropy=1.1)
     assert EventTrigger().update(0, Detections(), coverage=0.0) == []   # nothing to refine
+    # a one-frame false positive (or class confusion) starts no track; two frames do
+    chair = _dets((40, 5, 60, 20, FURNITURE))
+    ghost = _dets((40, 5, 60, 20, FURNITURE), (5, 5, 15, 40, PERSON))
+    t = EventTrigger(TriggerConfig(coverage_below=None))
+    seq = [chair, ghost] + [chair] * 6 + [ghost, ghost]
+    assert [k for k, d in enumerate(seq) if t.update(k, d)] == [9]
+    now = EventTrigger(TriggerConfig(coverage_below=None, confirm_frames=1))
+    assert now.update(0, chair) == [] and now.update(1, ghost) == ["new person"]
     with pytest.raises(InputError, match="unknown classes"):
         TriggerConfig(new_track_classes=("dog",))
 

@@ -198,6 +198,7 @@ class SyntheticSource:
             out = (RuntimeFrame(f.stamp_ns * 1e-9, f.pose, w.camera.K, w.T_base_camera,
                                 f.rgb, f.tof.depth, f.tof.conf, f.scan, spec, f.seg),
                    f.teacher, moving)
+            self.view, self.index = f.view, i   # the render, for a simulated detector
             yield (*out, f.gt) if with_gt else out
 
 
@@ -256,10 +257,12 @@ def _length(source: Any) -> int | None:
 
 def replay(source: Any, configs: list[str], backend: Any = None,
            reference: str = "L", base: PipelineConfig | None = None, out: Path | None = None,
-           bag: bool = False, progress: bool = True) -> dict[str, Any]:
+           bag: bool = False, progress: bool = True, semantics: Any = None) -> dict[str, Any]:
     """Replay ``source`` (a :class:`StoreSource`, a :class:`SyntheticSource` or a frame
     store path) through one pipeline per configuration; returns the metrics. ``progress``:
-    a bar over the frames (on stderr)."""
+    a bar over the frames (on stderr). ``semantics``
+    (:class:`~distill.runtime.semantics.Semantics`): a detector, refined on events, gives
+    the class-aware configurations their labels; its cost and trigger rate are reported."""
     if isinstance(source, str | Path):
         source = StoreSource(source)
     unknown = [c for c in configs if c not in CONFIGS]
@@ -302,9 +305,12 @@ def replay(source: Any, configs: list[str], backend: Any = None,
 
     frames = tqdm(frames, total=_length(source), unit="frame", disable=not progress,
                   desc=f"replay {getattr(source, 'name', '')} ({len(configs)} configs)")
+    sem_steps: list[Any] = []
     for frame, teacher, moving, gt in frames:
         if labels is not None:
             labels.current = teacher
+        if semantics is not None:
+            frame = _with_semantics(frame, semantics, source, base, sem_steps)
         results = {c: p.step(frame) for c, p in pipes.items()}
         cells = {c: _cells(r.costmap, pipes[c].costmap.origin_cell)
                  for c, r in results.items()}
@@ -377,6 +383,8 @@ def replay(source: Any, configs: list[str], backend: Any = None,
     if scene_truth is not None:
         result.update(truth_mode=scene_truth.mode, truth_note=scene_truth.note,
                       truth_counts=truth_counts)
+    if semantics is not None:
+        result["semantics"] = _semantics_summary(semantics, sem_steps)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "metrics.json").write_text(json.dumps(result, indent=2, default=float))
@@ -387,6 +395,47 @@ def replay(source: Any, configs: list[str], backend: Any = None,
             save_gif(gif, out / "costmap_overlay.gif")
     return result
 
+
+
+def _with_semantics(frame: RuntimeFrame, semantics: Any, source: Any, base: PipelineConfig,
+                    steps: list[Any]) -> RuntimeFrame:
+    """``frame`` with the detector's labels for the class-aware inflation (a simulated
+    detector is fed the live render first)."""
+    from dataclasses import replace as dc_replace
+
+    from distill.core.validity import valid_mask
+
+    det = semantics.detector
+    if hasattr(det, "feed"):
+        if getattr(source, "view", None) is None:
+            raise InputError("semantics.kind=sim needs the synthetic world rendered live "
+                             "(synthetic.scenes=[...]): it detects from the render's truth")
+        det.feed(source.view, source.index)
+    grid = np.asarray(frame.tof).shape[:2] if frame.tof is not None else frame.rgb.shape[:2]
+    coverage = None
+    if frame.tof is not None and frame.conf is not None:
+        coverage = float(valid_mask(frame.tof, frame.conf, base.validity)[0].mean())
+    step = semantics.labels(frame.rgb, grid, coverage)
+    steps.append(step)
+    return dc_replace(frame, class_labels=step.labels)
+
+
+def _semantics_summary(semantics: Any, steps: list[Any]) -> dict[str, Any]:
+    """The detector's and segmenter's mean cost per frame and how often the trigger fired."""
+    from collections import Counter
+
+    n = max(len(steps), 1)
+    reasons = Counter(r if r.startswith(("new", "refresh")) else r.rsplit(" ", 1)[0]
+                      for s in steps for r in s.fired)
+    fired = sum(1 for s in steps if s.fired)
+    return {"frames": len(steps), "refined": semantics.segmenter is not None,
+            "trigger_rate": fired / n if semantics.segmenter is not None else None,
+            "reasons": dict(reasons),
+            "ms_detector": sum(s.ms["detector"] for s in steps) / n,
+            "ms_segmenter": sum(s.ms["segmenter"] for s in steps) / n,
+            "ms_segmenter_when_fired": (sum(s.ms["segmenter"] for s in steps) / fired
+                                        if fired else None),
+            "detections": sum(s.detections for s in steps) / n}
 
 
 def _counterpart(config: str) -> str | None:
@@ -673,6 +722,42 @@ def _backend(kind: str, path: str | None, teacher_kind: str | None):
     return build_backend(kind, path)
 
 
+def build_semantics(sec: Any, seed: int) -> Any:
+    """``run.semantics``: None (``kind: none``), or a :class:`Semantics` over the simulated
+    detector (``sim``) or an ONNX detector YAML (``onnx``), refined on events by the
+    simulated or an ONNX segmenter when ``refine`` is true (the paper's P3; else P2)."""
+    from omegaconf import OmegaConf
+
+    from distill.config import to_dataclass
+    from distill.runtime.semantics import Semantics
+    from distill.runtime.trigger import EventTrigger, TriggerConfig
+
+    sec = OmegaConf.to_container(sec, resolve=True) if not isinstance(sec, dict) else sec
+    kind = str(sec.get("kind") or "none")
+    if kind == "none":
+        return None
+    refine = bool(sec.get("refine"))
+    trigger = EventTrigger(to_dataclass(TriggerConfig, sec.get("trigger") or None,
+                                        "run.semantics.trigger"))
+    if kind == "sim":
+        from distill.data.synthetic.detector import SimDetectorConfig, SimulatedDetector
+
+        det = SimulatedDetector(to_dataclass(SimDetectorConfig, sec.get("sim") or None,
+                                             "run.semantics.sim"), seed)
+        return Semantics(det, det if refine else None, trigger)
+    if kind == "onnx":
+        from distill.runtime.detector import OnnxDetector
+        from distill.runtime.segmenter import OnnxSegmenter
+
+        if not sec.get("detector"):
+            raise InputError("semantics.kind=onnx: give semantics.detector=<detector YAML>")
+        if refine and not sec.get("segmenter"):
+            raise InputError("semantics.refine=true: give semantics.segmenter=<segmenter YAML>")
+        return Semantics(OnnxDetector(str(sec["detector"])),
+                         OnnxSegmenter(str(sec["segmenter"])) if refine else None, trigger)
+    raise InputError(f"semantics.kind={kind}: one of none, sim, onnx")
+
+
 def run(cfg: Any) -> int:
     configs = [str(c) for c in cfg.configs]
     base = runtime_base(cfg, "run")   # bad settings are reported before a frame is read
@@ -720,9 +805,18 @@ def run(cfg: Any) -> int:
                              f"add it, or replay configurations without it "
                              f"(configs=[{','.join(without)}])")
         out = root if (cfg.get("out") and len(sources) == 1) else root / name
+        semantics = build_semantics(cfg.get("semantics") or {},
+                                    int(cfg.synthetic.get("seed") or 0))
         results[name] = replay(src, configs, backend, str(cfg.reference), base=base,
                                out=out, bag=bool(cfg.get("bag", False)),
-                               progress=bool(cfg.get("progress", True)))
+                               progress=bool(cfg.get("progress", True)), semantics=semantics)
+        if results[name].get("semantics"):
+            sm = results[name]["semantics"]
+            rate = "" if sm["trigger_rate"] is None else \
+                f"; segmenter on {100 * sm['trigger_rate']:.1f} % of frames ({sm['reasons']})"
+            print(f"semantics: {sm['detections']:.1f} detections per frame, detector "
+                  f"{sm['ms_detector']:.1f} ms, segmenter {sm['ms_segmenter']:.1f} ms per "
+                  f"frame on average{rate}")
         print(table(results[name]))
         print(f"wrote {out / 'metrics.json'}, {out / 'table.md'}, "
               f"{out / 'costmap_overlay.png'}, {out / 'costmap_overlay.gif'}"

@@ -73,8 +73,11 @@ class RuntimeFrame:
     scan: np.ndarray | None = None
     lidar: LidarSpec | None = None
     labels: np.ndarray | None = None   # (H, W) uint8 class ids of the depth grid, 255 none
-                                       # (a detector or a store's labels; the model's own
-                                       # segmentation is used when it has one)
+                                       # (a store's labels; the model's own segmentation
+                                       # is used when it has one)
+    class_labels: np.ndarray | None = None   # (H, W) uint8 class ids for the class-aware
+                                             # inflation only (a detector's boxes or masks,
+                                             # 255 none); None: the labels above
 
 
 @dataclass
@@ -394,9 +397,13 @@ class FusionPipeline:
             # floor pixel whose depth came out a fraction r short
             raised = None if guard.floor_margin is None or learned is None else (
                 learned_px, guard.floor_margin * float(np.asarray(frame.T_base_camera)[2, 3]))
+            classes_w = None
+            if cfg.class_aware:   # a detector's labels, where given, drive the inflation
+                classes_w = labels_w if frame.class_labels is None else cv2.resize(
+                    np.asarray(frame.class_labels, np.uint8), (tof_w.shape[1], tof_w.shape[0]),
+                    interpolation=cv2.INTER_NEAREST)
             cloud, (cloud_src, cloud_cls), cloud_pix = projector.points_with(
-                depth_in, source, labels_w if cfg.class_aware else None, with_index=True,
-                raised=raised)
+                depth_in, source, classes_w, with_index=True, raised=raised)
             if raised is not None:
                 self.counts["guard_floor_margin"] = \
                     self.counts.get("guard_floor_margin", 0) + projector.raised_dropped

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from distill.core.classes import CLASS_ID
 from distill.core.errors import InputError
 from distill.runtime.detector import Detections, box_iou
@@ -18,9 +20,15 @@ class TriggerConfig:
     """When the segmenter runs (each rule can be switched off with null)."""
 
     new_track_classes: tuple[str, ...] = ("person", "glass")   # a detection of these that
-                                                               # continues no box of the
-                                                               # last frame (IoU < track_iou)
+                                                               # continues no recent box
+                                                               # (IoU < track_iou)
     track_iou: float = 0.3
+    track_memory: int = 5                   # a box continues any box of the last n frames
+                                            # (a detection missed for a frame or two is
+                                            # not a new track)
+    confirm_frames: int = 2                 # a new track counts once seen in this many
+                                            # frames in a row (a one-frame false positive
+                                            # or class confusion does not fire)
     coverage_below: float | None = 0.3      # the valid ToF fraction falls below this
     entropy_above: float | None = None      # the student's mean segmentation entropy (nats)
                                             # where learned depth marks near the robot
@@ -33,20 +41,23 @@ class TriggerConfig:
         if unknown:
             raise InputError(f"trigger.new_track_classes: unknown classes {unknown}; ours "
                              f"are {list(CLASS_ID)}")
-        if self.min_gap < 1 or (self.refresh_every is not None and self.refresh_every < 1):
-            raise InputError(f"trigger: min_gap >= 1 and refresh_every >= 1 (or null), got "
-                             f"{self.min_gap} and {self.refresh_every}")
+        if self.min_gap < 1 or self.track_memory < 1 or self.confirm_frames < 1 or (
+                self.refresh_every is not None and self.refresh_every < 1):
+            raise InputError(f"trigger: min_gap, track_memory and refresh_every (or null) "
+                             f">= 1 expected, got {self.min_gap}, {self.track_memory} and "
+                             f"{self.refresh_every}")
 
 
 class EventTrigger:
     """``update(frame, dets, coverage, entropy) -> reasons``: the rules that fire this frame
     (empty: no refinement; a frame without boxes never fires, there is nothing to refine).
-    It remembers the last frame's boxes (for new tracks) and the last frame it fired (for
-    ``min_gap`` and ``refresh_every``); ``fired`` / ``frames`` is the trigger rate."""
+    It remembers the boxes of the last ``track_memory`` frames (for new tracks) and the
+    last frame it fired (for ``min_gap`` and ``refresh_every``); ``fired`` / ``frames`` is
+    the trigger rate."""
 
     def __init__(self, cfg: TriggerConfig | None = None):
         self.cfg = cfg or TriggerConfig()
-        self.prev: Detections | None = None
+        self.recent: list[Detections] = []   # the last track_memory frames' boxes
         self.last_fired: int | None = None
         self.fired = 0
         self.frames = 0
@@ -57,12 +68,7 @@ class EventTrigger:
         watched = {CLASS_ID[c] for c in cfg.new_track_classes}
         for i in range(len(dets)):
             k = int(dets.classes[i])
-            if k not in watched:
-                continue
-            same = [] if self.prev is None else [
-                j for j in range(len(self.prev)) if int(self.prev.classes[j]) == k]
-            best = box_iou(dets.boxes[i], self.prev.boxes[same]).max() if same else 0.0
-            if best < cfg.track_iou:
+            if k in watched and self._new_track(dets.boxes[i], k):
                 reasons.append(f"new {[n for n, v in CLASS_ID.items() if v == k][0]}")
                 break
         if cfg.coverage_below is not None and coverage is not None \
@@ -73,7 +79,7 @@ class EventTrigger:
         since = None if self.last_fired is None else frame - self.last_fired
         if cfg.refresh_every is not None and (since is None or since >= cfg.refresh_every):
             reasons.append("refresh")
-        self.prev = dets
+        self.recent = (self.recent + [dets])[-(cfg.track_memory + cfg.confirm_frames):]
         self.frames += 1
         # nothing to refine without a box
         if reasons and len(dets) and (since is None or since >= cfg.min_gap):
@@ -81,3 +87,26 @@ class EventTrigger:
             self.fired += 1
             return reasons
         return []
+
+    def _new_track(self, box: np.ndarray, k: int) -> bool:
+        """``box`` (class ``k``) continues boxes of the last ``confirm_frames - 1`` frames,
+        one after another, and the first of them continues nothing of the
+        ``track_memory`` frames before it: a track that starts now."""
+        cfg = self.cfg
+        chain = cfg.confirm_frames - 1
+        if len(self.recent) < chain:
+            return False
+        cur = np.asarray(box, np.float32)[None]
+        for d in reversed(self.recent[len(self.recent) - chain:]):   # walk the track back
+            cand = d.boxes[d.classes == k]
+            if not len(cand):
+                return False
+            iou = box_iou(cur, cand)[0]
+            if iou.max() < cfg.track_iou:
+                return False
+            cur = cand[int(iou.argmax())][None]
+        older = [d.boxes[d.classes == k] for d in
+                 self.recent[max(0, len(self.recent) - chain - cfg.track_memory):
+                             len(self.recent) - chain]]
+        older = np.concatenate(older) if older else np.zeros((0, 4), np.float32)
+        return not len(older) or box_iou(cur, older).max() < cfg.track_iou
