@@ -25,8 +25,11 @@ def test_bad_map_files_are_named(tmp_path):
     (tmp_path / "m.yaml").write_text("image: m.pgm\nresolution: fine\norigin: [0, 0, 0]\n")
     with pytest.raises(MapError, match="m.pgm: missing"):
         OccupancyMap.load(tmp_path / "m.yaml")
-    with pytest.raises(MapError, match="missing"):
+    with pytest.raises(MapError, match="none.yaml: map YAML not found"):
         OccupancyMap.load(tmp_path / "none.yaml")
+    (tmp_path / "list.yaml").write_text("[1, 2]\n")
+    with pytest.raises(MapError, match="list.yaml: expected a mapping, got list"):
+        OccupancyMap.load(tmp_path / "list.yaml")
 
 
 def test_true_grid_is_conservative_on_misaligned_coarser_grids():

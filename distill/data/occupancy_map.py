@@ -55,15 +55,10 @@ class OccupancyMap:
     @classmethod
     def load(cls, yaml_path: str | os.PathLike) -> OccupancyMap:
         """Load a map_server map (trinary or thresholded 'scale'/'raw' images alike)."""
+        from distill.runtime.backend import read_yaml
+
         yaml_path = Path(yaml_path)
-        if not yaml_path.is_file():
-            raise MapError(f"{yaml_path}: missing")
-        try:
-            meta = yaml.safe_load(yaml_path.read_text()) or {}
-        except yaml.YAMLError as e:
-            raise MapError(f"{yaml_path}: invalid YAML ({e})") from e
-        if not isinstance(meta, dict):
-            raise MapError(f"{yaml_path}: expected a mapping")
+        meta = read_yaml(yaml_path, "map YAML", MapError)
         for key in ("image", "resolution", "origin"):
             if key not in meta:
                 raise MapError(f"{yaml_path}: missing field '{key}'")

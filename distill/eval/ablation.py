@@ -32,6 +32,7 @@ import yaml
 from omegaconf import DictConfig, OmegaConf
 
 from distill.config import ConfigError, compose, conf_dir
+from distill.runtime.backend import read_yaml
 
 log = logging.getLogger(__name__)
 
@@ -103,10 +104,7 @@ def load_graph(graph: str) -> Graph:
     path = graph_path(graph)
     if not path.is_file():
         raise ConfigError(f"graph={graph}: {path} is missing")
-    try:
-        raw = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise ConfigError(f"{path}: not valid YAML ({e})") from e
+    raw = read_yaml(path, "ablation graph", ConfigError)
     if not isinstance(raw.get("phases"), dict) or not raw["phases"]:
         raise ConfigError(f"{path}: 'phases' must map phase names to {{recipe, after}}")
     phases = {}

@@ -72,6 +72,23 @@ class ModelSpec:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+def read_yaml(path: str | Path, what: str, error: type[InputError] = InputError
+              ) -> dict[str, Any]:
+    """The mapping in a YAML file (``what``: the kind of file, for the errors); a missing
+    file, invalid YAML or another kind of document is an ``error`` (an :class:`InputError`
+    subclass: MapError, ConfigError, ...) naming it."""
+    p = Path(path)
+    if not p.is_file():
+        raise error(f"{p}: {what} not found")
+    try:
+        y = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise error(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(y, dict):
+        raise error(f"{p}: expected a mapping, got {type(y).__name__}")
+    return y
+
+
 def read_spec(path: str | Path) -> ModelSpec:
     """A bundle folder (manifest.json), a foreign-model YAML, or a bare .onnx (ImageNet
     normalisation, the graph's input size, metric depth)."""
@@ -93,7 +110,7 @@ def read_spec(path: str | Path) -> ModelSpec:
                                                      tuple(inp.get("std", IMAGENET_STD))),
                          "depth", "seg_logits", kind, str(mf), m)
     if p.suffix in (".yaml", ".yml"):
-        y = yaml.safe_load(p.read_text()) or {}
+        y = read_yaml(p, "model YAML")
         for key in ("model", "input"):
             if key not in y:
                 raise InputError(f"{p}: missing '{key}' (model file and input size)")

@@ -27,11 +27,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import yaml
 
 from distill.core.classes import CLASS_ID, IGNORE_INDEX
 from distill.core.errors import InputError
-from distill.runtime.backend import InputSpec, ort_session
+from distill.runtime.backend import InputSpec, ort_session, read_yaml
 
 LAYOUTS = ("yolov8", "yolov5")
 # who wins where boxes overlap: the paper's class-aware order, the most important last
@@ -67,14 +66,7 @@ class Detections:
 def read_detector_spec(path: str | Path) -> DetectorSpec:
     """The detector's YAML; every missing or wrong field is named with the file."""
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"{p}: detector YAML not found")
-    try:
-        y = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise InputError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
-    if not isinstance(y, dict):
-        raise InputError(f"{p}: expected a mapping, got {type(y).__name__}")
+    y = read_yaml(p, "detector YAML")
     known = {"model", "input", "layout", "classes", "class_map", "score_threshold",
              "iou_threshold", "max_detections"}
     unknown = sorted(set(y) - known)

@@ -28,11 +28,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import yaml
 
 from distill.core.errors import InputError
 from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
-from distill.runtime.backend import InputSpec, ort_session
+from distill.runtime.backend import InputSpec, ort_session, read_yaml
 from distill.runtime.detector import Detections, box_iou
 
 DECODER_INPUTS = ("image_embeddings", "point_coords", "point_labels", "mask_input",
@@ -49,14 +48,7 @@ class SegmenterSpec:
 
 def read_segmenter_spec(path: str | Path) -> SegmenterSpec:
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"{p}: segmenter YAML not found")
-    try:
-        y = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise InputError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
-    if not isinstance(y, dict):
-        raise InputError(f"{p}: expected a mapping, got {type(y).__name__}")
+    y = read_yaml(p, "segmenter YAML")
     unknown = sorted(set(y) - {"encoder", "decoder", "input"})
     if unknown:
         raise InputError(f"{p}: unknown keys {unknown}; known keys are "
