@@ -28,7 +28,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from distill.core.classes import CLASS_ID, IGNORE_INDEX
+from distill.core.classes import CLASS_ID, IGNORE_INDEX, check_class_names
 from distill.core.errors import InputError
 from distill.runtime.backend import InputSpec, ort_session, read_yaml
 
@@ -83,10 +83,7 @@ def read_detector_spec(path: str | Path) -> DetectorSpec:
         raise InputError(f"{p}: layout {layout!r}: one of {list(LAYOUTS)}")
     classes = [str(c) for c in y["classes"]]
     cmap = {str(k): str(v) for k, v in (y["class_map"] or {}).items()}
-    not_ours = sorted({v for v in cmap.values() if v not in CLASS_ID})
-    if not_ours:
-        raise InputError(f"{p}: class_map maps to unknown classes {not_ours}; ours are "
-                         f"{list(CLASS_ID)}")
+    check_class_names(cmap.values(), f"{p}: class_map maps to")
     not_theirs = sorted(k for k in cmap if k not in classes)
     if not_theirs:
         raise InputError(f"{p}: class_map names {not_theirs}, which are not in classes")

@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 import yaml
 
-from distill.core.classes import CLASS_ID
+from distill.core.classes import CLASS_ID, check_class_names
 from distill.core.errors import InputError
 from distill.core.validity import ValidityConfig, valid_mask
 from distill.runtime.backproject import BackProjector, CloudConfig, auto_stride
@@ -136,10 +136,7 @@ def _read_named(path: Path) -> dict[str, Any]:
                          f"{sorted(spec) if isinstance(spec, dict) else type(spec).__name__}")
     cm = dict(spec.get("costmap") or {})
     if "class_radii" in cm:
-        unknown = [k for k in cm["class_radii"] if k not in CLASS_ID]
-        if unknown:
-            raise InputError(f"{path}: costmap.class_radii: unknown classes {unknown}; "
-                             f"classes are {list(CLASS_ID)}")
+        check_class_names(cm["class_radii"], f"{path}: costmap.class_radii")
         cm["class_radii"] = {CLASS_ID[k]: float(v) for k, v in cm["class_radii"].items()}
     if cm:
         spec["costmap"] = cm

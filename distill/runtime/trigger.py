@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from distill.core.classes import CLASS_ID
+from distill.core.classes import CLASS_ID, check_class_names
 from distill.core.errors import InputError
 from distill.runtime.detector import Detections, box_iou
 
@@ -36,11 +36,8 @@ class TriggerConfig:
     min_gap: int = 1                        # never twice within this many frames
 
     def __post_init__(self) -> None:
-        self.new_track_classes = tuple(self.new_track_classes)
-        unknown = [c for c in self.new_track_classes if c not in CLASS_ID]
-        if unknown:
-            raise InputError(f"trigger.new_track_classes: unknown classes {unknown}; ours "
-                             f"are {list(CLASS_ID)}")
+        self.new_track_classes = check_class_names(self.new_track_classes,
+                                                   "trigger.new_track_classes")
         if self.min_gap < 1 or self.track_memory < 1 or self.confirm_frames < 1 or (
                 self.refresh_every is not None and self.refresh_every < 1):
             raise InputError(f"trigger: min_gap, track_memory and refresh_every (or null) "

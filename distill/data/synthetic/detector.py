@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from distill.core.classes import CLASS_ID
+from distill.core.classes import CLASS_ID, check_class_names
 from distill.core.errors import InputError
 from distill.runtime.detector import Detections
 
@@ -46,11 +46,7 @@ class SimDetectorConfig:
     score: float = 0.8           # the score given to every box
 
     def __post_init__(self) -> None:
-        self.classes = tuple(self.classes)
-        bad = [c for c in self.classes if c not in CLASS_ID]
-        if bad:
-            raise InputError(f"sim_detector.classes: unknown classes {bad}; ours are "
-                             f"{list(CLASS_ID)}")
+        self.classes = check_class_names(self.classes, "sim_detector.classes")
         if not 0 <= self.p_max <= 1 or not 0 <= self.confusion <= 1 \
                 or self.false_positives < 0 or self.miss_scale_m <= 0:
             raise InputError("sim_detector: p_max and confusion in [0, 1], "
