@@ -105,7 +105,7 @@ def test_labels_follow_the_papers_priority_and_masks():
 
 @pytest.mark.parametrize("change, message", [
     ({"layout": "ssd"}, "layout 'ssd': one of"),
-    ({"class_map": {"person": "human"}}, "class_map maps to unknown classes ['human']"),
+    ({"class_map": {"person": "human"}}, "class_map values: unknown classes ['human']"),
     ({"class_map": {"sofa": "furniture"}}, "class_map names ['sofa'], which are not in"),
     ({"classes": ["person", "chair"]}, "expects (1, 4 + C, N) with 6 on axis 1"),
     ({"model": "nothere.onnx"}, "nothere.onnx: model file is missing"),

@@ -83,7 +83,7 @@ def read_detector_spec(path: str | Path) -> DetectorSpec:
         raise InputError(f"{p}: layout {layout!r}: one of {list(LAYOUTS)}")
     classes = [str(c) for c in y["classes"]]
     cmap = {str(k): str(v) for k, v in (y["class_map"] or {}).items()}
-    check_class_names(cmap.values(), f"{p}: class_map maps to")
+    check_class_names(cmap.values(), f"{p}: class_map values")
     not_theirs = sorted(k for k in cmap if k not in classes)
     if not_theirs:
         raise InputError(f"{p}: class_map names {not_theirs}, which are not in classes")
