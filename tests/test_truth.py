@@ -358,3 +358,32 @@ def test_a_persisted_false_cell_keeps_the_attribution_of_its_last_marking():
     # without a record persisted cells keep the old names
     plain = decompose(lethal, ft2, none).counts()
     assert plain["false_by_class"]["persisted"] == plain["false_by_cause"]["persisted"] == 6
+
+
+def test_person_scores_count_the_cells_labelled_person():
+    """A lethal cell labelled person at a true person is a hit, one elsewhere is not; the
+    lethal cells at a true person that are not labelled person are missed."""
+    from distill.eval.truth import person_scores
+
+    lethal = np.zeros((5, 5), bool)
+    lethal[1, 1] = lethal[1, 2] = lethal[4, 4] = True
+    near = np.zeros((5, 5), bool)
+    near[0:3, 0:3] = True
+    labelled = np.zeros((5, 5), bool)
+    labelled[1, 1] = labelled[4, 4] = True
+    s = person_scores(lethal, labelled, near)
+    assert s["person_precision"] == 0.5 and s["person_recall"] == 0.5
+    assert s["person_cells"] == 2
+    assert np.isnan(person_scores(lethal, np.zeros((5, 5), bool), near)["person_precision"])
+
+
+def test_the_frame_truth_knows_where_its_people_are():
+    from distill.eval.truth import SceneTruth, frame_truth
+
+    empty = OccupancyMap(np.full((40, 40), FREE, np.int8), 0.05, (0.0, 0.0, 0.0))
+    # object, class, cx, cy, r, z0, z1: a person and a (moving) chair
+    moving = np.array([[0, 2, 0.5, 0.5, 0.1, 0.0, 1.7], [1, 3, 1.5, 1.5, 0.1, 0.0, 0.8]])
+    ft = frame_truth(SceneTruth(empty), moving, (0, 0), (40, 40), 0.05)
+    assert ft.person_near1[10, 10] and not ft.person_near1[30, 30]
+    assert ft.truth[30, 30]   # the chair is an obstacle, not a person
+    assert frame_truth(SceneTruth(empty), None, (0, 0), (40, 40), 0.05).person_near1 is None

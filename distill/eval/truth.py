@@ -42,10 +42,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from distill.core.classes import CLASSES, IGNORE_INDEX
+from distill.core.classes import CLASSES, IGNORE_INDEX, PERSON
 from distill.core.errors import InputError
 from distill.data.occupancy_map import OccupancyMap
-from distill.data.true_occupancy import Grid, true_grid
+from distill.data.true_occupancy import Grid, in_band, rasterise_circles, true_grid
 from distill.runtime.costmap import LETHAL, shift_window
 from distill.runtime.fuse import SOURCE_LEARNED, SOURCE_TOF
 
@@ -128,6 +128,8 @@ class FrameTruth:
     dist: np.ndarray           # metres to the nearest true cell (inf without any)
     camera_block: np.ndarray   # cells that stop the camera's line of sight (opaque)
     lidar_block: np.ndarray    # cells that stop the LiDAR and that it sees
+    person_near1: np.ndarray | None = None   # a true person (a moving object of class
+                                             # person) within Chebyshev distance 1
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -143,7 +145,14 @@ def frame_truth(st: SceneTruth, moving: np.ndarray | None, origin_cell: tuple[in
     truth = true_grid(st.band, moving, grid, st.height_band)
     pad = true_grid(st.band, moving, Grid((ox - r, oy - r), (shape[0] + 2, shape[1] + 2), r),
                     st.height_band)
-    near1 = cv2.dilate(pad.astype(np.uint8), np.ones((3, 3), np.uint8))[1:-1, 1:-1] > 0
+    near1 = _dilate1(pad)
+    person = None
+    if moving is not None and len(moving):
+        people = moving[(moving[:, 1] == PERSON)
+                        & in_band(moving[:, 5], moving[:, 6], st.height_band)]
+        person = _dilate1(rasterise_circles(Grid((ox - r, oy - r), (shape[0] + 2,
+                                                                    shape[1] + 2), r),
+                                            people[:, 2:4], people[:, 4]))
     dist = cv2.distanceTransform((~truth).astype(np.uint8), cv2.DIST_L2,
                                  cv2.DIST_MASK_PRECISE) * r if truth.any() \
         else np.full(truth.shape, np.inf, np.float32)
@@ -154,7 +163,13 @@ def frame_truth(st: SceneTruth, moving: np.ndarray | None, origin_cell: tuple[in
         h = float(st.lidar_height)
         lidar = true_grid(st.lidar_plane, moving, grid, (h, h))
     return FrameTruth((int(origin_cell[0]), int(origin_cell[1])), r, truth, near1,
-                      dist.astype(np.float32), cam, lidar)
+                      dist.astype(np.float32), cam, lidar, person)
+
+
+def _dilate1(pad: np.ndarray) -> np.ndarray:
+    """The cells of a grid padded by one cell that have a True cell within Chebyshev
+    distance 1, unpadded."""
+    return cv2.dilate(pad.astype(np.uint8), np.ones((3, 3), np.uint8))[1:-1, 1:-1] > 0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -316,6 +331,21 @@ def score(lethal: np.ndarray, ft: FrameTruth, obs: np.ndarray | None,
         out["recall_seen"] = int((lethal & seen).sum()) / ns if ns else math.nan
         out["seen_cells"] = float(ns)
     return out
+
+
+def person_scores(lethal: np.ndarray, labelled: np.ndarray, person_near1: np.ndarray
+                  ) -> dict[str, float]:
+    """How well a class-aware costmap knows its people (a person takes the largest
+    inflation radius): ``person_precision``, the share of the lethal cells it labels person
+    that lie within one cell of a true person; ``person_recall``, the share of the lethal
+    cells within one cell of a true person that it labels person; ``person_cells``, the
+    lethal cells labelled person. NaN where a ratio has nothing to count."""
+    lab = lethal & labelled
+    near = lethal & person_near1
+    n, m = int(lab.sum()), int(near.sum())
+    hit = int((lab & person_near1).sum())
+    return {"person_precision": hit / n if n else math.nan,
+            "person_recall": hit / m if m else math.nan, "person_cells": float(n)}
 
 
 def depth_edges(depth: np.ndarray, rel: float = EDGE_REL, radius: int = EDGE_PX
@@ -695,4 +725,6 @@ class FrameScorer:
                    bool(pipe.cfg.use_lidar), self.gt, self.edges)
         for group, d in decompose(lethal, ft, mk, record=record).counts().items():
             out.update({f"{group}.{k}": v for k, v in d.items()})
+        if getattr(pipe.cfg, "class_aware", False) and ft.person_near1 is not None:
+            out.update(person_scores(lethal, pipe.costmap.classes == PERSON, ft.person_near1))
         return out
