@@ -7,12 +7,14 @@
 #       rosbag.topics.camera_info=/cam/info rosbag.topics.scan=/scan rosbag.topics.odom=/odom \
 #       configs=[L,L+S] backend.kind=none               (a ROS bag read directly)
 #   distill run configs=[L+D] runtime.costmap.inflation_radius=0.4   (any runtime value)
+#   distill run synthetic.scenes=[lobby] stack=P3 configs=[A5]   (the paper's stack P3)
 defaults:
   - convert_rosbag@rosbag   # the converter's topic mapping and options, under rosbag.*
   - safeguards: default     # on learned depth (conf/safeguards/): safeguards.persistence=[3,5]
   - calibration: default    # scale calibration (conf/calibration/): calibration.metric_policy=none
   - /runtime_settings@runtime   # validity, cloud, costmap (distill/runtime/pipeline.py:
                                 # RuntimeSettings): runtime.costmap.inflation_radius=0.4
+  - stack: none              # a named perception stack (conf/stack/): stack=P1|P2|P3|P4
   - _self_
 store: null           # a frame store (synthetic stores carry truth: map.yaml, dynamic.csv)
 synthetic:            # or the synthetic world rendered live (when store is null)
@@ -40,8 +42,31 @@ progress: true        # a bar over the frames (stderr)
 semantics:            # labels for the class-aware configurations (A5, A6, L+D+dyn) from a
   kind: none          # detector: none | sim (the synthetic world's simulated detector,
                       # synthetic.scenes only) | onnx (semantics.detector=<detector YAML>)
+                      # | truth (the frames' own labels: the bound the others are
+                      # measured against)
   refine: false       # true: a segmenter refines the boxes when the trigger fires (P3)
+  refine_boxes: event # which boxes an event refines: event (its new tracks and the boxes
+                      # without a carried mask; all on a coverage/refresh event) | all
   detector: null      # onnx: the detector YAML (distill/runtime/detector.py)
   segmenter: null     # onnx with refine: the segmenter YAML (distill/runtime/segmenter.py)
-  trigger: {}         # TriggerConfig (distill/runtime/trigger.py): trigger.coverage_below=0.2
-  sim: {}             # SimDetectorConfig (distill/data/synthetic/detector.py): sim.p_max=0.9
+  trigger:            # the event rules (distill/runtime/trigger.py: TriggerConfig); null
+                      # switches a rule off
+    new_track_classes: [person, glass]   # a detection of these that starts a track
+    track_iou: 0.3                       # a box continues one of IoU >= this
+    track_memory: 5                      # ... of the last n frames
+    confirm_frames: 2                    # a new track counts once seen this many frames
+    coverage_below: 0.3                  # the valid ToF fraction falls below this
+    entropy_above: null                  # (not in a replay: no segmentation entropy)
+    refresh_every: null                  # at least every n frames
+    min_gap: 1                           # never twice within this many frames
+  sim:                # the simulated detector and segmenter (distill/data/synthetic/
+                      # detector.py: SimDetectorConfig), the project's assumptions
+    classes: [person, furniture, glass]
+    p_max: 0.95          # detection probability of a near, fully visible object
+    miss_scale_m: 12.0   # misses rise with distance: p_max * exp(-d / scale)
+    min_pixels: 150      # ... and occlusion: * min(1, visible pixels / this)
+    jitter: 0.05         # box side noise, a fraction of the box size (1 sigma)
+    confusion: 0.03      # a found object labelled as another detected class
+    false_positives: 0.1 # Poisson mean of spurious boxes per frame
+    mask_error_px: 2     # the segmenter's boundary error (grow or shrink, pixels)
+    score: 0.8

@@ -65,6 +65,13 @@ PAIRS: list[tuple] = [
     ("sim", "episode", "distill.sim.episode:EpisodeConfig", True),
     ("synth", "rig", "distill.data.synthetic.rig:RigConfig", True),
     ("synth", "trajectory", "distill.data.synthetic.trajectory:TrajectoryConfig", True),
+    ("stack/none", "stack", "distill.eval.stacks:StackSpec", True),
+    ("run", "semantics.trigger", "distill.runtime.trigger:TriggerConfig", True),
+    ("run", "semantics.sim", "distill.data.synthetic.detector:SimDetectorConfig", True),
+    ("stack/P1", "stack", "distill.eval.stacks:StackSpec", False),
+    ("stack/P2", "stack", "distill.eval.stacks:StackSpec", False),
+    ("stack/P3", "stack", "distill.eval.stacks:StackSpec", False),
+    ("stack/P4", "stack", "distill.eval.stacks:StackSpec", False),
 ]
 
 

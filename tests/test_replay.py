@@ -9,6 +9,7 @@ import pytest
 
 from distill.cli.main import main
 from distill.config import compose
+from distill.core.errors import InputError
 from distill.data.synthetic.generate import generate, job_from_config
 from distill.eval.replay import LabelBackend, StoreSource, replay, table
 
@@ -293,4 +294,32 @@ def test_detector_labels_drive_the_class_aware_configurations(tmp_path, capsys):
     assert "semantics:" in capsys.readouterr().out
     assert m["configs"]["A5"]["occupied_mean"] > 0
     assert main(["run", "synthetic.scenes=[lobby]", "semantics.kind=magic"]) == 2
-    assert "semantics.kind=magic: one of none, sim, onnx" in capsys.readouterr().err
+    assert "semantics.kind=magic: one of none, truth, sim, onnx" in capsys.readouterr().err
+    assert main(["run", "synthetic.scenes=[lobby]", "semantics.kind=sim",
+                 "semantics.trigger.entropy_above=0.5"]) == 2
+    assert "entropy_above: a replay has no segmentation entropy" in capsys.readouterr().err
+
+
+def test_true_labels_and_the_people_table(tmp_path, capsys):
+    """semantics.kind=truth: the frames' own labels drive A5, which reports how well its
+    costmap knows its people; a source without labels is refused in one line."""
+    from dataclasses import replace
+
+    from distill.eval.replay import SyntheticSource, TrueLabels, with_semantics
+    from distill.runtime.pipeline import PipelineConfig
+
+    src = SyntheticSource("lobby", 1, 0, size=(60, 80))
+    frame = next(src.frames())[0]
+    got = with_semantics(frame, TrueLabels(), src, PipelineConfig(), [])
+    assert got.class_labels is frame.labels
+    with pytest.raises(InputError, match="semantics.kind=truth: .* has no labels"):
+        with_semantics(replace(frame, labels=None), TrueLabels(), src, PipelineConfig(), [])
+    out = tmp_path / "o"
+    assert main(["run", "synthetic.scenes=[lobby]", "synthetic.frames=4", "configs=[L,A5]",
+                 "semantics.kind=truth", "synthetic.size=[60,80]", "progress=false",
+                 f"out={out}"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["semantics"] == {"kind": "truth"}
+    assert set(m["configs"]["A5"]["people"]) == {"precision", "recall", "cells"}
+    assert "people" not in m["configs"]["L"]   # not class-aware: no person labels
+    assert "person precision" in capsys.readouterr().out

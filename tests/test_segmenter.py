@@ -160,3 +160,45 @@ def test_masks_are_carried_by_their_box_or_fall_back_to_it():
                                (H, W))
     assert moved[20:30, 15:25].all() and moved.sum() == m.sum()
     assert other.all()   # no refined box of its own: the whole box
+
+
+class Counting:
+    """A segmenter that records the boxes of each call and returns their lower halves."""
+
+    def __init__(self):
+        self.calls: list[int] = []
+
+    def masks(self, rgb, boxes):
+        self.calls.append(len(boxes))
+        out = []
+        for x0, y0, x1, y1 in np.asarray(boxes, np.float32).reshape(-1, 4):
+            m = np.zeros(rgb.shape[:2], bool)
+            m[int((y0 + y1) / 2):int(y1), int(x0):int(x1)] = True
+            out.append(m)
+        return out
+
+
+def test_an_event_refines_only_its_boxes_unless_it_is_about_the_whole_frame():
+    """A second person entering refines that person's box only; the first keeps its
+    carried mask. A ToF-coverage event, or refine="all", refines every box."""
+    rgb = np.zeros((H, W, 3), np.uint8)
+    a = (4, 4, 20, 44, PERSON)
+    b = (40, 4, 56, 44, PERSON)
+    seq = [_dets(a), _dets(a), _dets(a), _dets(a, b), _dets(a, b), _dets(a, b)]
+    seg = Counting()
+    sem = Semantics(Scripted(seq), seg, EventTrigger(TriggerConfig(coverage_below=0.3)))
+    steps = [sem.labels(rgb, (H, W), coverage=c) for c in (0.6, 0.6, 0.6, 0.6, 0.6, 0.1)]
+    # frame 1: a confirmed (one box); frame 4: b confirmed (b only); frame 5: coverage (both)
+    assert seg.calls == [1, 1, 2] and [s.refined for s in steps] == [0, 1, 0, 0, 1, 2]
+    assert sem.boxes_refined == 4
+    # a's carried mask is still its lower half at frame 4
+    assert (steps[4].labels[:20, 4:20] == IGNORE_INDEX).all()
+    assert (steps[4].labels[26:44, 4:20] == PERSON).all()
+    seg_all = Counting()
+    sem = Semantics(Scripted(seq), seg_all, EventTrigger(TriggerConfig(coverage_below=0.3)),
+                    refine="all")
+    for c in (0.6, 0.6, 0.6, 0.6, 0.6, 0.1):
+        sem.labels(rgb, (H, W), coverage=c)
+    assert seg_all.calls == [1, 2, 2]
+    with pytest.raises(InputError, match="refine_boxes=some: one of"):
+        Semantics(Scripted(seq), seg_all, refine="some")

@@ -310,7 +310,7 @@ def replay(source: Any, configs: list[str], backend: Any = None,
         if labels is not None:
             labels.current = teacher
         if semantics is not None:
-            frame = _with_semantics(frame, semantics, source, base, sem_steps)
+            frame = with_semantics(frame, semantics, source, base, sem_steps)
         results = {c: p.step(frame) for c, p in pipes.items()}
         cells = {c: _cells(r.costmap, pipes[c].costmap.origin_cell)
                  for c, r in results.items()}
@@ -397,13 +397,27 @@ def replay(source: Any, configs: list[str], backend: Any = None,
 
 
 
-def _with_semantics(frame: RuntimeFrame, semantics: Any, source: Any, base: PipelineConfig,
+class TrueLabels:
+    """``semantics.kind=truth``: the frame's own labels (the synthetic world's, or a
+    store's) drive the class-aware inflation, the bound that a detector's labels and the
+    student's head are measured against."""
+
+    detector = segmenter = None
+
+
+def with_semantics(frame: RuntimeFrame, semantics: Any, source: Any, base: PipelineConfig,
                     steps: list[Any]) -> RuntimeFrame:
     """``frame`` with the detector's labels for the class-aware inflation (a simulated
-    detector is fed the live render first)."""
+    detector is fed the live render first), or its own labels (:class:`TrueLabels`)."""
     from dataclasses import replace as dc_replace
 
     from distill.core.validity import valid_mask
+
+    if isinstance(semantics, TrueLabels):
+        if frame.labels is None:
+            raise InputError(f"semantics.kind=truth: {getattr(source, 'name', 'the source')} "
+                             "has no labels (a synthetic scene or a store with labels has)")
+        return dc_replace(frame, class_labels=frame.labels)
 
     det = semantics.detector
     if hasattr(det, "feed"):
@@ -424,17 +438,21 @@ def _semantics_summary(semantics: Any, steps: list[Any]) -> dict[str, Any]:
     """The detector's and segmenter's mean cost per frame and how often the trigger fired."""
     from collections import Counter
 
+    if isinstance(semantics, TrueLabels):
+        return {"kind": "truth"}
     n = max(len(steps), 1)
     reasons = Counter(r if r.startswith(("new", "refresh")) else r.rsplit(" ", 1)[0]
                       for s in steps for r in s.fired)
     fired = sum(1 for s in steps if s.fired)
-    return {"frames": len(steps), "refined": semantics.segmenter is not None,
+    return {"kind": "detector", "frames": len(steps),
+            "refined": semantics.segmenter is not None,
             "trigger_rate": fired / n if semantics.segmenter is not None else None,
             "reasons": dict(reasons),
             "ms_detector": sum(s.ms["detector"] for s in steps) / n,
             "ms_segmenter": sum(s.ms["segmenter"] for s in steps) / n,
             "ms_segmenter_when_fired": (sum(s.ms["segmenter"] for s in steps) / fired
                                         if fired else None),
+            "boxes_per_event": (sum(s.refined for s in steps) / fired if fired else None),
             "detections": sum(s.detections for s in steps) / n}
 
 
@@ -539,6 +557,9 @@ def _summary(m: dict[str, list[float]], ref: dict[str, list[float]], last) -> di
         "ms": {k[3:]: _mean(v) for k, v in m.items() if k.startswith("ms_")},
         "counts": {k: int(v) for k, v in last.counts.items()},
     }
+    if "person_cells" in m:   # a class-aware configuration on a source with people
+        out["people"] = {k: _mean(m.get(f"person_{k}")) for k in ("precision", "recall",
+                                                                  "cells")}
     if last.scale is not None:
         out["scale_health"] = {k: last.scale.counts.get(k, 0)
                                for k in ("fits", "gated", "held", "lost", "low_coverage")}
@@ -597,6 +618,14 @@ def table(result: dict[str, Any]) -> str:
             for g, keys in groups:
                 row += [_f((s.get(g) or {}).get(k)) for k in keys]
             lines.append("| " + " | ".join(row) + " |")
+    people = {c: s["people"] for c, s in result["configs"].items() if s.get("people")}
+    if people:
+        lines += ["", "People, class-aware configurations (a lethal cell labelled person "
+                  "within one cell of a true person; recall over the lethal cells there):", "",
+                  "| config | person precision | person recall | person cells |",
+                  "|---|---|---|---|"]
+        lines += [f"| {c} | {_f(v['precision'], True)} | {_f(v['recall'], True)} | "
+                  f"{_f(v['cells'])} |" for c, v in people.items()]
     return "\n".join(lines)
 
 
@@ -736,15 +765,23 @@ def build_semantics(sec: Any, seed: int) -> Any:
     kind = str(sec.get("kind") or "none")
     if kind == "none":
         return None
+    if kind == "truth":
+        return TrueLabels()
     refine = bool(sec.get("refine"))
+    boxes = str(sec.get("refine_boxes") or "event")
     trigger = EventTrigger(to_dataclass(TriggerConfig, sec.get("trigger") or None,
                                         "run.semantics.trigger"))
+    if trigger.cfg.entropy_above is not None:
+        raise InputError("run.semantics.trigger.entropy_above: a replay has no segmentation "
+                         "entropy to give the trigger (P3's relative-depth model has no "
+                         "segmentation head); the rule serves callers of EventTrigger.update "
+                         "that pass one")
     if kind == "sim":
         from distill.data.synthetic.detector import SimDetectorConfig, SimulatedDetector
 
         det = SimulatedDetector(to_dataclass(SimDetectorConfig, sec.get("sim") or None,
                                              "run.semantics.sim"), seed)
-        return Semantics(det, det if refine else None, trigger)
+        return Semantics(det, det if refine else None, trigger, boxes)
     if kind == "onnx":
         from distill.runtime.detector import OnnxDetector
         from distill.runtime.segmenter import OnnxSegmenter
@@ -754,8 +791,9 @@ def build_semantics(sec: Any, seed: int) -> Any:
         if refine and not sec.get("segmenter"):
             raise InputError("semantics.refine=true: give semantics.segmenter=<segmenter YAML>")
         return Semantics(OnnxDetector(str(sec["detector"])),
-                         OnnxSegmenter(str(sec["segmenter"])) if refine else None, trigger)
-    raise InputError(f"semantics.kind={kind}: one of none, sim, onnx")
+                         OnnxSegmenter(str(sec["segmenter"])) if refine else None, trigger,
+                         boxes)
+    raise InputError(f"semantics.kind={kind}: one of none, truth, sim, onnx")
 
 
 def run(cfg: Any) -> int:
@@ -790,6 +828,15 @@ def run(cfg: Any) -> int:
     else:
         raise InputError("give store=<frame store>, rosbag.bag=<bag> (with rosbag.topics.*) "
                          "or synthetic.scenes=[corridor,lobby]")
+    from omegaconf import OmegaConf
+
+    from distill.eval.stacks import check_depth, cost, line, semantics_for, stack_spec
+
+    stack = stack_spec(OmegaConf.to_container(cfg.stack, resolve=True)
+                       if cfg.get("stack") is not None else None)
+    sem_sec = semantics_for(stack, OmegaConf.to_container(cfg.semantics, resolve=True)
+                            if cfg.get("semantics") is not None else {},
+                            all(isinstance(s, SyntheticSource) for s in sources.values()))
     results = {}
     root = Path(str(cfg.out)) if cfg.get("out") else Path("runs") / "run"
     for name, src in sources.items():
@@ -804,19 +851,24 @@ def run(cfg: Any) -> int:
             raise InputError(f"configs {needs_lidar} use the LiDAR, but {src.no_lidar}; "
                              f"add it, or replay configurations without it "
                              f"(configs=[{','.join(without)}])")
+        check_depth(stack, backend, configs)
         out = root if (cfg.get("out") and len(sources) == 1) else root / name
-        semantics = build_semantics(cfg.get("semantics") or {},
-                                    int(cfg.synthetic.get("seed") or 0))
+        semantics = build_semantics(sem_sec, int(cfg.synthetic.get("seed") or 0))
         results[name] = replay(src, configs, backend, str(cfg.reference), base=base,
                                out=out, bag=bool(cfg.get("bag", False)),
                                progress=bool(cfg.get("progress", True)), semantics=semantics)
-        if results[name].get("semantics"):
+        if (results[name].get("semantics") or {}).get("kind") == "detector":
             sm = results[name]["semantics"]
             rate = "" if sm["trigger_rate"] is None else \
                 f"; segmenter on {100 * sm['trigger_rate']:.1f} % of frames ({sm['reasons']})"
             print(f"semantics: {sm['detections']:.1f} detections per frame, detector "
                   f"{sm['ms_detector']:.1f} ms, segmenter {sm['ms_segmenter']:.1f} ms per "
                   f"frame on average{rate}")
+        if stack.name is not None:
+            results[name]["stack"] = cost(stack, results[name])
+            (out / "metrics.json").write_text(json.dumps(results[name], indent=2,
+                                                         default=float))
+            print(line(results[name]["stack"]))
         print(table(results[name]))
         print(f"wrote {out / 'metrics.json'}, {out / 'table.md'}, "
               f"{out / 'costmap_overlay.png'}, {out / 'costmap_overlay.gif'}"

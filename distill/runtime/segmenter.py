@@ -134,15 +134,18 @@ class MaskCache:
     boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
     classes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))
     masks: list[np.ndarray] = field(default_factory=list)
+    missed: list[int] = field(default_factory=list)   # the last carry's boxes without one
 
     def store(self, dets: Detections, masks: list[np.ndarray]) -> None:
         self.boxes, self.classes, self.masks = dets.boxes.copy(), dets.classes.copy(), masks
 
     def carry(self, dets: Detections, image_hw: tuple[int, int]) -> list[np.ndarray]:
         """One mask per box of ``dets``. A carried mask and its box replace the cached
-        ones, so a walking person's mask follows it frame by frame."""
+        ones, so a walking person's mask follows it frame by frame; ``missed`` lists the
+        boxes that had none to carry (they keep the whole box)."""
         h, w = image_hw
         out = []
+        self.missed = []
         for i in range(len(dets)):
             same = np.nonzero(self.classes == dets.classes[i])[0]
             ious = box_iou(dets.boxes[i], self.boxes[same])[0] if len(same) else np.zeros(0)
@@ -157,5 +160,6 @@ class MaskCache:
                 self.boxes[j], self.masks[j] = new, m
                 out.append(m)
             else:
+                self.missed.append(i)
                 out.append(np.ones((h, w), bool))   # boxes_to_labels keeps it to the box
         return out

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from distill.core.errors import InputError
 from distill.runtime.detector import boxes_to_labels
 from distill.runtime.segmenter import MaskCache
 from distill.runtime.trigger import EventTrigger
@@ -28,18 +29,31 @@ class SemanticsStep:
     detections: int = 0
     fired: list[str] = field(default_factory=list)   # the rules that ran the segmenter
     ms: dict[str, float] = field(default_factory=dict)   # detector, segmenter (this frame)
+    refined: int = 0                         # boxes the segmenter refined this frame
+
+
+REFINE = ("event", "all")
 
 
 class Semantics:
     """``detector.detect(rgb)`` every frame; with ``segmenter`` and ``trigger`` (P3) the
-    boxes are refined into masks when the trigger fires and carried forward otherwise."""
+    boxes are refined into masks when the trigger fires and carried forward otherwise.
+
+    ``refine``: which boxes an event refines. ``event`` (the default): the boxes the event
+    is about, that is the new tracks and the boxes without a carried mask, while the others
+    keep their carried masks; every box when a rule about the whole frame fired (coverage,
+    entropy, refresh). ``all``: every box at every event. The image is encoded once per
+    event either way; each box costs one prompt decoding."""
 
     def __init__(self, detector: Any, segmenter: Any = None,
-                 trigger: EventTrigger | None = None):
-        self.detector, self.segmenter = detector, segmenter
+                 trigger: EventTrigger | None = None, refine: str = "event"):
+        if refine not in REFINE:
+            raise InputError(f"semantics.refine_boxes={refine}: one of {list(REFINE)}")
+        self.detector, self.segmenter, self.refine = detector, segmenter, refine
         self.trigger = trigger if trigger is not None or segmenter is None else EventTrigger()
         self.cache = MaskCache()
         self.frame = 0
+        self.boxes_refined = 0
 
     def labels(self, rgb: np.ndarray, grid_hw: tuple[int, int], coverage: float | None = None,
                entropy: float | None = None) -> SemanticsStep:
@@ -49,15 +63,25 @@ class Semantics:
         image_hw = rgb.shape[:2]
         fired: list[str] = []
         masks = None
+        todo: list[int] = []
         if self.segmenter is not None:
             fired = self.trigger.update(self.frame, dets, coverage, entropy)
             if fired:
                 t1 = time.perf_counter()
-                masks = self.segmenter.masks(rgb, dets.boxes)
+                if self.refine == "all" or self.trigger.global_event:
+                    todo = list(range(len(dets)))
+                    masks = [None] * len(dets)
+                else:   # the event's boxes; the others keep their carried masks
+                    masks = self.cache.carry(dets, image_hw)
+                    todo = sorted(set(self.trigger.new_tracks) | set(self.cache.missed))
+                for i, m in zip(todo, self.segmenter.masks(rgb, dets.boxes[todo]),
+                                strict=True):
+                    masks[i] = m
+                self.boxes_refined += len(todo)
                 ms["segmenter"] = 1e3 * (time.perf_counter() - t1)
                 self.cache.store(dets, masks)
             else:
                 masks = self.cache.carry(dets, image_hw)
         self.frame += 1
         return SemanticsStep(boxes_to_labels(dets, grid_hw, image_hw, masks), len(dets),
-                             fired, ms)
+                             fired, ms, len(todo))

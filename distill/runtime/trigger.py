@@ -58,16 +58,20 @@ class EventTrigger:
         self.last_fired: int | None = None
         self.fired = 0
         self.frames = 0
+        self.new_tracks: list[int] = []   # this frame's boxes that start a track
+        self.global_event = False         # a rule about the whole frame fired (coverage,
+                                          # entropy, refresh): every box wants refining
 
     def update(self, frame: int, dets: Detections, coverage: float | None = None,
                entropy: float | None = None) -> list[str]:
         cfg, reasons = self.cfg, []
         watched = {CLASS_ID[c] for c in cfg.new_track_classes}
-        for i in range(len(dets)):
-            k = int(dets.classes[i])
-            if k in watched and self._new_track(dets.boxes[i], k):
-                reasons.append(f"new {[n for n, v in CLASS_ID.items() if v == k][0]}")
-                break
+        self.new_tracks = [i for i in range(len(dets)) if int(dets.classes[i]) in watched
+                           and self._new_track(dets.boxes[i], int(dets.classes[i]))]
+        if self.new_tracks:
+            k = int(dets.classes[self.new_tracks[0]])
+            reasons.append(f"new {[n for n, v in CLASS_ID.items() if v == k][0]}")
+        n_track = len(reasons)
         if cfg.coverage_below is not None and coverage is not None \
                 and coverage < cfg.coverage_below:
             reasons.append(f"ToF coverage {coverage:.2f}")
@@ -76,6 +80,7 @@ class EventTrigger:
         since = None if self.last_fired is None else frame - self.last_fired
         if cfg.refresh_every is not None and (since is None or since >= cfg.refresh_every):
             reasons.append("refresh")
+        self.global_event = len(reasons) > n_track
         self.recent = (self.recent + [dets])[-(cfg.track_memory + cfg.confirm_frames):]
         self.frames += 1
         # nothing to refine without a box

@@ -1,0 +1,5 @@
+# No named perception stack: backend.* and semantics.* say what runs.
+name: null
+depth: null
+detector: false
+segmenter: false
