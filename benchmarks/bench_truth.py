@@ -22,7 +22,6 @@ Usage: python benchmarks/bench_truth.py [--scenes corridor glass_corridor lobby]
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -40,6 +39,9 @@ from distill.eval.replay import (
 )
 from distill.eval.truth import CAUSES, CLASS_KEYS, PERSISTED_ORIGINS, SOURCES
 from distill.runtime.pipeline import CONFIGS
+
+sys.path.insert(0, str(Path(__file__).parent))
+from results import save  # noqa: E402
 
 REFERENCE = "L"
 VARIANT_GROUPS = ("safeguards.", "calibration.")
@@ -344,15 +346,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = parse_args(argv)
     res = bench(args)
     res["argv"] = list(sys.argv[1:] if argv is None else argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "truth.json").write_text(json.dumps(res, indent=2, default=float))
-    text = table(res)
-    (out / "truth.md").write_text(text + "\n")
-    print(text)
+    js, md = save(Path(args.out), "truth", res, table(res))
     t = res["timing"]
     print(f"\nwall time {res['wall_s']:.1f} s (rendering {t['render_s']:.1f} s, replays "
-          f"{t['replay_s']:.1f} s); wrote {out / 'truth.json'}, {out / 'truth.md'}")
+          f"{t['replay_s']:.1f} s); wrote {js}, {md}")
     return res
 
 

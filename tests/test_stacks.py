@@ -86,6 +86,7 @@ def test_distill_run_with_a_stack_reports_its_cost(tmp_path, capsys):
     m = json.loads((out / "metrics.json").read_text())
     assert m["semantics"]["refined"] and m["stack"]["name"] == "P3"
     assert m["stack"]["fps"] > 0 and 0 <= m["stack"]["trigger_rate"] <= 1
+    assert m["stack"]["simulated"] == ["depth", "detector"]
     assert "stack P3 (A5):" in capsys.readouterr().out
     assert main(["run", "synthetic.scenes=[lobby]", "stack=P4", "configs=[A5]"]) == 2
     assert "stack=P4 runs the student" in capsys.readouterr().err

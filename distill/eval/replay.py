@@ -865,7 +865,9 @@ def run(cfg: Any) -> int:
                   f"{sm['ms_detector']:.1f} ms, segmenter {sm['ms_segmenter']:.1f} ms per "
                   f"frame on average{rate}")
         if stack.name is not None:
-            results[name]["stack"] = cost(stack, results[name])
+            simulated = (["depth"] if kind == "labels" else []) + \
+                (["detector"] if sem_sec.get("kind") == "sim" else [])
+            results[name]["stack"] = cost(stack, results[name], simulated)
             (out / "metrics.json").write_text(json.dumps(results[name], indent=2,
                                                          default=float))
             print(line(results[name]["stack"]))

@@ -115,11 +115,14 @@ def peak_rss_mb() -> float:
     return peak / (1024 * 1024 if sys.platform == "darwin" else 1024)
 
 
-def cost(stack: StackSpec, result: dict[str, Any]) -> dict[str, Any]:
+def cost(stack: StackSpec, result: dict[str, Any], simulated: list[str] | None = None
+         ) -> dict[str, Any]:
     """What the stack costs per frame in a replay ``result`` (its first configuration with
     learned depth): depth-model, detector and segmenter latency (ms), the trigger rate and
     the segmenter's mean cost per frame and when it fires, the runtime's own ms, the total,
-    FPS, and the process's peak RSS (MB; the replay's harness and source included)."""
+    FPS, and the process's peak RSS (MB; the replay's harness and source included).
+    ``simulated``: the models that are simulated from the truth (``depth``, ``detector``),
+    whose milliseconds are no real model's cost; the printed line says so."""
     from distill.runtime.pipeline import CONFIGS
 
     learned = [c for c in result["configs"] if CONFIGS.get(c, {}).get("use_learned")]
@@ -137,7 +140,7 @@ def cost(stack: StackSpec, result: dict[str, Any]) -> dict[str, Any]:
             "ms_segmenter_when_fired": sem.get("ms_segmenter_when_fired"),
             "trigger_rate": sem.get("trigger_rate"), "ms_runtime": runtime,
             "ms_total": total, "fps": 1e3 / total if total > 0 else None,
-            "peak_rss_mb": peak_rss_mb()}
+            "peak_rss_mb": peak_rss_mb(), "simulated": list(simulated or [])}
 
 
 def line(c: dict[str, Any]) -> str:
@@ -152,6 +155,9 @@ def line(c: dict[str, Any]) -> str:
                      + (f", {fired:.1f} ms each)" if fired is not None else ")"))
     parts.append(f"runtime {c['ms_runtime']:.1f} ms")
     fps = "-" if c["fps"] is None else f"{c['fps']:.1f}"
+    sim = c.get("simulated") or []
     return (f"stack {c['name']} ({c['config']}): " + ", ".join(parts)
             + f"; {c['ms_total']:.1f} ms per frame, {fps} FPS; peak RSS "
-              f"{c['peak_rss_mb']:.0f} MB")
+              f"{c['peak_rss_mb']:.0f} MB"
+            + (f" (simulated {' and '.join(sim)}: no real model's cost; "
+               "benchmarks/bench_stacks.py times real networks)" if sim else ""))
