@@ -202,3 +202,17 @@ def test_an_event_refines_only_its_boxes_unless_it_is_about_the_whole_frame():
     assert seg_all.calls == [1, 2, 2]
     with pytest.raises(InputError, match="refine_boxes=some: one of"):
         Semantics(Scripted(seq), seg_all, refine="some")
+
+
+def test_a_carried_mask_grows_with_its_box():
+    """A person coming closer: the box doubles and the mask doubles with it, mapped from
+    the box it was refined in (a frame-by-frame chain of boxes resamples nothing twice)."""
+    cache = MaskCache()
+    m = np.zeros((H, W), bool)
+    m[14:24, 10:20] = True                        # the lower half of its box
+    cache.store(_dets((10, 4, 20, 24, PERSON)), [m])
+    (mid,) = cache.carry(_dets((10, 4, 25, 34, PERSON)), (H, W))
+    (big,) = cache.carry(_dets((10, 4, 30, 44, PERSON)), (H, W))
+    assert mid[19:34, 10:25].all() and mid.sum() == 15 * 15
+    assert big[24:44, 10:30].all() and big.sum() == 20 * 20 and not big[:24].any()
+    assert cache.missed == []

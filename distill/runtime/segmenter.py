@@ -114,35 +114,46 @@ class OnnxSegmenter:
         return out
 
 
-def _shift(m: np.ndarray, dy: int, dx: int) -> np.ndarray:
-    """``m`` moved by (dy, dx) pixels; what leaves the image is gone, what enters is empty."""
-    out = np.zeros_like(m)
-    h, w = m.shape
-    ys, yd = (slice(0, h - dy), slice(dy, h)) if dy >= 0 else (slice(-dy, h), slice(0, h + dy))
-    xs, xd = (slice(0, w - dx), slice(dx, w)) if dx >= 0 else (slice(-dx, w), slice(0, w + dx))
-    out[yd, xd] = m[ys, xs]
-    return out
+def _warp(m: np.ndarray, old: np.ndarray, new: np.ndarray, hw: tuple[int, int]
+          ) -> np.ndarray:
+    """``m`` (a mask relative to box ``old``) mapped onto box ``new`` on an (h, w) image:
+    moved with the box's corner and scaled with its size, so a person's mask grows as the
+    person comes closer; what leaves the image is gone."""
+    sx = (new[2] - new[0]) / max(float(old[2] - old[0]), 1e-6)
+    sy = (new[3] - new[1]) / max(float(old[3] - old[1]), 1e-6)
+    # box edges map onto box edges; pixel (column) i covers [i, i + 1), so its centre is
+    # i + 0.5 on both sides of the map
+    a = np.array([[sx, 0.0, new[0] - sx * old[0] + 0.5 * (sx - 1)],
+                  [0.0, sy, new[1] - sy * old[1] + 0.5 * (sy - 1)]], np.float64)
+    h, w = hw
+    return cv2.warpAffine(m.astype(np.uint8), a, (w, h), flags=cv2.INTER_NEAREST) > 0
 
 
 @dataclass
 class MaskCache:
     """The masks of the last refinement, carried forward by the detector's boxes: a box
-    that continues a refined one (same class, IoU >= ``iou``) takes its mask moved with the
-    box's centre; a box without one keeps the whole box."""
+    that continues a refined one (same class, IoU >= ``iou`` with its box of the last
+    frame) takes its mask, mapped from the box it was refined in onto the new box (moved
+    and scaled; always from that box, so resampling does not accumulate); a box without
+    one keeps the whole box."""
 
     iou: float = 0.3
     boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
     classes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))
     masks: list[np.ndarray] = field(default_factory=list)
+    anchors: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
     missed: list[int] = field(default_factory=list)   # the last carry's boxes without one
 
     def store(self, dets: Detections, masks: list[np.ndarray]) -> None:
+        """The masks of ``dets``' boxes (refined or carried this frame), each relative to
+        its box."""
         self.boxes, self.classes, self.masks = dets.boxes.copy(), dets.classes.copy(), masks
+        self.anchors = dets.boxes.copy()
 
     def carry(self, dets: Detections, image_hw: tuple[int, int]) -> list[np.ndarray]:
-        """One mask per box of ``dets``. A carried mask and its box replace the cached
-        ones, so a walking person's mask follows it frame by frame; ``missed`` lists the
-        boxes that had none to carry (they keep the whole box)."""
+        """One mask per box of ``dets``. A carried box replaces the cached one it continues,
+        so a walking person's mask follows it frame by frame; ``missed`` lists the boxes
+        that had none to carry (they keep the whole box)."""
         h, w = image_hw
         out = []
         self.missed = []
@@ -151,14 +162,13 @@ class MaskCache:
             ious = box_iou(dets.boxes[i], self.boxes[same])[0] if len(same) else np.zeros(0)
             if len(ious) and ious.max() >= self.iou:
                 j = same[int(ious.argmax())]
-                old, new = self.boxes[j], dets.boxes[i]
-                dx = int(round((new[0] + new[2] - old[0] - old[2]) / 2))
-                dy = int(round((new[1] + new[3] - old[1] - old[3]) / 2))
-                m = _shift(self.masks[j], dy, dx)
-                m = m if m.shape == (h, w) else cv2.resize(
-                    m.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
-                self.boxes[j], self.masks[j] = new, m
-                out.append(m)
+                m = self.masks[j]
+                if m.shape != (h, w):
+                    m = cv2.resize(m.astype(np.uint8), (w, h),
+                                   interpolation=cv2.INTER_NEAREST) > 0
+                    self.masks[j] = m
+                self.boxes[j] = dets.boxes[i]
+                out.append(_warp(m, self.anchors[j], dets.boxes[i], (h, w)))
             else:
                 self.missed.append(i)
                 out.append(np.ones((h, w), bool))   # boxes_to_labels keeps it to the box
