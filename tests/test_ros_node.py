@@ -75,3 +75,35 @@ def test_every_runtime_setting_is_a_node_parameter():
 
     with pytest.raises(ValueError, match=r"node: unknown settings \['costmap.inflation'\]"):
         with_settings(named_config("L"), {"costmap.inflation": 0.4}, "node")
+
+
+def test_the_node_takes_a_detector_and_its_trigger_as_parameters(tmp_path):
+    """-p detector:=... (P2) and -p segmenter:=... (P3) for a class-aware configuration;
+    the trigger's rules are parameters with TriggerConfig's defaults; what does not fit
+    is named."""
+    from distill.core.errors import InputError
+
+    declared = {}
+
+    def declare(given):
+        def f(name, default):
+            declared[name] = default
+            return given.get(name, default)
+        return f
+
+    p, cfg = ros_node.node_config(declare({"config": "A5"}))
+    assert p["detector"] == "" and ros_node.node_semantics(p, cfg, declare({})) is None
+    given = {"config": "A5", "detector": str(tmp_path / "none.yaml"),
+             "trigger.coverage_below": 0.2}
+    p, cfg = ros_node.node_config(declare(given))
+    with pytest.raises(InputError, match="none.yaml: detector YAML not found"):
+        ros_node.node_semantics(p, cfg, declare(given))
+    assert declared["trigger.new_track_classes"] == ["person", "glass"]
+    assert declared["trigger.coverage_below"] == 0.3 and declared["trigger.min_gap"] == 1
+    assert "trigger.entropy_above" not in declared   # no producer in the node
+    p, cfg = ros_node.node_config(declare({"config": "L+D", "detector": "d.yaml"}))
+    with pytest.raises(InputError, match="config L\\+D is not one"):
+        ros_node.node_semantics(p, cfg, declare({}))
+    p, cfg = ros_node.node_config(declare({"config": "A5", "segmenter": "s.yaml"}))
+    with pytest.raises(InputError, match="give detector too"):
+        ros_node.node_semantics(p, cfg, declare({}))

@@ -411,8 +411,6 @@ def with_semantics(frame: RuntimeFrame, semantics: Any, source: Any, base: Pipel
     detector is fed the live render first), or its own labels (:class:`TrueLabels`)."""
     from dataclasses import replace as dc_replace
 
-    from distill.core.validity import valid_mask
-
     if isinstance(semantics, TrueLabels):
         if frame.labels is None:
             raise InputError(f"semantics.kind=truth: {getattr(source, 'name', 'the source')} "
@@ -425,11 +423,7 @@ def with_semantics(frame: RuntimeFrame, semantics: Any, source: Any, base: Pipel
             raise InputError("semantics.kind=sim needs the synthetic world rendered live "
                              "(synthetic.scenes=[...]): it detects from the render's truth")
         det.feed(source.view, source.index)
-    grid = np.asarray(frame.tof).shape[:2] if frame.tof is not None else frame.rgb.shape[:2]
-    coverage = None
-    if frame.tof is not None and frame.conf is not None:
-        coverage = float(valid_mask(frame.tof, frame.conf, base.validity)[0].mean())
-    step = semantics.labels(frame.rgb, grid, coverage)
+    step = semantics.frame_labels(frame.rgb, frame.tof, frame.conf, base.validity)
     steps.append(step)
     return dc_replace(frame, class_labels=step.labels)
 

@@ -15,6 +15,8 @@ Besides the topics and frames of :data:`PARAMS`, every runtime setting of the na
 configuration is a parameter under its dotted name, its default the configuration's value
 (:func:`node_config`): ``-p costmap.inflation_radius:=0.4 -p safeguards.persistence:=[2,4]``
 or a ``--params-file`` with nested keys, the same values as ``distill run runtime.*``.
+The paper's stacks P2 and P3 (:func:`node_semantics`): ``-p config:=A5 -p
+detector:=yolov8n.yaml [-p segmenter:=sam.yaml] [-p trigger.coverage_below:=0.2]``.
 """
 
 from __future__ import annotations
@@ -34,6 +36,9 @@ PARAMS = {
     "camera_info_topic": "/camera/depth/camera_info", "scan_topic": "/scan",
     "base_frame": "base_link", "odom_frame": "odom", "depth_scale": 0.001,
     "sync_slop": 0.02, "cloud_topic": "~/obstacles", "costmap_topic": "~/costmap",
+    # the paper's stacks P2 / P3: a detector YAML labels the class-aware configurations,
+    # a segmenter YAML refines its boxes when the trigger (trigger.*) fires
+    "detector": "", "segmenter": "", "refine_boxes": "event",
 }
 
 
@@ -53,6 +58,44 @@ def node_config(declare: Callable[[str, Any], Any]) -> tuple[dict[str, Any], Any
     values = {k: declare(k, v) for k, v in flat.items()}
     changed = {k: v for k, v in values.items() if v != flat[k]}
     return p, with_settings(base, changed, f"ros parameters (config {p['config']})")
+
+
+def node_semantics(p: dict[str, Any], cfg: Any, declare: Callable[[str, Any], Any]
+                   ) -> Any:
+    """The node's :class:`~distill.runtime.semantics.Semantics` (None without a
+    ``detector``): the ONNX detector every frame, the segmenter on events when
+    ``segmenter`` is given, with the trigger's rules declared as ``trigger.<rule>``
+    parameters (their defaults :class:`~distill.runtime.trigger.TriggerConfig`'s; the
+    entropy rule has no producer in the node and is not offered)."""
+    from dataclasses import fields
+
+    from distill.core.errors import InputError
+    from distill.runtime.trigger import EventTrigger, TriggerConfig
+
+    if not p["detector"]:
+        if p["segmenter"]:
+            raise InputError("ros parameters: segmenter refines a detector's boxes; give "
+                             "detector too")
+        return None
+    if not cfg.class_aware:
+        raise InputError(f"ros parameters: a detector labels the class-aware configurations "
+                         f"(A5, A6, L+D+dyn); config {p['config']} is not one")
+    from distill.runtime.detector import OnnxDetector
+    from distill.runtime.segmenter import OnnxSegmenter
+    from distill.runtime.semantics import Semantics
+
+    default = TriggerConfig()
+    rules = {f.name: declare(f"trigger.{f.name}", _param(getattr(default, f.name)))
+             for f in fields(TriggerConfig) if f.name != "entropy_above"}
+    trigger = EventTrigger(TriggerConfig(**{k: tuple(v) if isinstance(v, list) else v
+                                            for k, v in rules.items()}))
+    seg = OnnxSegmenter(p["segmenter"]) if p["segmenter"] else None
+    return Semantics(OnnxDetector(p["detector"]), seg, trigger, str(p["refine_boxes"]))
+
+
+def _param(v: Any) -> Any:
+    """A default as a ROS parameter value (a tuple as a list)."""
+    return list(v) if isinstance(v, tuple) else v
 
 
 def _matrix(tf: Any) -> np.ndarray:
@@ -90,6 +133,7 @@ def build_node():
             self.p = p
             backend = build_backend("onnx", p["bundle"]) if cfg.use_learned else None
             self.pipe = FusionPipeline(cfg, backend)
+            self.semantics = node_semantics(p, cfg, declare)
             self.tf = Buffer()
             self.tf_listener = TransformListener(self.tf, self)
             self.K = self.scan = self.lidar = self.T_base_camera = None
@@ -148,8 +192,11 @@ def build_node():
                     lidar = self.LidarSpec(s.angle_min, s.angle_increment, s.range_min,
                                            s.range_max, T_bl)
             yaw = math.atan2(pose[1, 0], pose[0, 0])
+            labels = None if self.semantics is None else self.semantics.frame_labels(
+                rgb, depth, conf, self.pipe.cfg.validity).labels
             frame = self.RuntimeFrame(stamp.nanoseconds * 1e-9, (pose[0, 3], pose[1, 3], yaw),
-                                      self.K, self.T_base_camera, rgb, depth, conf, scan, lidar)
+                                      self.K, self.T_base_camera, rgb, depth, conf, scan, lidar,
+                                      class_labels=labels)
             res = self.pipe.step(frame)
             self._publish(res, depth_msg.header.stamp)
 

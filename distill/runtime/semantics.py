@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from distill.core.errors import InputError
+from distill.core.validity import ValidityConfig, valid_mask
 from distill.runtime.detector import boxes_to_labels
 from distill.runtime.segmenter import MaskCache
 from distill.runtime.trigger import EventTrigger
@@ -54,6 +55,17 @@ class Semantics:
         self.cache = MaskCache()
         self.frame = 0
         self.boxes_refined = 0
+
+    def frame_labels(self, rgb: np.ndarray, tof: np.ndarray | None, conf: np.ndarray | None,
+                     validity: ValidityConfig) -> SemanticsStep:
+        """One frame's labels on its depth grid (``tof``'s shape, else ``rgb``'s), the
+        trigger told the ToF's valid fraction under ``validity`` where a confidence image
+        says it: what ``distill run`` and the ROS node both call."""
+        grid = np.asarray(tof).shape[:2] if tof is not None else rgb.shape[:2]
+        coverage = None
+        if tof is not None and conf is not None:
+            coverage = float(valid_mask(tof, conf, validity)[0].mean())
+        return self.labels(rgb, grid, coverage)
 
     def labels(self, rgb: np.ndarray, grid_hw: tuple[int, int], coverage: float | None = None,
                entropy: float | None = None) -> SemanticsStep:
