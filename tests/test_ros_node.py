@@ -44,16 +44,22 @@ def test_the_node_explains_itself_without_ros(capsys):
     assert "needs a ROS 2 install" in capsys.readouterr().err
 
 
-def test_every_runtime_setting_is_a_node_parameter():
-    """The node declares the named configuration's every setting under its dotted name with
-    the configuration's value as default; a given parameter wins, a wrong one is named."""
-    declared = {}
-
+def _declarer(declared: dict):
+    """``declare(given)``: rclpy's declare_parameter stand-in, recording each default in
+    ``declared`` and answering the values in ``given``."""
     def declare(given):
         def f(name, default):
             declared[name] = default
             return given.get(name, default)
         return f
+    return declare
+
+
+def test_every_runtime_setting_is_a_node_parameter():
+    """The node declares the named configuration's every setting under its dotted name with
+    the configuration's value as default; a given parameter wins, a wrong one is named."""
+    declared = {}
+    declare = _declarer(declared)
 
     p, cfg = ros_node.node_config(declare({"config": "A5"}))
     assert p["config"] == "A5" and cfg.class_aware
@@ -84,12 +90,7 @@ def test_the_node_takes_a_detector_and_its_trigger_as_parameters(tmp_path):
     from distill.core.errors import InputError
 
     declared = {}
-
-    def declare(given):
-        def f(name, default):
-            declared[name] = default
-            return given.get(name, default)
-        return f
+    declare = _declarer(declared)
 
     p, cfg = ros_node.node_config(declare({"config": "A5"}))
     assert p["detector"] == "" and ros_node.node_semantics(p, cfg, declare({})) is None
