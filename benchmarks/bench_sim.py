@@ -39,7 +39,7 @@ def main() -> None:
             t0 = time.perf_counter()
             res = run_all(compose("sim", over), progress=False)
             wall = time.perf_counter() - t0
-            summ = res["summary"][s]
+            summ = res["summary"][f"source / {s}"]
             steps = sum(e["steps"] for e in res["episodes"])
             rows.append((s, summ, steps / len(res["episodes"]), wall / len(res["episodes"])))
     print(f"closed loop, {args.seeds} episodes per source, MPPI {args.samples} samples x "

@@ -4,6 +4,8 @@
 #   distill sim seeds=3 scene.length=6 gif=false          # shorter and faster
 #   distill sim scene=nav_corridor                        # the paper's empty corridor
 #   distill sim config=L+D                                # any named runtime configuration
+#   distill sim scene=hazard_route config=[L,L+S,L+D]     # several, one row each, same seeds
+#   distill sim scene=hazard_route layouts=[0,1,2] seeds=4   # several layouts of a scene
 #   distill sim runtime.costmap.inflation_radius=0.4      # any runtime value (as distill run)
 defaults:
   - scene: nav_corridor_pillars   # conf/scene/*.yaml: 12 m long, 1.2 m passable, 3 pillars
@@ -17,8 +19,14 @@ sources: [gt, teacher]      # gt | student | teacher | blind
 bundle: null                # export bundle for the student (distill export ...)
 config: source              # conf/runtime/<name>.yaml: source (the depth source alone builds
                             # the costmap: no LiDAR, no ToF pixels; as the paper) | L+D | D | ...
-                            # (its file applies over runtime.*; the costmap's inscribed and
-                            # footprint radii are robot.radius)
+                            # or a list, one row each on the same seeds: config=[L,L+S,L+D]
+                            # (a configuration without learned depth runs once, whatever the
+                            # sources; its file applies over runtime.*; the costmap's inscribed
+                            # and footprint radii are robot.radius)
+layouts: null               # a scene with layouts (scene=hazard_route): layout seeds to drive,
+                            # seeds episodes each (layouts=[0,1,2,3,4]); null: scene.layout_seed
+oracle_labels: false        # true: the runtime gets the world's labels (rows named oracle);
+                            # false: labels only from the depth model's own head (a student)
 seeds: 10                   # episodes per source, seeds seed_offset .. seed_offset + seeds - 1
 seed_offset: 0
 rig:                        # camera / LiDAR of conf/synth.yaml's rig, overridden here

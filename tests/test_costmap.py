@@ -13,6 +13,7 @@ from distill.runtime.costmap import (
     INSCRIBED,
     LETHAL,
     NO_INFORMATION,
+    SENSOR_DEPTH,
     CostmapConfig,
     Observation,
     RollingCostmap,
@@ -352,6 +353,33 @@ def test_marks_persist_until_a_ray_passes_through():
     assert lethal_cells(cmap) == {a, b}
     cmap.update((RX, RY), [Observation((RX, RY), [[RX + 2.0, RY]], [True])])  # through a
     assert lethal_cells(cmap) == {b, cell_of(cmap, RX + 2.0, RY)}
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_lidar_clears_depth_marks_only_in_one_shared_layer(shared):
+    # a depth point marks a pane; a LiDAR beam then passes through it (the scan sees through
+    # glass): one shared layer frees the cell, per-sensor layers (Nav2's obstacle layer for
+    # the scan, voxel layer for the camera) keep it until a depth ray passes through
+    cmap = RollingCostmap(CostmapConfig(lidar_clears_depth=shared), (RX, RY))
+    pane, wall = cell_of(cmap, RX + 1.0, RY), cell_of(cmap, RX, RY + 1.0)
+    cmap.update((RX, RY), [Observation((RX, RY), [[RX + 1.0, RY]], [True],
+                                       sensor=SENSOR_DEPTH),
+                           Observation((RX, RY), [[RX, RY + 1.0]], [True])])
+    assert lethal_cells(cmap) == {pane, wall}
+    beams = Observation((RX, RY), [[RX + 2.0, RY], [RX, RY + 2.0]], [False, False])
+    cmap.update((RX, RY), [beams])
+    assert lethal_cells(cmap) == (set() if shared else {pane})   # the scan's own mark goes
+    cmap.update((RX, RY), [Observation((RX, RY), [[RX + 2.0, RY]], [False],
+                                       sensor=SENSOR_DEPTH)])
+    assert lethal_cells(cmap) == set()                           # a depth ray frees it
+    # a cell both sensors marked keeps the depth mark when the scan clears its own
+    cmap.update((RX, RY), [Observation((RX, RY), [[RX + 1.0, RY]], [True],
+                                       sensor=SENSOR_DEPTH),
+                           Observation((RX, RY), [[RX + 1.0, RY]], [True])])
+    cmap.update((RX, RY), [beams])
+    assert lethal_cells(cmap) == (set() if shared else {pane})
+    with pytest.raises(ValueError, match="sensor"):
+        Observation((RX, RY), [[RX, RY]], [True], sensor=2)
 
 
 def test_origin_outside_the_window_traces_nothing():

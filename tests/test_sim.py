@@ -64,17 +64,18 @@ def test_ground_truth_reaches_the_goal_and_a_blind_robot_collides(tmp_path):
     cfg = compose("sim", [*SHORT, "sources=[gt,blind]", "seeds=2", f"out={tmp_path}",
                           "episode.pose_noise=[0.0,0.0,0.05]"])
     res = run_all(cfg, progress=False)
-    gt, blind = res["summary"]["gt"], res["summary"]["blind"]
+    gt, blind = res["summary"]["source / gt"], res["summary"]["source / blind"]
     assert gt["success"] == 2 and gt["collisions"] == 0 and gt["min_clearance_m"] > 0
     assert 3.3 < gt["path_m"]["mean"] < 4.5 and gt["ttg_s"]["mean"] > 3.7 / 0.6
     assert blind["success"] == 0 and blind["collisions"] == 2
     assert blind["failures"] == {"collision": 2} and blind["min_clearance_m"] < 0
+    assert blind["causes"] == {"collision: wall": 2}    # the pillar
     saved = json.loads((tmp_path / "sim.json").read_text())
     assert [e["outcome"] for e in saved["episodes"]] == ["success", "success",
                                                          "collision", "collision"]
     # the same start for every source: the seed sets it
     assert saved["episodes"][0]["start_pose"] == saved["episodes"][2]["start_pose"]
-    assert "| Ground truth | 2/2 |" in (tmp_path / "table.md").read_text()
+    assert "| source | Ground truth | 2/2 |" in (tmp_path / "table.md").read_text()
     from PIL import Image
 
     gif = Image.open(tmp_path / "episode.gif")
@@ -116,7 +117,7 @@ def test_the_student_source_runs_its_bundle(tmp_path, capsys):
     assert main(["sim", *SHORT, "sources=[student]", f"bundle={b}", "seeds=1", "gif=false",
                  "episode.pose_noise=[0.0,0.0,0.05]", f"out={tmp_path}/o"]) == 0
     out = capsys.readouterr().out
-    assert "| Student (ONNX Runtime) | 0/1 |" in out and "collision 1" in out
+    assert "| source | Student (ONNX Runtime) | 0/1 |" in out and "collision: wall 1" in out
     e = json.loads((tmp_path / "o" / "sim.json").read_text())["episodes"][0]
     assert e["ms_per_step"]["inference"] > 0
     assert main(["sim", "sources=[student]", "seeds=1"]) == 2     # no bundle: a clear error

@@ -52,6 +52,7 @@ INSCRIBED = 253
 LETHAL = 254
 NO_INFORMATION = 255
 NO_CLASS = 255        # a cell without a semantic class (class-aware inflation)
+SENSOR_LIDAR, SENSOR_DEPTH = 0, 1   # Observation.sensor: who marks and clears
 
 _CELL_EPS = 1e-6  # cells: a coordinate on a cell edge goes to the cell it names
 
@@ -83,6 +84,12 @@ class CostmapConfig:
     corridor_fraction: float = 0.3
     corridor_min: float = 0.05
     corridor_max: float = 0.5
+    # False: a LiDAR ray clears only the LiDAR's own marks (Nav2's separate obstacle layer
+    # for the scan and voxel layer for the depth camera), so a pane the scan passes through,
+    # a box under the scan plane or a board above it stays marked by depth until a depth
+    # ray passes through it; True: one layer that every sensor clears (one ObstacleLayer
+    # with both observation sources)
+    lidar_clears_depth: bool = True
 
     def __post_init__(self) -> None:
         for name in ("width_cells", "height_cells"):
@@ -91,7 +98,7 @@ class CostmapConfig:
                 raise InputError(f"{name} must be a positive integer, got {v!r}")
         for f in fields(self):
             if f.name in ("width_cells", "height_cells", "track_unknown", "class_radii",
-                          "corridor_inflation"):
+                          "corridor_inflation", "lidar_clears_depth"):
                 continue
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, int | float | np.number) \
@@ -105,6 +112,9 @@ class CostmapConfig:
                              f"inscribed_radius ({self.inscribed_radius})")
         if not isinstance(self.track_unknown, bool | np.bool_):
             raise InputError(f"track_unknown must be a bool, got {self.track_unknown!r}")
+        if not isinstance(self.lidar_clears_depth, bool | np.bool_):
+            raise InputError(f"lidar_clears_depth must be a bool, got "
+                             f"{self.lidar_clears_depth!r}")
         if not isinstance(self.corridor_inflation, bool | np.bool_):
             raise InputError(f"corridor_inflation must be a bool, got "
                              f"{self.corridor_inflation!r}")
@@ -402,8 +412,13 @@ class Observation:
     mark: bool = True
     clear: bool = True
     classes: npt.NDArray[np.uint8] | None = None   # per point class id (255: none)
+    sensor: int = SENSOR_LIDAR    # SENSOR_LIDAR | SENSOR_DEPTH (lidar_clears_depth=false
+                                  # keeps depth marks from LiDAR clearing)
 
     def __post_init__(self) -> None:
+        if self.sensor not in (SENSOR_LIDAR, SENSOR_DEPTH):
+            raise InputError(f"sensor must be {SENSOR_LIDAR} (LiDAR) or {SENSOR_DEPTH} "
+                             f"(depth), got {self.sensor!r}")
         self.origin_xy = np.asarray(self.origin_xy, np.float64).reshape(-1)
         self.points_xy = np.asarray(self.points_xy, np.float64).reshape(-1, 2)
         self.hit = np.asarray(self.hit, bool).reshape(-1)
@@ -443,6 +458,8 @@ class RollingCostmap:
                                                     self.default_value, np.uint8)
         # the class of each lethal cell (255: none), for class-aware inflation
         self.classes: npt.NDArray[np.uint8] = np.full(self.layer.shape, NO_CLASS, np.uint8)
+        # which sensors' marks a lethal cell holds (bit 1 << Observation.sensor)
+        self.owner: npt.NDArray[np.uint8] = np.zeros(self.layer.shape, np.uint8)
         self.corridor_width: float | None = None   # the last measured free width (m)
         self.robot_xy: tuple[float, float] = (float(robot_xy[0]), float(robot_xy[1]))
         self.robot_yaw = 0.0
@@ -510,6 +527,7 @@ class RollingCostmap:
             self.stats["window_resets"] += 1
         self.layer = shift_window(self.layer, dx, dy, self.default_value)
         self.classes = shift_window(self.classes, dx, dy, NO_CLASS)
+        self.owner = shift_window(self.owner, dx, dy, 0)
 
     # -- obstacle layer ------------------------------------------------------------------------
 
@@ -556,7 +574,7 @@ class RollingCostmap:
                 np.minimum(np.maximum(dc, -reach), reach), clipped, d2)
 
     def clear_rays(self, origin_xy: npt.ArrayLike, end_xy: npt.ArrayLike,
-                   hit: npt.ArrayLike) -> None:
+                   hit: npt.ArrayLike, sensor: int = SENSOR_LIDAR) -> None:
         """Free the cells on the rays from the sensor origin to each end point.
 
         Rays are clipped to ``raytrace_max_range``. A hit's own end cell is kept (the obstacle
@@ -564,7 +582,8 @@ class RollingCostmap:
         An origin outside the window skips the rays (``stats['origins_outside']``), as Nav2.
         Rays come from a table of every ray within the reach, built on first use (about 3 MB
         and 20 ms at the defaults, shared by costmaps of one size); a reach too long for it
-        rasterises each frame's rays.
+        rasterises each frame's rays. With ``lidar_clears_depth=false`` a LiDAR ray frees
+        only cells that no depth point marked.
         """
         o = np.asarray(origin_xy, np.float64).reshape(2)
         ends = np.asarray(end_xy, np.float64).reshape(-1, 2)
@@ -606,12 +625,19 @@ class RollingCostmap:
             sel = ((rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
                    & ~((k == n) & keep_end[ray]))
             freed = (rows[sel], cols[sel])
-        self.layer[freed] = FREE_SPACE
-        self.classes[freed] = NO_CLASS
+        if sensor == SENSOR_LIDAR and not self.config.lidar_clears_depth:
+            depth = (self.owner[freed] & (1 << SENSOR_DEPTH)) > 0
+            self.owner[freed] = np.where(depth, np.uint8(1 << SENSOR_DEPTH), np.uint8(0))
+            self.layer[freed] = np.where(depth, self.layer[freed], np.uint8(FREE_SPACE))
+            self.classes[freed] = np.where(depth, self.classes[freed], np.uint8(NO_CLASS))
+        else:
+            self.layer[freed] = FREE_SPACE
+            self.classes[freed] = NO_CLASS
+            self.owner[freed] = 0
         self.stats["rays_cleared"] += int(ends.shape[0])
 
     def mark(self, points_xy: npt.ArrayLike, origin_xy: npt.ArrayLike,
-             classes: npt.ArrayLike | None = None) -> None:
+             classes: npt.ArrayLike | None = None, sensor: int = SENSOR_LIDAR) -> None:
         """Set lethal the cells of obstacle points closer than ``obstacle_max_range``.
 
         The range test is strict (``dist < obstacle_max_range``, as Nav2); points beyond it
@@ -630,6 +656,7 @@ class RollingCostmap:
         self.stats["points_outside"] += int((~inside).sum())
         r, c = rows[inside], cols[inside]
         self.layer[r, c] = LETHAL
+        self.owner[r, c] |= np.uint8(1 << sensor)
         self.stats["points_marked"] += int(inside.sum())
         if cls is not None:
             k = rest[0][near][inside]
@@ -657,6 +684,7 @@ class RollingCostmap:
         if r.size and c.size:
             self.layer[r[0]:r[-1] + 1, c[0]:c[-1] + 1][inside] = FREE_SPACE
             self.classes[r[0]:r[-1] + 1, c[0]:c[-1] + 1][inside] = NO_CLASS
+            self.owner[r[0]:r[-1] + 1, c[0]:c[-1] + 1][inside] = 0
 
     def measure_corridor_width(self, steps_per_cell: int = 2) -> float | None:
         """The free width across the robot (m): the distances to the first lethal cell on
@@ -751,10 +779,10 @@ class RollingCostmap:
                  for ob in observations]
         for ob, pts, hit, *_ in clean:
             if ob.clear:
-                self.clear_rays(ob.origin_xy, pts, hit)
+                self.clear_rays(ob.origin_xy, pts, hit, ob.sensor)
         for ob, pts, hit, *cls in clean:
             if ob.mark:
-                self.mark(pts[hit], ob.origin_xy, cls[0][hit] if cls else None)
+                self.mark(pts[hit], ob.origin_xy, cls[0][hit] if cls else None, ob.sensor)
         self.clear_footprint()
         if self.config.corridor_inflation:   # the last measured width holds while one
             width = self.measure_corridor_width()   # side is open (a glass wall, a door)

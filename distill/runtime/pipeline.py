@@ -37,7 +37,13 @@ from distill.core.errors import InputError
 from distill.core.validity import ValidityConfig, valid_mask
 from distill.runtime.backproject import BackProjector, CloudConfig, auto_stride
 from distill.runtime.calibrate import CalibrationConfig, ScaleCalibrator, ScaleEstimate, apply_scale
-from distill.runtime.costmap import NO_CLASS, CostmapConfig, Observation, RollingCostmap
+from distill.runtime.costmap import (
+    NO_CLASS,
+    SENSOR_DEPTH,
+    CostmapConfig,
+    Observation,
+    RollingCostmap,
+)
 from distill.runtime.fuse import SOURCE_LEARNED, SOURCE_TOF, fuse, resize_prediction
 from distill.runtime.safeguards import (
     GroundRays,
@@ -462,7 +468,8 @@ class FusionPipeline:
                 return [], None
             pts, pcls = cm.compact(origin, world, cls) if cls is not None else \
                 (cm.compact(origin, world), None)
-            return [Observation(origin, pts, np.ones(len(pts), bool), True, clearing, pcls)], \
+            return [Observation(origin, pts, np.ones(len(pts), bool), True, clearing, pcls,
+                                SENSOR_DEPTH)], \
                 None
         # one key per (class, source): class 0..5 or none (7), source 1 ToF / 2 learned
         n = len(world)
@@ -479,12 +486,13 @@ class FusionPipeline:
         # every point clears its ray (one pass over all of them), the persistent ones mark
         out = []
         if clearing and len(pts):
-            out.append(Observation(origin, pts, np.ones(len(pts), bool), False, True))
+            out.append(Observation(origin, pts, np.ones(len(pts), bool), False, True,
+                                   sensor=SENSOR_DEPTH))
         if mark.any():
             k = code[mark] >> 2
             pcls = None if cls is None else np.where(k == 7, NO_CLASS, k).astype(np.uint8)
             out.append(Observation(origin, pts[mark], np.ones(int(mark.sum()), bool), True,
-                                   False, pcls))
+                                   False, pcls, SENSOR_DEPTH))
         wait = inside & ~ok
         if not wait.any():
             return out, None

@@ -26,7 +26,7 @@ import numpy as np
 from distill.core.errors import InputError
 from distill.data.synthetic.world import SyntheticWorld
 from distill.runtime.pipeline import FusionPipeline, LidarSpec, RuntimeFrame
-from distill.sim.collision import clearance
+from distill.sim.collision import clearance, nearest_obstacle
 from distill.sim.controller import Controller, MppiConfig
 from distill.sim.robot import RobotConfig, step
 
@@ -83,6 +83,9 @@ class EpisodeResult:
     ms: dict[str, float]             # mean wall time per step: render, inference, runtime, mppi
     steps: int
     frames: list[np.ndarray] = field(default_factory=list)   # top views (when recorded)
+    cause: str | None = None         # what a failed episode hit or stopped at (glass, low
+                                     # obstacle, board, pedestrian, wall, ...; collision.py)
+    layout: int | None = None        # the scene's layout seed, where the scene has one
 
     @property
     def success(self) -> bool:
@@ -94,6 +97,7 @@ class EpisodeResult:
                 "collisions": self.collisions, "recoveries": self.recoveries,
                 "min_clearance_m": round(self.min_clearance_m, 4),
                 "start_pose": [round(v, 4) for v in self.start_pose], "steps": self.steps,
+                "cause": self.cause, "layout": self.layout,
                 "ms_per_step": {k: round(v, 3) for k, v in self.ms.items()}}
 
 
@@ -129,10 +133,15 @@ def start_pose(start: np.ndarray, heading: float, cfg: EpisodeConfig, seed: int
 def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
                 robot: RobotConfig, mppi: MppiConfig, cfg: EpisodeConfig, seed: int,
                 record: Any = None, record_every: int = 1,
-                on_frame: Any = None) -> EpisodeResult:
+                on_frame: Any = None, layout: int | None = None,
+                oracle_labels: bool = False) -> EpisodeResult:
     """Drive from the noisy start to the goal; ``record(state, result, controller, world,
     goal)`` (optional) returns a top-view image, every ``record_every``-th step;
-    ``on_frame(k, frame)`` (optional) sees every rendered frame (a route recording)."""
+    ``on_frame(k, frame)`` (optional) sees every rendered frame (a route recording).
+
+    The runtime gets what a robot has: labels come from the depth model's own head (the
+    student's segmentation) or nowhere; ``oracle_labels`` hands it the world's labels
+    instead, for rows named as oracles."""
     start, heading, goal, path = route(world.scene.path, world.scene.loop, cfg)
     pose = start_pose(start, heading, cfg, seed)
     state = np.array([*pose, 0.0, 0.0])
@@ -170,7 +179,7 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
         source.feed(f)
         res = pipeline.step(RuntimeFrame(t, tuple(state[:3]), world.camera.K,
                                          world.T_base_camera, f.rgb, f.tof.depth, f.tof.conf,
-                                         f.scan, spec, f.seg))
+                                         f.scan, spec, f.seg if oracle_labels else None))
         infer_ms = res.timings_ms.get("inference", 0.0)
         ms["inference"] += infer_ms * 1e-3
         ms["runtime"] += sum(res.timings_ms.values()) * 1e-3 - infer_ms * 1e-3
@@ -211,7 +220,12 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
     else:
         k = n_steps
     steps = max(k, 1)
+    cause = None
+    if outcome != "success":   # what it hit, or what it faces where it stopped
+        cause = nearest_obstacle(world.scene, k * cfg.dt, tuple(state[:3]), robot.radius,
+                                 cfg.robot_height, person_clear, float(world.cfg.rig.lidar_height),
+                                 ahead=outcome != "collision")[1]
     return EpisodeResult(source.name, int(seed), outcome, k * cfg.dt, path_m,
                          int(outcome == "collision"), recoveries, float(min_clear), pose,
                          np.asarray(traj), {n: v / steps * 1e3 for n, v in ms.items()}, k,
-                         frames)
+                         frames, cause, layout)

@@ -269,9 +269,12 @@ class SceneBuilder:
         self.groups = {"box": [self.groups["box"][i] for i in keep_b],
                        "cyl": [self.groups["cyl"][i] for i in keep_c]}
 
-    def build(self, path, loop: bool, bounds, clearance: float = 0.45) -> Scene:
+    def build(self, path, loop: bool, bounds, clearance: float | None = 0.45) -> Scene:
+        """The scene; furniture and clutter within ``clearance`` of ``path`` are dropped
+        first (None: nothing is, for scenes that put obstacles in the path on purpose)."""
         path = np.array(path, np.float32).reshape(-1, 2)
-        self.clear_path(path, loop, clearance)
+        if clearance is not None:
+            self.clear_path(path, loop, clearance)
 
         def arr(xs, dim):
             return np.array(xs, np.float32).reshape(-1, dim)

@@ -6,6 +6,8 @@
 - ``lobby``: a hall with a matte floor and many moving pedestrians (healthy ToF).
 - ``rooms``: varied furnished rooms with full depth (the general indoor set).
 - ``nav_corridor``: a 12 m long, 1.2 m wide corridor with walls both sides (closed loop).
+- ``hazard_route``: narrow corridors with glass, low obstacles, dark objects, polished floor
+  and crossing people in the path, one layout per ``layout_seed`` (``hazard_route.py``).
 
 Each generator is registered in :data:`SCENES` with its config dataclass; the fields are
 the keys of ``conf/scene/<name>.yaml``.
@@ -20,6 +22,7 @@ import numpy as np
 
 from distill.core.classes import FURNITURE, GLASS, OTHER, WALL
 from distill.core.errors import InputError
+from distill.data.synthetic.hazard_route import HazardRouteConfig, hazard_route
 from distill.data.synthetic.scene import Pedestrian, Scene, SceneBuilder
 
 _CLOTHES = ("clothes_light", "clothes_dark", "clothes_colour")
@@ -317,4 +320,5 @@ SCENES: dict[str, tuple[type, Callable[..., Scene]]] = {
     "lobby": (LobbyConfig, lobby),
     "rooms": (RoomsConfig, rooms),
     "nav_corridor": (NavCorridorConfig, nav_corridor),
+    "hazard_route": (HazardRouteConfig, hazard_route),
 }
