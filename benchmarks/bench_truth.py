@@ -44,10 +44,10 @@ sys.path.insert(0, str(Path(__file__).parent))
 from results import save  # noqa: E402
 
 REFERENCE = "L"
-VARIANT_GROUPS = ("safeguards.", "calibration.")
+VARIANT_GROUPS = ("safeguards.", "calibration.", "runtime.costmap.lidar_clears_depth")
 # the safeguards that change a sensor's own points (L+S too): a variant with one of them
 # replays the configurations without learned depth as well
-SENSOR_KEYS = ("safeguards.tof_edge_ratio",)
+SENSOR_KEYS = ("safeguards.tof_edge_ratio", "runtime.costmap.lidar_clears_depth")
 
 
 def sensor_variant(overrides: list[str]) -> bool:
@@ -133,7 +133,7 @@ def variants_of(specs: list[list[str]]) -> dict[str, list[str]]:
         bad = [o for o in over if "=" not in o or not o.lstrip("+~").startswith(VARIANT_GROUPS)]
         if bad:
             raise SystemExit(f"--variant {name}: {bad}: overrides must be key=value under "
-                             f"{' or '.join(g[:-1] for g in VARIANT_GROUPS)}")
+                             f"{' or '.join(g.rstrip('.') for g in VARIANT_GROUPS)}")
         out[name] = over
     return out
 

@@ -12,6 +12,7 @@ defaults:
   - convert_rosbag@rosbag   # the converter's topic mapping and options, under rosbag.*
   - safeguards: default     # on learned depth (conf/safeguards/): safeguards.persistence=[3,5]
   - calibration: default    # scale calibration (conf/calibration/): calibration.metric_policy=none
+  - supervisor: default     # slow down / stop on doubt (conf/supervisor/): supervisor=on
   - /runtime_settings@runtime   # validity, cloud, costmap (distill/runtime/pipeline.py:
                                 # RuntimeSettings): runtime.costmap.inflation_radius=0.4
   - stack: none              # a named perception stack (conf/stack/): stack=P1|P2|P3|P4

@@ -11,6 +11,7 @@ defaults:
   - scene: nav_corridor_pillars   # conf/scene/*.yaml: 12 m long, 1.2 m passable, 3 pillars
   - safeguards: default           # on learned depth (conf/safeguards/): safeguards.floor_margin=0.3
   - calibration: default          # scale calibration (conf/calibration/): calibration.metric_policy=none
+  - supervisor: default           # slow down / stop on doubt (conf/supervisor/): supervisor=on
   - /runtime_settings@runtime     # validity, cloud, costmap (distill/runtime/pipeline.py:
                                   # RuntimeSettings), as distill run: runtime.cloud.stride=2
   - _self_

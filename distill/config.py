@@ -189,7 +189,8 @@ def runtime_base(cfg: Any, command: str) -> Any:
     """The :class:`~distill.runtime.pipeline.PipelineConfig` every named runtime
     configuration starts from, built from a composed ``distill run`` / ``distill sim``
     config: ``runtime`` (validity, cloud, costmap:
-    :class:`~distill.runtime.pipeline.RuntimeSettings`), ``safeguards`` and ``calibration``.
+    :class:`~distill.runtime.pipeline.RuntimeSettings`), ``safeguards``, ``calibration`` and
+    ``supervisor``.
     A named configuration's own file (conf/runtime/) applies on top of it: ``Base``'s 0.09 m
     inflation wins over ``runtime.costmap.inflation_radius``. Errors name ``<command>.<key>``."""
     from distill.core.validity import ValidityConfig
@@ -198,7 +199,9 @@ def runtime_base(cfg: Any, command: str) -> Any:
     from distill.runtime.costmap import CostmapConfig
     from distill.runtime.pipeline import RuntimeSettings
     from distill.runtime.safeguards import SafeguardConfig
+    from distill.runtime.supervisor import SupervisorConfig
 
+    sup = to_dataclass(SupervisorConfig, cfg.get("supervisor") or None, f"{command}.supervisor")
     guard = to_dataclass(SafeguardConfig, cfg.get("safeguards") or None, f"{command}.safeguards")
     cal = to_dataclass(CalibrationConfig, cfg.get("calibration") or None,
                        f"{command}.calibration")
@@ -216,7 +219,7 @@ def runtime_base(cfg: Any, command: str) -> Any:
                 costmap=to_dataclass(CostmapConfig, rt.get("costmap"), f"{where}.costmap"))
         except (TypeError, ValueError) as e:
             raise ConfigError(f"{where}: {e}") from None
-    return settings.pipeline(safeguards=guard, calibration=cal)
+    return settings.pipeline(safeguards=guard, calibration=cal, supervisor=sup)
 
 
 def as_size(value: Any, where: str) -> tuple[int, int] | None:

@@ -34,6 +34,8 @@ PAIRS: list[tuple] = [
     ("aug/deploy", "aug", "distill.data.augment:AugConfig", False),
     ("calibration/default", "calibration", "distill.runtime.calibrate:CalibrationConfig", True),
     ("safeguards/default", "safeguards", "distill.runtime.safeguards:SafeguardConfig", True),
+    ("supervisor/default", "supervisor", "distill.runtime.supervisor:SupervisorConfig", True),
+    ("supervisor/on", "supervisor", "distill.runtime.supervisor:SupervisorConfig", False),
     ("safeguards/off", "safeguards", "distill.runtime.safeguards:SafeguardConfig", False),
     ("rgb/default", "rgb", "distill.data.synthetic.rgb:RgbConfig", True),
     ("tof/femto_bolt", "tof", "distill.data.synthetic.tof:TofConfig", True),
@@ -56,6 +58,8 @@ PAIRS: list[tuple] = [
                                    ("lobby", "LobbyConfig"), ("rooms", "RoomsConfig"),
                                    ("nav_corridor", "NavCorridorConfig"),
                                    ("nav_corridor_pillars", "NavCorridorConfig")]],
+    ("scene/hazard_route", "scene", "distill.data.synthetic.hazard_route:HazardRouteConfig",
+     True, {"name"}),
     ("eval", "metrics", "distill.eval.evaluate:EvalConfig", True),
     ("export", "int8", "distill.export.int8:Int8Config", True),
     *[("export", f"parity.{level}", "distill.export.parity:ParityThresholds", False)

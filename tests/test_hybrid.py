@@ -252,3 +252,40 @@ def test_build_target_without_measured_depth():
 
     with pytest.raises(ValueError, match="s/000002: frame has no rgb, depth or teacher"):
         build_target(Frame(FrameRef("s", 2), 0), None, HybridConfig())
+
+
+def test_glass_aware_targets_put_a_see_through_pane_where_it_stands():
+    # a clear pane 1.3 m ahead on a matte floor, a teacher that always looks through glass:
+    # eq. 3 gives the glass pixels the teacher's room-behind depth; the glass-aware target
+    # takes the pane's depth from its floor line, where the truth is
+    from dataclasses import replace
+
+    from distill.config import compose
+    from distill.core.classes import GLASS
+    from distill.core.glass import camera_ground
+    from distill.data.hybrid import glass_contact_target
+    from distill.sim.closed_loop import build_world
+
+    cfg = compose("sim", ["scene=hazard_route", "scene.stations=1", "scene.kinds=[glass_pane]",
+                          "scene.pedestrians=0", "scene.polished_fraction=0.0"])
+    world = build_world(cfg, 0)
+    world._teacher.cfg = replace(world._teacher.cfg, glass_mistake_prob=1.0,
+                                 glass_blend_min=1.0)
+    pane = world.scene.box_class == GLASS
+    x0 = float(world.scene.box_min[pane, 0].min())
+    y = float((world.scene.box_min[pane, 1].min() + world.scene.box_max[pane, 1].max()) / 2)
+    f = world.render(0, 0.0, (x0 - 1.4, y, 0.0))
+    frame = Frame(FrameRef("s", 0), 0, rgb=f.rgb, tof=f.tof.depth, conf=f.tof.conf,
+                  teacher=f.teacher, seg=f.seg)
+    hc = HybridConfig()
+    target, _ = build_target(frame, "relative_depth", hc)
+    glass = (f.seg == GLASS) & (target.source != SOURCE_TOF) & (f.gt > 0)
+    assert glass.sum() > 200
+    err = lambda t: np.median(np.abs(t[glass] - f.gt[glass]) / f.gt[glass])   # noqa: E731
+    assert err(target.depth) > 0.5                   # the room behind, not the pane
+    ground = camera_ground(world.camera.K, f.seg.shape, world.T_base_camera)
+    n = glass_contact_target(target, f.seg, ground, hc)
+    assert n >= 0.8 * glass.sum() and err(target.depth) < 0.03
+    assert np.all(target.source[glass & (target.depth > 0)] == SOURCE_TEACHER)
+    with pytest.raises(ValueError, match="shape"):
+        glass_contact_target(target, f.seg[:-1], ground, hc)

@@ -23,6 +23,9 @@ hybrid:               # distill.data.hybrid.HybridConfig (paper eq. 1-3)
   global_shift: 0.0          # and shift (relative_disparity only)
   eps: 1.0e-3                # eq. 1 excludes teacher values <= eps
   disparity_weighting: confidence   # confidence | uniform (relative_disparity fit)
+  glass_contact: false       # glass-aware targets: labelled glass the ToF missed takes its
+                             # pane's depth from the floor line, not the teacher's (which
+                             # often looks through it); needs labels and T_base_camera
 
 loader:               # distill.data.dataset.LoaderConfig (build_dataset rejects unknown keys)
   batch_size: 16

@@ -58,6 +58,7 @@ from torch.utils.data import DataLoader, Dataset
 from distill.config import ConfigError, to_dataclass
 from distill.core.classes import IGNORE_INDEX
 from distill.core.errors import InputError
+from distill.core.glass import GroundRays, camera_ground
 from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
 from distill.data.augment import AugConfig, JointAugment, resize_sample
 from distill.data.framestore import Frame, FrameRef, FrameStore, FrameStoreError, skip_reason
@@ -67,6 +68,7 @@ from distill.data.hybrid import (
     AlignResult,
     HybridConfig,
     build_target,
+    glass_contact_target,
 )
 
 _READ = ("rgb", "tof", "conf", "gt", "teacher", "seg")
@@ -139,6 +141,24 @@ class FrameDataset(Dataset):
         self.counts: Counter[str] = Counter()
         self.bad: dict[str, str] = {}
         self._align_cache: dict[str, AlignResult | None] = {}
+        self._grounds: dict[tuple[int, int], GroundRays] = {}
+        if self.hybrid.glass_contact:
+            height = float(np.asarray(self.store.meta.T_base_camera)[2, 3])
+            if not self.store.has("seg") or height <= 0:
+                raise InputError(
+                    f"{self.store.root}: dataset.hybrid.glass_contact needs labels (seg) and "
+                    f"the camera's height above the floor (T_base_camera in dataset.yaml); "
+                    f"this store has seg={self.store.has('seg')}, camera height {height} m")
+
+    def _ground(self, shape: tuple[int, int]) -> GroundRays:
+        """The glass rule's rays for frames of ``shape`` (the store's camera, scaled)."""
+        if shape not in self._grounds:
+            cam = self.store.meta.camera
+            K = cam.K.copy()
+            K[0] *= shape[1] / cam.width
+            K[1] *= shape[0] / cam.height
+            self._grounds[shape] = camera_ground(K, shape, self.store.meta.T_base_camera)
+        return self._grounds[shape]
 
     def __len__(self) -> int:
         return len(self.refs)
@@ -235,6 +255,9 @@ class FrameDataset(Dataset):
             target, al = build_target(frame, self.teacher_kind, self.hybrid,
                                       self._previous_alignment(frame.ref))
         self.counts["items"] += 1
+        if self.hybrid.glass_contact and frame.seg is not None:
+            self.counts["glass_contact_pixels"] += glass_contact_target(
+                target, frame.seg, self._ground(frame.seg.shape), self.hybrid)
         if al is not None:
             self.counts[f"align:{al.rule}"] += 1
             if not al.ok:

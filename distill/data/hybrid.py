@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from distill.core.errors import InputError
+from distill.core.glass import GroundRays, glass_contact_depth
 from distill.core.scale import affine_fit, median_scale
 from distill.core.validity import ValidityConfig, in_range, valid_mask
 from distill.data.framestore import TEACHER_KINDS, Frame
@@ -53,6 +54,10 @@ class HybridConfig:
     eps: eq. 1 excludes teacher values ``<= eps`` (degenerate predictions).
     disparity_weighting: ``confidence`` weights the disparity fit by ToF confidence,
         ``uniform`` weights every valid pixel equally.
+    glass_contact: glass-aware targets: pixels the training labels call glass and the
+        measurement missed take the depth where their ray meets the pane, from its floor
+        line (:func:`glass_contact_target`, the runtime's glass rule), instead of the
+        teacher's, which often looks through the pane.
     """
 
     tau: float = 0.5
@@ -66,6 +71,7 @@ class HybridConfig:
     global_shift: float = 0.0
     eps: float = 1e-3
     disparity_weighting: str = "confidence"
+    glass_contact: bool = False
 
     def __post_init__(self) -> None:
         if self.fallback not in FALLBACKS:
@@ -297,3 +303,24 @@ def build_target(frame: Frame, teacher_kind: str | None, cfg: HybridConfig | Non
         align = align_teacher(frame.teacher, teacher_kind, depth, mask, weights, cfg, prev)
     target = hybrid_target(depth, conf, align.metric if align is not None else None, dcfg)
     return target, align
+
+
+def glass_contact_target(target: HybridTarget, labels: np.ndarray, ground: GroundRays,
+                         cfg: HybridConfig) -> int:
+    """Glass-aware targets, in place: pixels labelled glass without a valid measurement
+    take the depth at which their ray meets the pane, the vertical plane through the pane's
+    floor line (:func:`distill.core.glass.glass_contact_depth`, the runtime's rule), up to
+    ``d_max_teacher``; they count as teacher pixels. Columns whose floor line is hidden keep
+    what they had. Returns the number of pixels replaced."""
+    lab = np.asarray(labels)
+    if lab.shape != target.depth.shape:
+        raise InputError(f"labels have shape {lab.shape}, the target {target.depth.shape}")
+    got = glass_contact_depth(lab, ground, target.source != SOURCE_TOF, cfg.d_max_teacher)
+    if got is None:
+        return 0
+    depth, mask = got
+    mask &= in_range(depth, cfg.d_min, cfg.d_max_teacher)
+    target.depth[mask] = depth[mask]
+    target.source[mask] = SOURCE_TEACHER
+    target.mask[mask] = True
+    return int(np.count_nonzero(mask))

@@ -53,6 +53,7 @@ from distill.runtime.safeguards import (
     pixel_drops,
     uncertain_pixels,
 )
+from distill.runtime.supervisor import Supervisor, SupervisorConfig, disagreement
 
 
 @dataclass
@@ -103,6 +104,7 @@ class PipelineConfig:
     cloud: CloudConfig = field(default_factory=CloudConfig)
     costmap: CostmapConfig = field(default_factory=CostmapConfig)
     safeguards: SafeguardConfig = field(default_factory=SafeguardConfig)
+    supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
 
 
 @dataclass
@@ -175,7 +177,7 @@ def named_config(name: str, base: PipelineConfig | None = None) -> PipelineConfi
 
 # the sections of a PipelineConfig a setting may change (its sources and class_aware are the
 # named configuration's own); mappings (class radii) come from the named files only
-_SECTIONS = ("validity", "calibration", "cloud", "costmap", "safeguards")
+_SECTIONS = ("validity", "calibration", "cloud", "costmap", "safeguards", "supervisor")
 _OWN = ("use_lidar", "use_tof", "use_learned", "class_aware")
 
 
@@ -252,6 +254,9 @@ class StepResult:
     pending_cells: np.ndarray | None = None  # (rows, cols) window cells whose learned points
                                              # wait for persistence this update (they clear
                                              # their rays, they do not mark); None: none
+    speed_limit: float = 1.0                # the supervisor's limit, a fraction of the top
+                                            # speed (1: no doubt, or no supervisor)
+    doubt: dict[str, Any] = field(default_factory=dict)   # the supervisor's evidence
 
     @property
     def learned_fraction(self) -> float:
@@ -287,6 +292,7 @@ class FusionPipeline:
         if self.cfg.use_learned and backend is None:
             raise InputError("use_learned needs a depth backend (or use L, S or L+S)")
         self.calibrator = ScaleCalibrator(self.cfg.calibration)
+        self.supervisor = Supervisor(self.cfg.supervisor)
         self.costmap: RollingCostmap | None = None
         self._projector: BackProjector | None = None
         self._projector_key: tuple | None = None
@@ -331,6 +337,7 @@ class FusionPipeline:
             self.costmap = RollingCostmap(cfg.costmap, (x, y))
         want_depth = cfg.use_tof or cfg.use_learned
         fused = source = None
+        doubt: dict[str, Any] = {}
         est = None
         coverage = 0.0
         cloud = np.zeros((0, 3), np.float32)
@@ -380,6 +387,8 @@ class FusionPipeline:
             t0 = time.perf_counter()
             fused, source = fuse(tof_w, valid, learned, cfg.validity.d_min, cfg.learned_max)
             t["fusion"] = (time.perf_counter() - t0) * 1e3
+            if cfg.supervisor.enabled and learned is not None:
+                doubt = self._evidence(learned, tof_w, tof_valid, source, uncertain, est)
             t0 = time.perf_counter()
             guard = cfg.safeguards
             need_labels = cfg.class_aware or (learned is not None and (
@@ -447,10 +456,26 @@ class FusionPipeline:
         self.costmap.update((x, y), obs, yaw)
         costs = self.costmap.costs()
         t["costmap"] = (time.perf_counter() - t0) * 1e3
+        limit = self.supervisor.update(doubt.get("disagreement"), doubt.get("uncertain"),
+                                       doubt.get("health")) if doubt else 1.0
         return StepResult(frame.stamp_s, est, fused, source, cloud, cloud_src, costs,
                           tuple(self.costmap.origin_xy), t, coverage,
                           {**self.counts, **self.costmap.stats}, cloud_pix, stride,
-                          pending_cells)
+                          pending_cells, limit, doubt)
+
+    def _evidence(self, learned: np.ndarray, tof: np.ndarray, tof_valid: np.ndarray,
+                  source: np.ndarray, uncertain: np.ndarray | None,
+                  est: ScaleEstimate | None) -> dict[str, Any]:
+        """What the supervisor weighs (:mod:`.supervisor`): learned depth against the ToF's
+        own valid pixels, the uncertainty head's share of the fill, the scale's health."""
+        sup = self.cfg.supervisor
+        fill = source == SOURCE_LEARNED
+        n_fill = int(np.count_nonzero(fill))
+        unsure = None if uncertain is None or not n_fill else \
+            float(np.count_nonzero(uncertain & fill)) / n_fill
+        return {"disagreement": disagreement(learned, tof, tof_valid, sup.tolerance,
+                                             sup.min_pixels),
+                "uncertain": unsure, "health": None if est is None else est.health}
 
     def _depth_observations(self, origin: np.ndarray, world: np.ndarray,
                             src: np.ndarray | None, cls: np.ndarray | None

@@ -74,6 +74,8 @@ def summarise(episodes: list[EpisodeResult]) -> dict[str, Any]:
                                      "collisions": sum(e.collisions for e in episodes
                                                        if e.layout == lay)}
                           for lay in layouts},
+            "supervisor": {k: int(sum(e.supervisor.get(k, 0) for e in episodes))
+                           for k in ("slowed", "stopped")},
             "min_clearance_m": float(min(e.min_clearance_m for e in episodes)),
             "ms_per_step": {k: float(np.mean([e.ms[k] for e in episodes]))
                             for k in episodes[0].ms}}

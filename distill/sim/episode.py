@@ -86,6 +86,7 @@ class EpisodeResult:
     cause: str | None = None         # what a failed episode hit or stopped at (glass, low
                                      # obstacle, board, pedestrian, wall, ...; collision.py)
     layout: int | None = None        # the scene's layout seed, where the scene has one
+    supervisor: dict[str, int] = field(default_factory=dict)   # frames slowed / stopped
 
     @property
     def success(self) -> bool:
@@ -97,7 +98,7 @@ class EpisodeResult:
                 "collisions": self.collisions, "recoveries": self.recoveries,
                 "min_clearance_m": round(self.min_clearance_m, 4),
                 "start_pose": [round(v, 4) for v in self.start_pose], "steps": self.steps,
-                "cause": self.cause, "layout": self.layout,
+                "cause": self.cause, "layout": self.layout, "supervisor": self.supervisor,
                 "ms_per_step": {k: round(v, 3) for k, v in self.ms.items()}}
 
 
@@ -187,6 +188,9 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
         t0 = time.perf_counter()
         u = recovery_u if t < recovering_until else ctrl.command(state)
         ms["mppi"] += time.perf_counter() - t0
+        if res.speed_limit < 1.0:   # the supervisor doubts the depth: slower, or stopped
+            u = np.array([float(np.clip(u[0], res.speed_limit * robot.v_min,
+                                        res.speed_limit * robot.v_max)), float(u[1])])
         if record is not None and k % max(1, int(record_every)) == 0:
             frames.append(record(state, res, ctrl, world, goal))
         new = step(state, u, cfg.dt, robot)
@@ -228,4 +232,4 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
     return EpisodeResult(source.name, int(seed), outcome, k * cfg.dt, path_m,
                          int(outcome == "collision"), recoveries, float(min_clear), pose,
                          np.asarray(traj), {n: v / steps * 1e3 for n, v in ms.items()}, k,
-                         frames, cause, layout)
+                         frames, cause, layout, pipeline.supervisor.stats())

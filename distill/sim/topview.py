@@ -14,6 +14,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from distill.core.classes import FLOOR
 from distill.runtime.costmap import INSCRIBED, LETHAL
 
 LEGEND = [("lethal", (255, 255, 255), "box"), ("inscribed", (230, 140, 40), "box"),
@@ -56,7 +57,8 @@ class TopView:
         kw = {"lineType": cv2.LINE_AA, "shift": 4}
         prims = world.scene.primitives(float(res.stamp_s), (float(state[0]), float(state[1])),
                                        world.cfg.person_clearance)
-        tall = (prims.box_min[:, 2] < self.height) & (prims.box_max[:, 2] > 0)
+        tall = (prims.box_min[:, 2] < self.height) & (prims.box_max[:, 2] > 0) & \
+            (prims.box_class != FLOOR)   # a polished floor stretch is no obstacle
         for lo, hi in zip(prims.box_min[tall], prims.box_max[tall], strict=True):
             a, b = px(lo[:2])[0], px(hi[:2])[0]
             cv2.rectangle(img, tuple(int(v) for v in a), tuple(int(v) for v in b),

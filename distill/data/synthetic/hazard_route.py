@@ -106,10 +106,10 @@ def _station(b: SceneBuilder, kind: str, x: float, side: int, depth: float, hw: 
     if kind == "glass_pane":
         b.box((x - 0.01, lo_y, 0.0), (x + 0.01, hi_y, 2.0), "glass_clear", GLASS)
     elif kind == "glass_door":
-        # hinged at the wall, swung towards the robot's direction of travel
+        # hinged at the wall and swung open 60 degrees, away from the oncoming robot
         leaf = depth / np.sin(np.radians(60.0))
         n = 10
-        xs = x - np.linspace(0.0, leaf * np.cos(np.radians(60.0)), n + 1)
+        xs = x + np.linspace(0.0, leaf * np.cos(np.radians(60.0)), n + 1)
         ys = wall - side * np.linspace(0.0, depth, n + 1)
         for i in range(n):
             b.box((min(xs[i], xs[i + 1]) - 0.01, min(ys[i], ys[i + 1]), 0.0),
