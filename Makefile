@@ -9,6 +9,7 @@ STAMP := $(VENV)/.installed
 help:
 	@echo "make demo       end to end on the synthetic world: ablation V3..V9, export, runtime replay, closed loop"
 	@echo "make specialist record the closed-loop route, train the route specialist (general phases + route FT), export it, drive it"
+	@echo "                (ROUTE=hazard_route: the route with glass, low obstacles and people that only learned depth sees)"
 	@echo "make test       run the test suite (fast tests; 'make test-slow' runs the slow ones)"
 	@echo "make lint       ruff"
 	@echo "make bench      speed measurements (benchmarks/, ratios measured in one run)"
@@ -77,29 +78,56 @@ $(DEMO_DRIVE)/dataset.yaml: | $(STAMP)
 	rm -rf $(DEMO_DRIVE) && mv $(DEMO_DRIVE).partial $(DEMO_DRIVE)
 
 # the deployment-route specialist (docs/recipes.md, docs/sim.md): record the route by driving
-# it with ground-truth depth (40 episodes, seeds 1000..1039), train the specialist graph
-# (V6's general phases, then fine-tuning on the recording) at the route scale, export it and
-# drive the closed loop on fresh seeds (0..9) with the student as the only obstacle source.
+# it with ground-truth depth, train the specialist graph (V6's general phases, then
+# fine-tuning on the recording) at the route scale, export it and drive the closed loop on
+# fresh seeds with the student as the obstacle source.
+#   make specialist                     the pillared corridor (40 episodes, seeds 1000..1039;
+#                                       driven on seeds 0..9, the student alone)
+#   make specialist ROUTE=hazard_route  the hazard route: 8 recorded layouts (100..107, 3
+#                                       episodes each), glass-aware targets, driven under L+D
+#                                       beside L+S on 5 recorded layouts (seeds 0..1) and on 5
+#                                       held-out layouts (200..204, 4 seeds each)
+ROUTE ?= nav_corridor_pillars
+ifeq ($(ROUTE),hazard_route)
+SPEC_EXP ?= specialist_hazard
+SPEC_DRIVE ?= data/hazard_drive
+SPEC_BUNDLE ?= export/specialist_hazard
+SPEC_GRAPH ?= specialist_hazard
+HAZARD_RECORD ?= [100,101,102,103,104,105,106,107]
+HAZARD_SEEN ?= [100,101,102,103,104]
+HAZARD_HELD_OUT ?= [200,201,202,203,204]
+SPEC_RECORD_ARGS := scene=hazard_route layouts=$(HAZARD_RECORD) seeds=3 seed_offset=1000 config=L+D
+else ifeq ($(ROUTE),nav_corridor_pillars)
 SPEC_EXP ?= specialist
 SPEC_DRIVE ?= data/route_drive
 SPEC_BUNDLE ?= export/specialist
+SPEC_GRAPH ?= specialist
+SPEC_RECORD_ARGS := seeds=40 seed_offset=1000
+else
+$(error ROUTE=$(ROUTE): make specialist knows ROUTE=nav_corridor_pillars (the default) and ROUTE=hazard_route)
+endif
 SPEC_RUNS := runs/$(SPEC_EXP)
 
 specialist: $(STAMP) $(SPEC_DRIVE)/dataset.yaml
-	$(VENV)/bin/distill ablate graph=specialist scale=route experiment=$(SPEC_EXP) roles.route.path=$(SPEC_DRIVE)
+	$(VENV)/bin/distill ablate graph=$(SPEC_GRAPH) scale=route experiment=$(SPEC_EXP) roles.route.path=$(SPEC_DRIVE)
 	$(VENV)/bin/distill export checkpoint=route experiment=$(SPEC_EXP) out=$(SPEC_BUNDLE)
+ifeq ($(ROUTE),hazard_route)
+	$(VENV)/bin/distill sim scene=hazard_route layouts=$(HAZARD_SEEN) seeds=2 sources=[student] bundle=$(SPEC_BUNDLE) config=[L+S,L+D] out=$(SPEC_RUNS)/sim_recorded_layouts
+	$(VENV)/bin/distill sim scene=hazard_route layouts=$(HAZARD_HELD_OUT) seeds=4 sources=[student] bundle=$(SPEC_BUNDLE) config=L+D gif=false out=$(SPEC_RUNS)/sim_held_out_layouts
+else
 	$(VENV)/bin/distill sim sources=[gt,student] bundle=$(SPEC_BUNDLE) seeds=10 out=$(SPEC_RUNS)/sim
+endif
 	@echo ""
 	@echo "specialist outputs:"
 	@echo "  route recording   $(SPEC_DRIVE) (look at it: $(VENV)/bin/distill data show $(SPEC_DRIVE))"
 	@echo "  report            $(SPEC_RUNS)/report.md"
 	@echo "  export bundle     $(SPEC_BUNDLE)/manifest.json"
-	@echo "  closed loop       $(SPEC_RUNS)/sim/table.md, $(SPEC_RUNS)/sim/episode.gif"
+	@echo "  closed loop       $(SPEC_RUNS)/sim*/table.md, $(SPEC_RUNS)/sim*/episode.gif"
 
 # recorded into a temporary folder first, so an interrupted recording is never mistaken for one
 $(SPEC_DRIVE)/dataset.yaml: | $(STAMP)
 	rm -rf $(SPEC_DRIVE).partial
-	$(VENV)/bin/distill sim sources=[gt] seeds=40 seed_offset=1000 gif=false record=$(SPEC_DRIVE).partial out=$(SPEC_RUNS)/drive
+	$(VENV)/bin/distill sim sources=[gt] $(SPEC_RECORD_ARGS) gif=false record=$(SPEC_DRIVE).partial out=$(SPEC_RUNS)/drive
 	rm -rf $(SPEC_DRIVE) && mv $(SPEC_DRIVE).partial $(SPEC_DRIVE)
 
 test: $(STAMP)

@@ -16,3 +16,7 @@ glass_span: 4          # the pane is the vertical plane through the floor-line f
 uncertainty_ratio: 0.2 # drop learned pixels whose expected error (the log_b head of a model
                        # trained with model.uncertainty) exceeds this x their depth; a model
                        # without the head passes unchanged
+floor_from_tof: false  # the floor margin measured on the ToF's own floor: floor_tof_k x the 90th
+floor_tof_k: 2.0       # percentile of learned depth's error on valid ToF floor pixels, within
+floor_margin_min: 0.05 # [floor_margin_min, floor_margin]; held floor_tof_hold_s where the ToF
+floor_tof_hold_s: 2.0  # sees no floor (polished), then floor_margin again

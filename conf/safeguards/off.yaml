@@ -9,3 +9,7 @@ tof_edge_ratio: null
 glass_contact: false
 glass_span: 4
 uncertainty_ratio: null
+floor_from_tof: false
+floor_tof_k: 2.0
+floor_margin_min: 0.05
+floor_tof_hold_s: 2.0

@@ -84,12 +84,12 @@ class CostmapConfig:
     corridor_fraction: float = 0.3
     corridor_min: float = 0.05
     corridor_max: float = 0.5
-    # False: a LiDAR ray clears only the LiDAR's own marks (Nav2's separate obstacle layer
-    # for the scan and voxel layer for the depth camera), so a pane the scan passes through,
-    # a box under the scan plane or a board above it stays marked by depth until a depth
-    # ray passes through it; True: one layer that every sensor clears (one ObstacleLayer
-    # with both observation sources)
-    lidar_clears_depth: bool = True
+    # False (the default): a LiDAR ray clears only the LiDAR's own marks (Nav2's separate
+    # obstacle layer for the scan and voxel layer for the depth camera), so a pane the scan
+    # passes through, a box under the scan plane or a board above it stays marked by depth
+    # until a depth ray passes through it; True: one layer that every sensor clears (one
+    # ObstacleLayer with both observation sources; docs/runtime.md, "Who clears what")
+    lidar_clears_depth: bool = False
 
     def __post_init__(self) -> None:
         for name in ("width_cells", "height_cells"):

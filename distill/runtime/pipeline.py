@@ -46,6 +46,7 @@ from distill.runtime.costmap import (
 )
 from distill.runtime.fuse import SOURCE_LEARNED, SOURCE_TOF, fuse, resize_prediction
 from distill.runtime.safeguards import (
+    FloorMargin,
     GroundRays,
     MarkPersistence,
     SafeguardConfig,
@@ -293,6 +294,7 @@ class FusionPipeline:
             raise InputError("use_learned needs a depth backend (or use L, S or L+S)")
         self.calibrator = ScaleCalibrator(self.cfg.calibration)
         self.supervisor = Supervisor(self.cfg.supervisor)
+        self.floor = FloorMargin(self.cfg.safeguards)
         self.costmap: RollingCostmap | None = None
         self._projector: BackProjector | None = None
         self._projector_key: tuple | None = None
@@ -408,7 +410,9 @@ class FusionPipeline:
             # the floor-plane test: a learned point lower than r * (camera height) may be a
             # floor pixel whose depth came out a fraction r short
             raised = None if guard.floor_margin is None or learned is None else (
-                learned_px, guard.floor_margin * float(np.asarray(frame.T_base_camera)[2, 3]))
+                learned_px, self._floor_margin(learned, tof_w, tof_valid, projector,
+                                               frame.stamp_s)
+                * float(np.asarray(frame.T_base_camera)[2, 3]))
             classes_w = None
             if cfg.class_aware:   # a detector's labels, where given, drive the inflation
                 classes_w = labels_w if frame.class_labels is None else cv2.resize(
@@ -524,6 +528,18 @@ class FusionPipeline:
         pending = np.zeros(cm.layer.shape, bool)
         pending[rows[wait], cols[wait]] = True
         return out, pending
+
+    def _floor_margin(self, learned: np.ndarray, tof: np.ndarray, tof_valid: np.ndarray,
+                      projector: BackProjector, stamp: float) -> float:
+        """The floor-plane test's relative margin: ``safeguards.floor_margin``, or measured
+        on the ToF's own floor (``floor_from_tof``, :class:`FloorMargin`)."""
+        guard = self.cfg.safeguards
+        if not guard.floor_from_tof:
+            return float(guard.floor_margin)
+        heights = (projector.dirs_z * tof.reshape(-1) + projector.origin[2]).reshape(tof.shape)
+        margin = self.floor.update(learned, tof, tof_valid, heights, stamp)
+        self.counts["floor_margin_mm"] = int(round(margin * 1000))
+        return margin
 
     def _glass_contact(self, labels: np.ndarray, fused: np.ndarray, source: np.ndarray,
                        projector: BackProjector) -> tuple[np.ndarray, np.ndarray]:

@@ -74,6 +74,11 @@ class SafeguardConfig:
                                          # direction (0: the plane facing the camera)
     uncertainty_ratio: float | None = 0.2    # drop learned pixels whose expected error
                                              # (the model's log_b head) exceeds this x depth
+    floor_from_tof: bool = False         # the floor margin from the ToF's own floor: k x the
+    floor_tof_k: float = 2.0             # 90th percentile of learned depth's error on the
+    floor_margin_min: float = 0.05       # ToF's valid floor pixels, within [floor_margin_min,
+    floor_tof_hold_s: float = 2.0        # floor_margin]; held this long where the ToF has no
+                                         # floor (polished), then floor_margin again
 
     def __post_init__(self) -> None:
         if self.floor_margin is not None and not 0.0 < self.floor_margin < 1.0:
@@ -97,6 +102,11 @@ class SafeguardConfig:
         if not isinstance(self.glass_span, int) or self.glass_span < 0:
             raise InputError(f"safeguards.glass_span must be an integer >= 0 (columns of the "
                              f"working grid), got {self.glass_span}")
+        if not 0.0 < self.floor_margin_min < 1.0 or not self.floor_tof_k > 0 \
+                or not self.floor_tof_hold_s >= 0:
+            raise InputError(f"safeguards: floor_margin_min must be in (0, 1), floor_tof_k > 0 "
+                             f"and floor_tof_hold_s >= 0, got {self.floor_margin_min}, "
+                             f"{self.floor_tof_k}, {self.floor_tof_hold_s}")
         if self.tof_edge_ratio is not None and not self.tof_edge_ratio > 1.0:
             raise InputError(f"safeguards.tof_edge_ratio must be > 1 (a depth ratio) or null, "
                              f"got {self.tof_edge_ratio}")
@@ -174,6 +184,42 @@ def pixel_drops(cfg: SafeguardConfig, learned: np.ndarray, tof: np.ndarray, dept
         _bump(counts, "guard_tof_edges", np.count_nonzero(flying))
         drop |= flying
     return drop if drop.any() else None
+
+
+class FloorMargin:
+    """The floor-plane test's margin from the ToF's own floor (``floor_from_tof``).
+
+    ``floor_margin`` is the relative depth error that a floor pixel may have: the fixed 0.3
+    drops learned points under 10.5 cm at a 0.35 m camera, most of a box under the LiDAR's
+    scan plane. Where the ToF sees the floor, the error learned depth makes there is
+    measured, not assumed: on valid ToF pixels whose point lies on the floor (within
+    ``FLOOR_BAND`` of z = 0), the 90th percentile of ``|learned / tof - 1|`` times
+    ``floor_tof_k`` is the margin, within ``[floor_margin_min, floor_margin]``. Where the ToF
+    has no floor (a polished stretch) the last measured margin holds for
+    ``floor_tof_hold_s``, then the fixed margin returns.
+    """
+
+    FLOOR_BAND = 0.02   # m: a ToF point this close to z = 0 is the floor
+    MIN_PIXELS = 50
+
+    def __init__(self, cfg: SafeguardConfig):
+        self.cfg = cfg
+        self.margin: float | None = None
+        self.stamp = -np.inf
+
+    def update(self, learned: np.ndarray, tof: np.ndarray, tof_valid: np.ndarray,
+               heights: np.ndarray, stamp: float) -> float:
+        """The margin for this frame; ``heights``: each pixel's ToF point height (m)."""
+        cfg = self.cfg
+        floor = tof_valid & (np.abs(heights) < self.FLOOR_BAND) & (learned > 0)
+        if np.count_nonzero(floor) >= self.MIN_PIXELS:
+            err = np.abs(learned[floor] / tof[floor] - 1.0)
+            self.margin = float(np.clip(cfg.floor_tof_k * np.quantile(err, 0.9),
+                                        cfg.floor_margin_min, cfg.floor_margin))
+            self.stamp = stamp
+        if self.margin is None or stamp - self.stamp > cfg.floor_tof_hold_s:
+            return float(cfg.floor_margin)
+        return self.margin
 
 
 class MarkPersistence:
