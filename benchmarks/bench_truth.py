@@ -13,6 +13,9 @@ false cells per frame by source, class and cause (docs/runtime.md, "The truth ta
 
 Writes ``<out>/truth.json`` (stable keys, every seed too) and ``<out>/truth.md`` (printed).
 
+A scene whose path runs through its hazards (``hazard_route``: each seed is a layout) is
+replayed along a closed-loop drive of true depth under L+D instead (``--drive-every``).
+
 Usage: python benchmarks/bench_truth.py [--scenes corridor glass_corridor lobby]
     [--seeds 11 12 13] [--frames 90] [--models teacher] [--bundle v9=export/v9]
     [--variant floor safeguards.floor_margin=0.3]
@@ -112,6 +115,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     metavar=("NAME", "KEY=VALUE"),
                     help="a named set of safeguards.* / calibration.* overrides for every "
                          "configuration (repeatable); 'base' (none) is always included")
+    ap.add_argument("--scene-override", nargs="*", default=[], metavar="scene.KEY=VALUE",
+                    help="scene.* overrides for every scene (scene.kinds=[low_box,bench])")
+    ap.add_argument("--drive-every", type=int, default=3,
+                    help="scenes whose path runs through hazards (hazard_route: the seed is "
+                         "the layout) are replayed along a closed-loop drive of true depth "
+                         "under L+D, every n-th control step (10 Hz)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench_truth"),
                     help="folder for truth.json and truth.md (default runs/bench_truth)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -186,6 +195,38 @@ def aggregate(per_seed: dict[str, dict[str, Any]]) -> dict[str, Any]:
             "max": over(runs, max), "per_seed": per_seed}
 
 
+def drive_poses(scene: str, seed: int, size: tuple[int, int] | None, every: int,
+                scene_over: tuple[str, ...] = ()
+                ) -> list[tuple[float, tuple[float, float, float]]]:
+    """(t, pose) of a closed-loop drive with true depth under L+D through layout ``seed``
+    of ``scene`` (episode seed ``seed``), every ``every``-th control step: the poses a robot
+    visits on a route whose path runs through its hazards."""
+    from omegaconf import OmegaConf
+
+    from distill.config import to_dataclass
+    from distill.runtime.pipeline import FusionPipeline
+    from distill.sim.closed_loop import build_world, pipeline_config
+    from distill.sim.controller import MppiConfig
+    from distill.sim.episode import EpisodeConfig, run_episode
+    from distill.sim.robot import RobotConfig
+    from distill.sim.sources import DepthSource
+
+    over = [f"scene={scene}", "config=L+D", *scene_over]
+    if size is not None:
+        over += [f"rig.height={int(size[0])}", f"rig.width={int(size[1])}"]
+    cfg = compose("sim", over)
+    robot = to_dataclass(RobotConfig, OmegaConf.to_container(cfg.robot), "sim.robot")
+    mppi = to_dataclass(MppiConfig, OmegaConf.to_container(cfg.mppi), "sim.mppi")
+    ep = to_dataclass(EpisodeConfig, OmegaConf.to_container(cfg.episode), "sim.episode")
+    world = build_world(cfg, seed, seed)
+    src = DepthSource("gt", None, world.cfg.teacher.kind)
+    res = run_episode(world, src, FusionPipeline(pipeline_config("L+D", robot.radius,
+                                                                 runtime_base(cfg, "sim")),
+                                                 src.backend), robot, mppi, ep, seed)
+    return [(k * ep.dt, tuple(float(v) for v in res.trajectory[k]))
+            for k in range(0, len(res.trajectory) - 1, max(1, int(every)))]
+
+
 def bench(args: argparse.Namespace) -> dict[str, Any]:
     variants = variants_of(args.variant)
     models = models_of(args)
@@ -222,8 +263,15 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         for seed in seeds:
             bar.set_postfix_str(f"{scene} seed {seed}: render")
             t = time.perf_counter()
-            src = FrameListSource.of(SyntheticSource(scene, args.frames, seed, size,
-                                                     args.start))
+            scene_over = tuple(args.scene_override)
+            if "layout_seed" in compose("synth", [f"scene={scene}", "out=x"]).scene:
+                poses = drive_poses(scene, seed, size, args.drive_every, scene_over)
+                live = SyntheticSource(scene, args.frames, seed, size, args.start, poses,
+                                       (*scene_over, f"scene.layout_seed={seed}"))
+            else:
+                live = SyntheticSource(scene, args.frames, seed, size, args.start,
+                                       scene_overrides=scene_over)
+            src = FrameListSource.of(live)
             timing["render_s"] += time.perf_counter() - t
             image_size = list(src.cached[0][0].rgb.shape[:2])
             bar.update()

@@ -69,6 +69,8 @@ gif: true                   # animate one episode (top view: costmap, footprint,
 gif_every: 3                # one picture every n control steps
 gif_source: null            # which source's episode; null: the first
 gif_seed: null              # which seed; null: the first
+gif_side_by_side: false     # one panel per row (configuration and source) on that seed, side
+                            # by side: config=[L,L+D] shows what each drove into
 out: null                   # default runs/sim/<scene>_<config>_<sources>_seeds<a>-<b>: table.md,
                             # sim.json, episode.gif
 record: null                # a folder: every episode's frames written as a frame store (a route

@@ -39,3 +39,27 @@ def tiny_store(tmp_path):
         for i in range(4):
             w.write("seq", i, i * 33_000_000, (0.1 * i, 0.0, 0.0), **frame_arrays(i))
     return root
+
+
+@pytest.fixture
+def far_student(tmp_path):
+    """An export bundle of a metric "student" that sees everything at 20 m (beyond
+    learned_max): a model that is wrong everywhere, for the closed loop."""
+    import json
+
+    import torch
+
+    b = tmp_path / "far_student"
+    b.mkdir()
+
+    class Far(torch.nn.Module):
+        def forward(self, x):
+            return x[:, :1] * 0 + 20.0, torch.cat([x[:, :1] * 0] * 6, 1)
+
+    torch.onnx.export(Far(), (torch.zeros(1, 3, 24, 32),), str(b / "model.onnx"),
+                      input_names=["image"], output_names=["depth", "seg_logits"],
+                      opset_version=17, dynamo=False)
+    (b / "manifest.json").write_text(json.dumps({
+        "input": {"size": [24, 32], "mean": [0.0] * 3, "std": [1.0] * 3},
+        "outputs": {"depth": {"kind": "metric_depth"}}}))
+    return b

@@ -80,3 +80,27 @@ def test_a_polished_stretch_is_floor_not_an_obstacle():
     # on a slab, away from the stations and walls: no collision
     x = float((scene.box_min[slab][0, 0] + scene.box_max[slab][0, 0]) / 2)
     assert nearest_obstacle(scene, 0.0, (x, 0.0, 0.0), 0.2)[1] != "floor"
+
+
+def test_the_matrix_drives_layouts_and_names_what_the_robot_hit(tmp_path):
+    # one clear pane in a 5 m route: the LiDAR alone hits the glass it cannot see, true depth
+    # under L+D drives round it; L runs once whatever the sources; rows per layout
+    from distill.sim.closed_loop import run_all
+
+    cfg = compose("sim", ["scene=hazard_route", "scene.length=5.0", "scene.stations=1",
+                          "scene.kinds=[glass_pane]", "scene.pedestrians=0", "scene.first_x=2.0",
+                          "config=[L,L+D]", "sources=[gt]", "layouts=[0,1]", "seeds=1",
+                          "episode.pose_noise=[0.0,0.0,0.0]", "episode.timeout_s=20",
+                          "rig.width=128", "rig.height=96", "gif=false", f"out={tmp_path}"])
+    res = run_all(cfg, progress=False)
+    lidar, depth = res["summary"]["L / no learned depth"], res["summary"]["L+D / gt"]
+    assert lidar["success"] == 0 and lidar["causes"] == {"collision: glass": 2}
+    assert depth["success"] == 2 and depth["collisions"] == 0
+    assert set(depth["by_layout"]) == {"0", "1"} and depth["by_layout"]["0"]["success"] == 1
+    assert [(e["config"], e["layout"]) for e in res["episodes"]] == \
+        [("L", 0), ("L", 1), ("L+D", 0), ("L+D", 1)]
+    text = (tmp_path / "table.md").read_text()
+    assert "| L | no learned depth | 0/2 |" in text and "collision: glass 2" in text
+    assert "layout 0 | layout 1" in text
+    with pytest.raises(ValueError, match="has no layouts"):
+        run_all(compose("sim", ["layouts=[0]", f"out={tmp_path}/x"]), progress=False)

@@ -362,3 +362,31 @@ def test_yaml_defaults_equal_the_dataclass(group, cls_path):
     if group == "safeguards":   # safeguards=off: the paper's pipeline, every switch off
         assert to_dataclass(cls, compose("run", ["safeguards=off"]).safeguards, group) == \
             cls(**OFF)
+
+
+def test_the_floor_margin_follows_the_learned_floor_error_the_tof_measures():
+    from distill.runtime.safeguards import FloorMargin, SafeguardConfig
+
+    cfg = SafeguardConfig(floor_from_tof=True, floor_tof_k=2.0, floor_margin_min=0.05,
+                          floor_tof_hold_s=1.0)
+    fm = FloorMargin(cfg)
+    h, w = 20, 30
+    tof = np.full((h, w), 2.0, np.float32)
+    heights = np.zeros((h, w), np.float32)            # every ToF point on the floor
+    valid = np.ones((h, w), bool)
+    rng = np.random.default_rng(0)
+    err = rng.uniform(-0.05, 0.05, (h, w)).astype(np.float32)
+    m = fm.update(tof * (1 + err), tof, valid, heights, 0.0)
+    assert m == pytest.approx(2 * np.quantile(np.abs(err), 0.9), rel=1e-3)   # about 0.09
+    lo, hi = pytest.approx(cfg.floor_margin_min), pytest.approx(cfg.floor_margin)
+    assert fm.update(tof, tof, valid, heights, 0.1) == lo        # an exact floor: the least
+    assert fm.update(tof * 2, tof, valid, heights, 0.2) == hi    # capped at floor_margin
+    # no ToF floor (a polished stretch, or points off the floor): the last margin holds,
+    # then the fixed margin returns
+    off_floor = heights + 0.5
+    assert fm.update(tof, tof, valid, off_floor, 0.9) == hi
+    fm.update(tof, tof, valid, heights, 1.0)
+    assert fm.update(tof, tof, ~valid, heights, 1.5) == lo
+    assert fm.update(tof, tof, ~valid, heights, 2.1) == hi
+    with pytest.raises(ValueError, match="floor_margin_min"):
+        SafeguardConfig(floor_margin_min=0.0)

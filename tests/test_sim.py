@@ -93,7 +93,7 @@ def test_a_blocked_corridor_ends_stuck_after_the_recoveries(tmp_path):
     assert e["outcome"] == "stuck" and e["recoveries"] == 1 and e["collisions"] == 0
 
 
-def test_the_student_source_runs_its_bundle(tmp_path, capsys):
+def test_the_student_source_runs_its_bundle(tmp_path, capsys, far_student):
     with pytest.raises(ValueError, match="bundle=export"):
         DepthSource("student")
     with pytest.raises(ValueError, match="not one of"):
@@ -101,19 +101,7 @@ def test_the_student_source_runs_its_bundle(tmp_path, capsys):
     # a "student" that sees nothing (constant 20 m, beyond learned_max; a metric model's
     # bounded calibration cannot pull it in): it must collide like the blind source from the
     # blind test's start, and its inference time is counted
-    b = tmp_path / "bundle"
-    b.mkdir()
-
-    class Far(torch.nn.Module):
-        def forward(self, x):
-            return x[:, :1] * 0 + 20.0, torch.cat([x[:, :1] * 0] * 6, 1)
-
-    torch.onnx.export(Far(), (torch.zeros(1, 3, 24, 32),), str(b / "model.onnx"),
-                      input_names=["image"], output_names=["depth", "seg_logits"],
-                      opset_version=17, dynamo=False)
-    (b / "manifest.json").write_text(json.dumps({
-        "input": {"size": [24, 32], "mean": [0.0] * 3, "std": [1.0] * 3},
-        "outputs": {"depth": {"kind": "metric_depth"}}}))
+    b = far_student
     assert main(["sim", *SHORT, "sources=[student]", f"bundle={b}", "seeds=1", "gif=false",
                  "episode.pose_noise=[0.0,0.0,0.05]", f"out={tmp_path}/o"]) == 0
     out = capsys.readouterr().out

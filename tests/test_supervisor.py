@@ -7,7 +7,6 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
 from distill.cli.main import main
 from distill.runtime.supervisor import Supervisor, SupervisorConfig, disagreement
@@ -45,24 +44,10 @@ SHORT = ["scene.length=4.0", "scene.pillars=[[2.0,1,0.45,0.4]]", "episode.timeou
          "config=L+D", "seeds=1"]
 
 
-def test_a_student_that_contradicts_the_tof_stops_instead_of_colliding(tmp_path):
-    # a metric "student" that sees everything at 20 m: under L+D without a supervisor its
-    # depth is dropped and the LiDAR alone drives (the pillar crosses the scan plane); with
-    # a wrong scale the same student would fill the costmap wrongly. Its depth contradicts
-    # every valid ToF pixel, so the supervisor stops the robot: stuck, never success
-    b = tmp_path / "bundle"
-    b.mkdir()
-
-    class Far(torch.nn.Module):
-        def forward(self, x):
-            return x[:, :1] * 0 + 20.0, torch.cat([x[:, :1] * 0] * 6, 1)
-
-    torch.onnx.export(Far(), (torch.zeros(1, 3, 24, 32),), str(b / "model.onnx"),
-                      input_names=["image"], output_names=["depth", "seg_logits"],
-                      opset_version=17, dynamo=False)
-    (b / "manifest.json").write_text(json.dumps({
-        "input": {"size": [24, 32], "mean": [0.0] * 3, "std": [1.0] * 3},
-        "outputs": {"depth": {"kind": "metric_depth"}}}))
+def test_a_student_that_contradicts_the_tof_stops_instead_of_colliding(tmp_path, far_student):
+    # a metric "student" that sees everything at 20 m: its depth contradicts every valid ToF
+    # pixel, so the supervisor stops the robot: stuck, never success, and no collision
+    b = far_student
     for name, over in (("off", []), ("on", ["supervisor=on"])):
         assert main(["sim", *SHORT, "sources=[student]", f"bundle={b}", *over,
                      f"out={tmp_path}/{name}"]) == 0

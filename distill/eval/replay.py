@@ -166,16 +166,23 @@ class SyntheticSource:
     """The synthetic world rendered live, frame by frame (truth: the scene itself)."""
 
     def __init__(self, scene: str, frames: int = 90, seed: int = 0,
-                 size: tuple[int, int] | None = None, start: int = 0):
+                 size: tuple[int, int] | None = None, start: int = 0,
+                 poses: list[tuple[float, tuple[float, float, float]]] | None = None,
+                 scene_overrides: tuple[str, ...] = ()):
+        """``poses`` ((t, (x, y, yaw)) per frame, e.g. a closed-loop drive) replace the
+        scene's synthetic trajectory, which never leaves the path (a hazard route's path
+        runs through its hazards); ``scene_overrides`` are ``scene.*`` overrides
+        (``scene.layout_seed=3``)."""
         from distill.config import compose
         from distill.data.synthetic.world import SyntheticWorld, world_config
 
-        over = [f"scene={scene}", "out=live"]
+        over = [f"scene={scene}", "out=live", *scene_overrides]
         if size is not None:
             over += [f"rig.height={int(size[0])}", f"rig.width={int(size[1])}"]
         wc = world_config(compose("synth", over))
         self.world = SyntheticWorld(wc, seed=seed)
-        self.n, self.start = int(frames), int(start)
+        self.poses = None if poses is None else list(poses)[start:start + int(frames)]
+        self.n, self.start = int(frames) if poses is None else len(self.poses), int(start)
         if self.n < 1 or self.start < 0:
             raise InputError(f"synthetic: frames must be >= 1 and start >= 0, got {frames}, "
                              f"{start}")
@@ -192,7 +199,7 @@ class SyntheticSource:
         spec = LidarSpec(lid.angle_min, lid.angle_increment, lid.range_min, lid.range_max,
                          lid.T_base_lidar)
         for i in range(self.start, self.start + self.n):
-            f = w.frame(i)
+            f = w.frame(i) if self.poses is None else w.render(i, *self.poses[i - self.start])
             moving = np.array([[obj, cls, *c] for obj, cls, c in f.moving], np.float64) \
                 if f.moving else None
             out = (RuntimeFrame(f.stamp_ns * 1e-9, f.pose, w.camera.K, w.T_base_camera,

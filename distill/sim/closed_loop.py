@@ -199,8 +199,10 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
         f"{'+'.join(sources)}_seeds{seeds[0]}-{seeds[-1]}")
     gif_source = str(cfg.gif_source) if cfg.get("gif_source") else None
     gif_seed = int(cfg.gif_seed) if cfg.get("gif_seed") is not None else seeds[0]
-    gif_row = next((r for r in rows if gif_source is None or r[1] == gif_source), None)
-    if cfg.get("gif") and (gif_row is None or gif_seed not in seeds):
+    gif_rows = [r for r in rows if gif_source is None or r[1] in (gif_source, None)]
+    if not cfg.get("gif_side_by_side"):   # one episode; else one panel per row
+        gif_rows = [r for r in gif_rows if gif_source is None or r[1] == gif_source][:1]
+    if cfg.get("gif") and (not gif_rows or gif_seed not in seeds):
         raise InputError(f"gif_source={gif_source} / gif_seed={gif_seed}: not among the "
                          f"sources {sources} and seeds {seeds}")
     worlds = {(layouts[0], seeds[0]): build_world(cfg, seeds[0], layouts[0])}
@@ -217,7 +219,7 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
     depth = {s: DepthSource(s, cfg.get("bundle"), kind) for s in sources
              if any(r[1] == s for r in rows)}
     episodes: dict[tuple[str, str | None], list[EpisodeResult]] = {r: [] for r in rows}
-    frames: list[np.ndarray] = []
+    panels: list[list[np.ndarray]] = []
     every = int(cfg.get("gif_every") or 1)
     n = len(rows) * len(seeds) * len(layouts)
     log.info(f"sim: {n} episodes ({', '.join(row_name(*r) for r in rows)} x seeds "
@@ -230,7 +232,7 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
             for c, s in rows:
                 src = depth[s] if s is not None else None
                 name = s or "sensors"
-                gif_here = cfg.get("gif") and (c, s) == gif_row and seed == gif_seed and \
+                gif_here = cfg.get("gif") and (c, s) in gif_rows and seed == gif_seed and \
                     layout == layouts[0]
                 record = TopView(robot.radius, pcfgs[c].costmap.resolution,
                                  robot_height=ep.robot_height) if gif_here else None
@@ -253,7 +255,7 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
                     title = (f"{SOURCE_NAMES.get(name, name)}, seed {seed}: {res.outcome} "
                              f"after {res.time_s:.1f} s ({c}, {cfg.scene.name}"
                              + ("" if layout is None else f" layout {layout}") + ")")
-                    frames = TopView.caption(res.frames, title, ep.dt * every)
+                    panels.append(TopView.caption(res.frames, title, ep.dt * every))
                     res.frames = []
                 episodes[(c, s)].append(res)
                 bar.update(1)
@@ -274,6 +276,7 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     (out / "sim.json").write_text(json.dumps(result, indent=2))
     (out / "table.md").write_text(table(summary) + "\n")
+    frames = side_by_side(panels)
     if frames:
         import cv2
 
@@ -286,6 +289,16 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
                                                            cv2.COLOR_RGB2BGR))
     result["out"] = str(out)
     return result
+
+
+def side_by_side(panels: list[list[np.ndarray]]) -> list[np.ndarray]:
+    """Episodes' top views next to each other, frame by frame; an episode that ended early
+    holds its last picture."""
+    panels = [p for p in panels if p]
+    if len(panels) < 2:
+        return panels[0] if panels else []
+    n = max(len(p) for p in panels)
+    return [np.hstack([p[min(i, len(p) - 1)] for p in panels]) for i in range(n)]
 
 
 class _NoDepth:
