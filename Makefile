@@ -84,15 +84,18 @@ $(DEMO_DRIVE)/dataset.yaml: | $(STAMP)
 #   make specialist                     the pillared corridor (40 episodes, seeds 1000..1039;
 #                                       driven on seeds 0..9, the student alone)
 #   make specialist ROUTE=hazard_route  the hazard route: 8 recorded layouts (100..107, 3
-#                                       episodes each), glass-aware targets, driven under L+D
-#                                       beside L+S on 5 recorded layouts (seeds 0..1) and on 5
-#                                       held-out layouts (200..204, 4 seeds each)
+#                                       episodes each), one phase of 1,000 steps with
+#                                       glass-aware targets (recipes/specialist_hazard.yaml),
+#                                       driven under L+D beside L+S on 5 recorded layouts
+#                                       (seeds 0..1) and on 5 held-out layouts (200..204, 4
+#                                       seeds each)
 ROUTE ?= nav_corridor_pillars
 ifeq ($(ROUTE),hazard_route)
 SPEC_EXP ?= specialist_hazard
 SPEC_DRIVE ?= data/hazard_drive
 SPEC_BUNDLE ?= export/specialist_hazard
 SPEC_GRAPH ?= specialist_hazard
+SPEC_SCALE ?= hazard
 HAZARD_RECORD ?= [100,101,102,103,104,105,106,107]
 HAZARD_SEEN ?= [100,101,102,103,104]
 HAZARD_HELD_OUT ?= [200,201,202,203,204]
@@ -102,6 +105,7 @@ SPEC_EXP ?= specialist
 SPEC_DRIVE ?= data/route_drive
 SPEC_BUNDLE ?= export/specialist
 SPEC_GRAPH ?= specialist
+SPEC_SCALE ?= route
 SPEC_RECORD_ARGS := seeds=40 seed_offset=1000
 else
 $(error ROUTE=$(ROUTE): make specialist knows ROUTE=nav_corridor_pillars (the default) and ROUTE=hazard_route)
@@ -109,7 +113,7 @@ endif
 SPEC_RUNS := runs/$(SPEC_EXP)
 
 specialist: $(STAMP) $(SPEC_DRIVE)/dataset.yaml
-	$(VENV)/bin/distill ablate graph=$(SPEC_GRAPH) scale=route experiment=$(SPEC_EXP) roles.route.path=$(SPEC_DRIVE)
+	$(VENV)/bin/distill ablate graph=$(SPEC_GRAPH) scale=$(SPEC_SCALE) experiment=$(SPEC_EXP) roles.route.path=$(SPEC_DRIVE)
 	$(VENV)/bin/distill export checkpoint=route experiment=$(SPEC_EXP) out=$(SPEC_BUNDLE)
 ifeq ($(ROUTE),hazard_route)
 	$(VENV)/bin/distill sim scene=hazard_route layouts=$(HAZARD_SEEN) seeds=2 sources=[student] bundle=$(SPEC_BUNDLE) config=[L+S,L+D] out=$(SPEC_RUNS)/sim_recorded_layouts

@@ -1,30 +1,26 @@
-# The hazard-route specialist (`make specialist ROUTE=hazard_route`, docs/recipes.md): the
-# deployment-route specialist's graph (recipes/specialist.yaml) on a recording of hazard-route
-# layouts, with glass-aware targets in the route phase: labelled glass that the ToF missed
-# takes its pane's floor-line depth instead of the teacher's, which looks through half the
-# panes. Run it with
-#   distill ablate graph=specialist_hazard scale=route roles.route.path=data/hazard_drive
+# The hazard-route specialist (`make specialist ROUTE=hazard_route`, docs/recipes.md): one
+# phase trained on a recording of hazard-route layouts (recipes/hazard_route.yaml), evaluated
+# on the recording's held-out episodes. Run it with
+#   distill ablate graph=specialist_hazard scale=hazard roles.route.path=data/hazard_drive
+# (the general phases of recipes/specialist.yaml cost more than the 30 minutes that the
+# whole path may take on two cores; docs/recipes.md has what each costs)
 phases:
-  v6_pretrain: {recipe: v6_pretrain}
-  v6: {recipe: v6, after: [v6_pretrain]}
-  route: {recipe: v9_route, after: [v6], overrides: [dataset.hybrid.glass_contact=true]}
+  route: {recipe: hazard_route}
 
-eval_roles: [route, general]
+eval_roles: [route]
 eval_split: val
 teacher: true
 
 report:
   main:
     phase_groups:
-      "General phases": [v6_pretrain, v6]
       "Hazard-route specialist": [route]
     columns:
       - [Route RMSE, route, rmse]
       - [Route AbsRel, route, abs_rel]
       - [Route delta1, route, delta1]
-      - [General RMSE, general, rmse]
       - [mIoU (route), route, miou]
   near_range:
     role: route
     band: [0.3, 1.0]
-    phases: [v6, route]
+    phases: [route]

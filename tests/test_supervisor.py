@@ -57,3 +57,14 @@ def test_a_student_that_contradicts_the_tof_stops_instead_of_colliding(tmp_path,
     assert on["outcome"] == "stuck" and on["collisions"] == 0
     assert on["supervisor"]["stopped"] > 0.8 * on["steps"]
     assert on["path_m"] < 0.1
+
+
+def test_the_limit_as_nav2_speed_limit_fields():
+    from distill.runtime.ros_messages import SPEED_LIMIT_STOP_PERCENT, speed_limit_fields
+
+    # Nav2's controller server reads 0.0 as no limit: no doubt is 0.0, a stop the least
+    assert speed_limit_fields(1.0) == {"percentage": True, "speed_limit": 0.0}
+    assert speed_limit_fields(0.4) == {"percentage": True, "speed_limit": 40.0}
+    assert speed_limit_fields(0.0)["speed_limit"] == SPEED_LIMIT_STOP_PERCENT > 0
+    with pytest.raises(ValueError, match="fraction"):
+        speed_limit_fields(1.5)

@@ -228,3 +228,19 @@ class BagSink:
 
     def close(self) -> None:
         self.writer.close()
+
+
+SPEED_LIMIT_STOP_PERCENT = 1.0   # the least limit Nav2's SpeedLimit can say (0 means none)
+
+
+def speed_limit_fields(limit: float) -> dict[str, Any]:
+    """The supervisor's limit (a fraction of the top speed) as ``nav2_msgs/SpeedLimit``
+    fields: a percentage, where Nav2's controller server reads 0.0 as *no limit*. A limit
+    of 1 is therefore 0.0, and a stop is the least percentage,
+    :data:`SPEED_LIMIT_STOP_PERCENT`: the message cannot stop the robot outright, so a stop
+    that must hold needs Nav2's collision monitor or the robot's own stop input too."""
+    limit = float(limit)
+    if not 0.0 <= limit <= 1.0:
+        raise ValueError(f"speed limit must be a fraction in [0, 1], got {limit}")
+    pct = 0.0 if limit >= 1.0 else max(100.0 * limit, SPEED_LIMIT_STOP_PERCENT)
+    return {"percentage": True, "speed_limit": pct}

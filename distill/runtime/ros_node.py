@@ -6,9 +6,10 @@ Subscribes to an RGB image, a depth image (16UC1 millimetres or 32FC1 metres), a
 confidence image, the depth camera's CameraInfo and a LaserScan; the robot pose comes from
 TF (``odom_frame`` -> ``base_frame``), the camera and LiDAR mountings from TF at the first
 frame. Publishes the obstacle cloud (PointCloud2, base frame) and the costmap
-(OccupancyGrid, odom frame). Message fields are built by :mod:`.ros_messages`, the same
-functions the bag sink uses (tested through it); incoming images are decoded by the bag
-converter's functions.
+(OccupancyGrid, odom frame), and with ``speed_limit_topic`` the safety supervisor's limit
+(``nav2_msgs/SpeedLimit``, :func:`~.ros_messages.speed_limit_fields`). Message fields are
+built by :mod:`.ros_messages`, the same functions the bag sink uses (tested through it);
+incoming images are decoded by the bag converter's functions.
 
 Run: ``python -m distill.runtime.ros_node --ros-args -p bundle:=export/v9 -p config:=L+D``.
 Besides the topics and frames of :data:`PARAMS`, every runtime setting of the named
@@ -39,6 +40,9 @@ PARAMS = {
     # the paper's stacks P2 / P3: a detector YAML labels the class-aware configurations,
     # a segmenter YAML refines its boxes when the trigger (trigger.*) fires
     "detector": "", "segmenter": "", "refine_boxes": "event",
+    # the safety supervisor's speed limit as nav2_msgs/SpeedLimit (needs nav2_msgs; "" off;
+    # the supervisor itself: -p supervisor.enabled:=true)
+    "speed_limit_topic": "",
 }
 
 
@@ -119,7 +123,14 @@ def build_node():
     from distill.runtime.backend import build_backend
     from distill.runtime.backproject import pointcloud2
     from distill.runtime.pipeline import FusionPipeline, LidarSpec, RuntimeFrame
-    from distill.runtime.ros_messages import grid_fields, raw_image, to_confidence, to_depth, to_rgb
+    from distill.runtime.ros_messages import (
+        grid_fields,
+        raw_image,
+        speed_limit_fields,
+        to_confidence,
+        to_depth,
+        to_rgb,
+    )
 
     class FusionNode(Node):
         def __init__(self) -> None:
@@ -147,10 +158,17 @@ def build_node():
             self.sync.registerCallback(self._frame)
             self.pub_cloud = self.create_publisher(PointCloud2, p["cloud_topic"], 2)
             self.pub_grid = self.create_publisher(OccupancyGrid, p["costmap_topic"], 2)
+            self.pub_speed = None
+            if p["speed_limit_topic"]:
+                from nav2_msgs.msg import SpeedLimit
+
+                self.SpeedLimit = SpeedLimit
+                self.pub_speed = self.create_publisher(SpeedLimit, p["speed_limit_topic"], 2)
             self.PointCloud2, self.PointField, self.OccupancyGrid = \
                 PointCloud2, PointField, OccupancyGrid
             self.decode = (raw_image, to_rgb, to_depth, to_confidence)
             self.pointcloud2, self.grid_fields = pointcloud2, grid_fields
+            self.speed_limit_fields = speed_limit_fields
             self.RuntimeFrame, self.LidarSpec = RuntimeFrame, LidarSpec
 
         def _info(self, msg) -> None:
@@ -222,6 +240,10 @@ def build_node():
             grid.info.origin.orientation.w = 1.0
             grid.data = g["data"].tolist()
             self.pub_grid.publish(grid)
+            if self.pub_speed is not None:
+                msg = self.SpeedLimit(**self.speed_limit_fields(res.speed_limit))
+                msg.header.stamp, msg.header.frame_id = stamp, self.p["base_frame"]
+                self.pub_speed.publish(msg)
 
     return FusionNode
 
