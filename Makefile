@@ -37,44 +37,51 @@ $(RUNTIME_VENV)/.installed: pyproject.toml
 	$(RUNTIME_VENV)/bin/python -m pip install --quiet --no-deps -e .
 	touch $@
 
-# the end-to-end demo: a short recording of the closed-loop route, the V3..V9 ablation and the
-# route specialist at the demo scale (synthetic data rendered on first use), the V9 and route
-# bundles, the runtime over a live synthetic corridor, closed-loop episodes of the route
-# specialist. Every step reuses what an earlier run produced (the recording, phase
+# the end-to-end demo: a short recording of the hazard route (docs/sim.md), the V3..V9
+# ablation and the route specialist at the demo scale (synthetic data rendered on first
+# use), the V9 and route bundles, the runtime over a live synthetic corridor, the hazard
+# route driven by the LiDAR alone and by the route specialist. Every step reuses what an earlier run produced (the recording, phase
 # fingerprints, up-to-date bundles, make's own timestamps for the replay and the simulation).
 DEMO_EXP ?= demo
 DEMO_BUNDLE ?= export/demo_v9
 DEMO_ROUTE ?= export/demo_route
-DEMO_DRIVE ?= data/demo_drive
+DEMO_DRIVE ?= data/demo_hazard_drive
+DEMO_RECORD_LAYOUTS ?= [100,101,102,103,104,105]
+DEMO_SIM_LAYOUTS ?= [100,101,102]
 DEMO_RUNS := runs/$(DEMO_EXP)
+# a hazard-route student's static INT8 can fail its parity (0.21 m RMSE against the 0.2 m
+# limit for make specialist's); the runtime drives model.onnx
+SPEC_EXPORT_HAZARD := artifacts=[fp32,fp16,engine]
 
 demo: $(STAMP) $(DEMO_DRIVE)/dataset.yaml
 	$(VENV)/bin/distill ablate scale=demo experiment=$(DEMO_EXP) roles.route.path=$(DEMO_DRIVE)
 	$(VENV)/bin/distill export checkpoint=v9 experiment=$(DEMO_EXP) out=$(DEMO_BUNDLE)
-	$(VENV)/bin/distill export checkpoint=route experiment=$(DEMO_EXP) out=$(DEMO_ROUTE)
+	$(VENV)/bin/distill export checkpoint=route experiment=$(DEMO_EXP) out=$(DEMO_ROUTE) $(SPEC_EXPORT_HAZARD)
 	@$(MAKE) --no-print-directory $(DEMO_RUNS)/run/table.md $(DEMO_RUNS)/sim/table.md
 	@echo ""
 	@echo "demo outputs:"
 	@echo "  synthetic data    data/synthetic/ (a frame store per data role; look at one: $(VENV)/bin/distill data show data/synthetic/<store>)"
 	@echo "  ablation report   $(DEMO_RUNS)/report.md (+ report_metrics.png, report_near_range.png, report_error_maps.png)"
-	@echo "  route recording   $(DEMO_DRIVE) (closed-loop episodes driven with ground truth)"
+	@echo "  route recording   $(DEMO_DRIVE) (hazard-route episodes driven with ground truth)"
 	@echo "  export bundles    $(DEMO_BUNDLE)/, $(DEMO_ROUTE)/ (README.md, manifest.json: parity per artifact)"
 	@echo "  runtime replay    $(DEMO_RUNS)/run/table.md, $(DEMO_RUNS)/run/costmap_overlay.png, $(DEMO_RUNS)/run/costmap_overlay.gif"
 	@echo "  closed loop       $(DEMO_RUNS)/sim/table.md, $(DEMO_RUNS)/sim/episode.gif, $(DEMO_RUNS)/sim/sim.json"
-	@echo "                    (the demo's route specialist is short: 500 steps at 96x128; the full one,"
-	@echo "                    make specialist in about 26 minutes, reaches the goal in 20 of 20 fresh episodes)"
+	@echo "                    (the hazard route: the LiDAR alone beside the demo's route specialist, 500 steps"
+	@echo "                    at 96x128; make specialist ROUTE=hazard_route trains the full one in about 25 minutes)"
 	@echo "  TensorBoard       $(VENV)/bin/tensorboard --logdir $(DEMO_RUNS)"
 
 $(DEMO_RUNS)/run/table.md: $(DEMO_BUNDLE)/manifest.json
 	$(VENV)/bin/distill run synthetic.scenes=[corridor] synthetic.frames=60 configs=[L,L+S,L+D] backend.kind=onnx backend.path=$(DEMO_BUNDLE) out=$(DEMO_RUNS)/run
 
+# the hazard route on fresh seeds of three recorded layouts: the LiDAR alone beside learned
+# depth from the demo's specialist, one GIF panel per row
 $(DEMO_RUNS)/sim/table.md: $(DEMO_ROUTE)/manifest.json
-	$(VENV)/bin/distill sim sources=[gt,student] bundle=$(DEMO_ROUTE) seeds=3 out=$(DEMO_RUNS)/sim
+	$(VENV)/bin/distill sim scene=hazard_route layouts=$(DEMO_SIM_LAYOUTS) seeds=1 sources=[student] config=[L,L+D] bundle=$(DEMO_ROUTE) gif_side_by_side=true out=$(DEMO_RUNS)/sim
 
 # recorded into a temporary folder first, so an interrupted recording is never mistaken for one
 $(DEMO_DRIVE)/dataset.yaml: | $(STAMP)
 	rm -rf $(DEMO_DRIVE).partial
-	$(VENV)/bin/distill sim sources=[gt] seeds=6 seed_offset=2000 gif=false record=$(DEMO_DRIVE).partial out=$(DEMO_RUNS)/drive
+	$(VENV)/bin/distill sim sources=[gt] scene=hazard_route layouts=$(DEMO_RECORD_LAYOUTS) seeds=1 seed_offset=2000 config=L+D gif=false record=$(DEMO_DRIVE).partial out=$(DEMO_RUNS)/drive
 	rm -rf $(DEMO_DRIVE) && mv $(DEMO_DRIVE).partial $(DEMO_DRIVE)
 
 # the deployment-route specialist (docs/recipes.md, docs/sim.md): record the route by driving
@@ -83,12 +90,12 @@ $(DEMO_DRIVE)/dataset.yaml: | $(STAMP)
 # fresh seeds with the student as the obstacle source.
 #   make specialist                     the pillared corridor (40 episodes, seeds 1000..1039;
 #                                       driven on seeds 0..9, the student alone)
-#   make specialist ROUTE=hazard_route  the hazard route: 8 recorded layouts (100..107, 3
-#                                       episodes each), one phase of 1,000 steps with
+#   make specialist ROUTE=hazard_route  the hazard route: 24 recorded layouts (100..123, one
+#                                       episode each), one phase of 1,000 steps with
 #                                       glass-aware targets (recipes/specialist_hazard.yaml),
 #                                       driven under L+D beside L+S on 5 recorded layouts
-#                                       (seeds 0..1) and on 5 held-out layouts (200..204, 4
-#                                       seeds each)
+#                                       (seeds 0..1) and on 5 held-out layouts (210..214, 4
+#                                       seeds each; 200..204 were the development layouts)
 ROUTE ?= nav_corridor_pillars
 ifeq ($(ROUTE),hazard_route)
 SPEC_EXP ?= specialist_hazard
@@ -96,10 +103,11 @@ SPEC_DRIVE ?= data/hazard_drive
 SPEC_BUNDLE ?= export/specialist_hazard
 SPEC_GRAPH ?= specialist_hazard
 SPEC_SCALE ?= hazard
-HAZARD_RECORD ?= [100,101,102,103,104,105,106,107]
+HAZARD_RECORD ?= [$(shell seq -s, 100 123)]
 HAZARD_SEEN ?= [100,101,102,103,104]
-HAZARD_HELD_OUT ?= [200,201,202,203,204]
-SPEC_RECORD_ARGS := scene=hazard_route layouts=$(HAZARD_RECORD) seeds=3 seed_offset=1000 config=L+D
+HAZARD_HELD_OUT ?= [210,211,212,213,214]
+SPEC_RECORD_ARGS := scene=hazard_route layouts=$(HAZARD_RECORD) seeds=1 seed_offset=1000 config=L+D
+SPEC_EXPORT_ARGS := $(SPEC_EXPORT_HAZARD)
 else ifeq ($(ROUTE),nav_corridor_pillars)
 SPEC_EXP ?= specialist
 SPEC_DRIVE ?= data/route_drive
@@ -107,6 +115,7 @@ SPEC_BUNDLE ?= export/specialist
 SPEC_GRAPH ?= specialist
 SPEC_SCALE ?= route
 SPEC_RECORD_ARGS := seeds=40 seed_offset=1000
+SPEC_EXPORT_ARGS :=
 else
 $(error ROUTE=$(ROUTE): make specialist knows ROUTE=nav_corridor_pillars (the default) and ROUTE=hazard_route)
 endif
@@ -114,7 +123,7 @@ SPEC_RUNS := runs/$(SPEC_EXP)
 
 specialist: $(STAMP) $(SPEC_DRIVE)/dataset.yaml
 	$(VENV)/bin/distill ablate graph=$(SPEC_GRAPH) scale=$(SPEC_SCALE) experiment=$(SPEC_EXP) roles.route.path=$(SPEC_DRIVE)
-	$(VENV)/bin/distill export checkpoint=route experiment=$(SPEC_EXP) out=$(SPEC_BUNDLE)
+	$(VENV)/bin/distill export checkpoint=route experiment=$(SPEC_EXP) out=$(SPEC_BUNDLE) $(SPEC_EXPORT_ARGS)
 ifeq ($(ROUTE),hazard_route)
 	$(VENV)/bin/distill sim scene=hazard_route layouts=$(HAZARD_SEEN) seeds=2 sources=[student] bundle=$(SPEC_BUNDLE) config=[L+S,L+D] out=$(SPEC_RUNS)/sim_recorded_layouts
 	$(VENV)/bin/distill sim scene=hazard_route layouts=$(HAZARD_HELD_OUT) seeds=4 sources=[student] bundle=$(SPEC_BUNDLE) config=L+D gif=false out=$(SPEC_RUNS)/sim_held_out_layouts

@@ -20,3 +20,9 @@ trainer:
   # adapts at the full lr (scale=route, 10 fresh seeds, config=source: 8/10 at the paper's
   # x0.1, 10/10 at x1; docs/recipes.md)
   encoder_lr_mult: 1.0
+dataset:
+  hybrid:
+    # glass-aware targets where the recording has labels (a user's own bag without them
+    # trains on the plain hybrid targets): on the hazard route, plain targets let the
+    # specialist hit glass in 8 of 50 episodes, glass-aware ones in none (docs/recipes.md)
+    glass_contact: auto

@@ -8,8 +8,10 @@ import cv2
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from distill.config import ConfigError, compose
+from distill.core.errors import InputError
 from distill.data.augment import AugConfig
 from distill.data.dataset import (
     IMAGENET_MEAN,
@@ -353,3 +355,24 @@ def test_epoch_index_keys_equal_set_epoch(store, tmp_path):
     other = MixedDataset([a, b], [1.0, 1.0], seed=1)
     other.set_epoch(3)
     assert [other[i]["id"] for i in range(len(other))] == keyed_mix
+
+
+def test_glass_aware_targets_need_labels_and_a_camera_height_unless_auto(tmp_path):
+    # true: a store that cannot give glass-aware targets is refused by name; auto (a route
+    # phase on a user's recording): such a store trains on the plain targets
+    no_seg = write_store(tmp_path / "no_seg", ("rgb", "tof", "conf", "teacher"))
+    with pytest.raises(InputError, match="glass_contact needs labels"):
+        FrameDataset(no_seg, size=None, hybrid=HybridConfig(glass_contact=True))
+    ds = FrameDataset(no_seg, size=None, hybrid=HybridConfig(glass_contact="auto"))
+    assert not ds.glass_contact and ds[0]["has_teacher"]
+    flat = FrameDataset(write_store(tmp_path / "flat"), size=None,   # T_base_camera = I
+                        hybrid=HybridConfig(glass_contact="auto"))
+    assert not flat.glass_contact
+    raised = write_store(tmp_path / "raised")
+    meta = raised / "dataset.yaml"
+    data = yaml.safe_load(meta.read_text())
+    data["T_base_camera"][2][3] = 0.35
+    meta.write_text(yaml.safe_dump(data))
+    assert FrameDataset(raised, size=None, hybrid=HybridConfig(glass_contact="auto")).glass_contact
+    with pytest.raises(InputError, match="true, false or auto"):
+        HybridConfig(glass_contact="yes")

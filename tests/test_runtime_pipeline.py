@@ -195,3 +195,27 @@ def test_detector_labels_drive_only_the_class_aware_inflation(world):
     plain.step(frame)
     cls = plain.costmap.classes[(plain.costmap.layer == LETHAL) & (plain.costmap.classes != 255)]
     assert (cls != PERSON).any()                     # the segmentation's classes otherwise
+
+
+class WallHead(HalfTruth):
+    """HalfTruth with a segmentation head that calls every pixel wall."""
+
+    def infer(self, rgb):
+        out = super().infer(rgb)
+        out.labels = np.full(out.depth.shape, 1, np.uint8)   # WALL
+        return out
+
+
+def test_the_model_head_labels_first_unless_the_frame_labels_are_asked_for(world):
+    # the glass rule needs glass labels: a head that sees no glass keeps it off, whatever the
+    # frame carries; frame_labels_first (distill sim oracle_labels=true) puts the frame's
+    # labels, here the world's, in the head's place
+    counts = {}
+    for first in (False, True):
+        be = WallHead()
+        pipe = FusionPipeline(named_config("L+D"), be, frame_labels_first=first)
+        for i in range(3):
+            frame, truth = _frame(world, i, be)
+            pipe.step(RuntimeFrame(**{**frame.__dict__, "labels": truth.seg}))
+        counts[first] = pipe.counts.get("guard_glass_contact", 0)
+    assert counts[False] == 0 and counts[True] > 100

@@ -26,6 +26,7 @@ hybrid:               # distill.data.hybrid.HybridConfig (paper eq. 1-3)
   glass_contact: false       # glass-aware targets: labelled glass the ToF missed takes its
                              # pane's depth from the floor line, not the teacher's (which
                              # often looks through it); needs labels and T_base_camera
+                             # (auto: on where the store has both, else off)
 
 loader:               # distill.data.dataset.LoaderConfig (build_dataset rejects unknown keys)
   batch_size: 16

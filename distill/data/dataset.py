@@ -43,6 +43,7 @@ worker count or on the order items are fetched in.
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 from collections import Counter
@@ -70,6 +71,8 @@ from distill.data.hybrid import (
     build_target,
     glass_contact_target,
 )
+
+log = logging.getLogger(__name__)
 
 _READ = ("rgb", "tof", "conf", "gt", "teacher", "seg")
 
@@ -142,9 +145,15 @@ class FrameDataset(Dataset):
         self.bad: dict[str, str] = {}
         self._align_cache: dict[str, AlignResult | None] = {}
         self._grounds: dict[tuple[int, int], GroundRays] = {}
-        if self.hybrid.glass_contact:
+        self.glass_contact = bool(self.hybrid.glass_contact)
+        if self.glass_contact:
             height = float(np.asarray(self.store.meta.T_base_camera)[2, 3])
-            if not self.store.has("seg") or height <= 0:
+            usable = self.store.has("seg") and height > 0
+            if not usable and self.hybrid.glass_contact == "auto":
+                self.glass_contact = False
+                log.info("%s: no labels (seg) or camera height: glass-aware targets off "
+                         "(dataset.hybrid.glass_contact=auto)", self.store.root)
+            elif not usable:
                 raise InputError(
                     f"{self.store.root}: dataset.hybrid.glass_contact needs labels (seg) and "
                     f"the camera's height above the floor (T_base_camera in dataset.yaml); "
@@ -255,7 +264,7 @@ class FrameDataset(Dataset):
             target, al = build_target(frame, self.teacher_kind, self.hybrid,
                                       self._previous_alignment(frame.ref))
         self.counts["items"] += 1
-        if self.hybrid.glass_contact and frame.seg is not None:
+        if self.glass_contact and frame.seg is not None:
             self.counts["glass_contact_pixels"] += glass_contact_target(
                 target, frame.seg, self._ground(frame.seg.shape), self.hybrid)
         if al is not None:

@@ -57,7 +57,9 @@ class HybridConfig:
     glass_contact: glass-aware targets: pixels the training labels call glass and the
         measurement missed take the depth where their ray meets the pane, from its floor
         line (:func:`glass_contact_target`, the runtime's glass rule), instead of the
-        teacher's, which often looks through the pane.
+        teacher's, which often looks through the pane. ``auto``: on for a store with labels
+        (seg) and the camera's height, off (said once, in the log) for one without, which is
+        what a route phase wants of a user's own recording.
     """
 
     tau: float = 0.5
@@ -71,7 +73,7 @@ class HybridConfig:
     global_shift: float = 0.0
     eps: float = 1e-3
     disparity_weighting: str = "confidence"
-    glass_contact: bool = False
+    glass_contact: bool | str = False   # true | false | auto
 
     def __post_init__(self) -> None:
         if self.fallback not in FALLBACKS:
@@ -89,6 +91,9 @@ class HybridConfig:
         if not 0 <= self.min_valid_fraction <= 1:
             raise InputError(f"hybrid.min_valid_fraction must be in [0, 1], "
                              f"got {self.min_valid_fraction}")
+        if self.glass_contact not in (True, False, "auto"):
+            raise InputError(f"hybrid.glass_contact must be true, false or auto, "
+                             f"got {self.glass_contact!r}")
         if self.fallback == "global_scale" and not (self.global_scale and self.global_scale > 0):
             raise InputError("hybrid.fallback=global_scale needs hybrid.global_scale > 0 "
                              f"(the dataset-level scale), got {self.global_scale!r}")

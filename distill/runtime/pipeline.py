@@ -284,8 +284,11 @@ class FusionPipeline:
     """One configuration of the runtime; ``backend`` is the depth model (its ``kind``, when
     it declares one, sets the calibration's: see :func:`for_model_kind`)."""
 
-    def __init__(self, cfg: PipelineConfig | None = None, backend: Any = None):
+    def __init__(self, cfg: PipelineConfig | None = None, backend: Any = None,
+                 frame_labels_first: bool = False):
         self.cfg = cfg or PipelineConfig()
+        # the frame's labels before the model's own (an oracle row: the world's labels)
+        self.frame_labels_first = bool(frame_labels_first)
         kind = getattr(backend, "kind", None)
         if kind is not None:
             self.cfg = for_model_kind(self.cfg, kind)
@@ -564,8 +567,11 @@ class FusionPipeline:
 
     def _labels(self, frame: RuntimeFrame, model_labels: np.ndarray | None,
                 shape: tuple[int, int]) -> np.ndarray | None:
-        """Class ids on the working grid: the model's segmentation, else the frame's."""
-        lab = model_labels if model_labels is not None else frame.labels
+        """Class ids on the working grid: the model's segmentation, else the frame's (the
+        frame's first with ``frame_labels_first``)."""
+        first, second = (frame.labels, model_labels) if self.frame_labels_first else \
+            (model_labels, frame.labels)
+        lab = first if first is not None else second
         if lab is None:
             self.counts["no_labels"] = self.counts.get("no_labels", 0) + 1
             return None

@@ -247,7 +247,8 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
                     if k % 10 == 0:   # the bar moves within an episode too
                         bar.set_postfix_str(f"{name} seed {seed}: {k * ep.dt:.0f} s simulated")
                 res = run_episode(world, src or _NoDepth(), FusionPipeline(
-                    pcfgs[c], None if src is None else src.backend), robot, mppi, ep, seed,
+                    pcfgs[c], None if src is None else src.backend, frame_labels_first=oracle),
+                    robot, mppi, ep, seed,
                     record, every, on_frame, layout, oracle)
                 if recorder is not None:
                     recorder.end(world)
