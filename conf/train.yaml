@@ -54,7 +54,7 @@ trainer:                   # distill/train/trainer.py: TrainerConfig
                            # (frozen first, lr x encoder_lr_mult), else random (trained from
                            # step 0 at lr x1); pretrained | random force one
   grad_clip: 1.0
-  precision: auto          # auto (bf16 autocast on CPU, fp16 + grad scaler on CUDA) | bf16 | fp16 | fp32
+  precision: auto          # auto (bf16 autocast on a CPU with bf16 instructions, else fp32; fp16 + grad scaler on CUDA) | bf16 | fp16 | fp32
   channels_last: true
   compile: false           # torch.compile the model
   threads: null            # torch intra-op threads; null = torch's default (one per core)

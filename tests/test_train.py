@@ -376,3 +376,24 @@ def test_bad_frames_skipped_in_training_are_counted(tmp_path, capsys):
     assert m["bad_frames_skipped"] == 2   # the bad frame's item, once per step
     out, err = capsys.readouterr()
     assert "2 bad frames replaced" in out and "replaced a bad frame" in err
+
+
+def test_auto_precision_is_bf16_only_where_the_cpu_has_bf16(tmp_path, monkeypatch):
+    # emulated bf16 autocast is several times slower than fp32 (benchmarks/bench_train.py):
+    # auto picks it only where the CPU's flags say it runs natively
+    import distill.train.trainer as trainer
+
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\nflags\t\t: fpu sse avx2 avx512f\n")
+    assert not trainer.cpu_has_bf16(str(info))
+    info.write_text("processor\t: 0\nflags\t\t: fpu avx2 avx512f avx512_bf16\n")
+    assert trainer.cpu_has_bf16(str(info))
+    info.write_text("flags\t\t: fpu amx_bf16 amx_tile\n")
+    assert trainer.cpu_has_bf16(str(info))
+    assert not trainer.cpu_has_bf16(str(tmp_path / "missing"))
+    cpu = torch.device("cpu")
+    monkeypatch.setattr(trainer, "cpu_has_bf16", lambda: False)
+    assert trainer._precision("auto", cpu) is None
+    monkeypatch.setattr(trainer, "cpu_has_bf16", lambda: True)
+    assert trainer._precision("auto", cpu) is torch.bfloat16
+    assert trainer._precision("bf16", cpu) is torch.bfloat16    # asked for: as asked

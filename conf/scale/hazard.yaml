@@ -15,8 +15,9 @@ dataset:
   loader:
     num_workers: 0
 trainer:
-  precision: fp32          # bf16 autocast (auto's choice on the CPU) is emulated without
-                           # AVX512-BF16/AMX: 1.05 s against 0.70 s per step here
+  precision: fp32          # as auto picks on a CPU without bf16 instructions, where bf16
+                           # autocast is emulated (docs/training.md); fixed, for the same
+                           # run everywhere
   keep_top_k: 1
   image_every_steps: 500
 synthetic:

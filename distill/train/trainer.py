@@ -6,12 +6,13 @@
     checkpoints.
 
 Runs in one process or under ``torchrun`` (DDP; rank 0 logs and writes checkpoints; metrics
-are summed over ranks). Mixed precision is bf16 autocast on the CPU and fp16 with a gradient
-scaler on CUDA. ``resume=auto`` continues from ``last.pt`` exactly: the sampler order is a
-pure function of (seed, epoch), the augmentation of (seed, epoch, index), and the checkpoint
-holds every state and RNG, so an interrupted and resumed run ends with the weights of an
-uninterrupted one. A NaN/inf loss skips its step (counted, logged); too many in a row stop
-the run with a checkpoint of the last good state.
+are summed over ranks). Mixed precision is bf16 autocast on a CPU with bf16 instructions
+(fp32 on one without) and fp16 with a gradient scaler on CUDA. ``resume=auto`` continues
+from ``last.pt`` exactly: the sampler order is a pure function of (seed, epoch), the
+augmentation of (seed, epoch, index), and the checkpoint holds every state and RNG, so an
+interrupted and resumed run ends with the weights of an uninterrupted one. A NaN/inf loss
+skips its step (counted, logged); too many in a row stop the run with a checkpoint of the
+last good state.
 """
 
 from __future__ import annotations
@@ -247,9 +248,24 @@ def _device(name: str) -> torch.device:
     return dev
 
 
+def cpu_has_bf16(cpuinfo: str = "/proc/cpuinfo") -> bool:
+    """Whether the CPU has bf16 instructions (AVX512-BF16 or AMX-BF16). Without them torch
+    emulates bf16 autocast, several times slower than fp32 (benchmarks/bench_train.py), so
+    ``precision: auto`` trains in fp32 there. Where the flags cannot be read: no."""
+    try:
+        text = Path(cpuinfo).read_text()
+    except OSError:
+        return False
+    flags = next((ln.split(":", 1)[1].split() for ln in text.splitlines()
+                  if ln.startswith("flags")), [])
+    return "avx512_bf16" in flags or "amx_bf16" in flags
+
+
 def _precision(name: str, device: torch.device) -> torch.dtype | None:
     if name == "auto":
-        return torch.bfloat16 if device.type == "cpu" else torch.float16
+        if device.type == "cpu":
+            return torch.bfloat16 if cpu_has_bf16() else None
+        return torch.float16
     table = {"bf16": torch.bfloat16, "fp16": torch.float16, "fp32": None}
     if name not in table:
         raise ConfigError(f"trainer.precision: expected auto, bf16, fp16 or fp32, got {name!r}")
@@ -389,6 +405,9 @@ def train(cfg: DictConfig, hooks: Hooks | None = None) -> dict[str, Any]:
         raise ConfigError(f"trainer.best_mode: expected min or max, got {tc.best_mode!r}")
     device = _device(tc.device)
     dtype = _precision(tc.precision, device)
+    if tc.precision == "auto":
+        log.info("precision auto: %s on %s", {None: "fp32", torch.bfloat16: "bf16 autocast",
+                                               torch.float16: "fp16 autocast"}[dtype], device)
     if tc.threads is not None:
         if tc.threads < 1:
             raise ConfigError(f"trainer.threads: expected >= 1 or null, got {tc.threads}")
