@@ -49,13 +49,14 @@ DEMO_DRIVE ?= data/demo_hazard_drive
 DEMO_RECORD_LAYOUTS ?= [100,101,102,103,104,105]
 DEMO_SIM_LAYOUTS ?= [100,101,102]
 DEMO_RUNS := runs/$(DEMO_EXP)
-# a hazard-route student's static INT8 can fail its parity (0.21 m RMSE against the 0.2 m
-# limit for make specialist's); the runtime drives model.onnx
+# no static INT8 in these bundles: the fp32-trained students fail its parity (0.21 m RMSE
+# for make specialist ROUTE=hazard_route's, 0.28 m for the demo's V9, against the 0.2 m
+# limit; minmax and percentile calibration alike); the runtime drives model.onnx
 SPEC_EXPORT_HAZARD := artifacts=[fp32,fp16,engine]
 
 demo: $(STAMP) $(DEMO_DRIVE)/dataset.yaml
 	$(VENV)/bin/distill ablate scale=demo experiment=$(DEMO_EXP) roles.route.path=$(DEMO_DRIVE)
-	$(VENV)/bin/distill export checkpoint=v9 experiment=$(DEMO_EXP) out=$(DEMO_BUNDLE)
+	$(VENV)/bin/distill export checkpoint=v9 experiment=$(DEMO_EXP) out=$(DEMO_BUNDLE) $(SPEC_EXPORT_HAZARD)
 	$(VENV)/bin/distill export checkpoint=route experiment=$(DEMO_EXP) out=$(DEMO_ROUTE) $(SPEC_EXPORT_HAZARD)
 	@$(MAKE) --no-print-directory $(DEMO_RUNS)/run/table.md $(DEMO_RUNS)/sim/table.md
 	@echo ""
