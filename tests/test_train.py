@@ -381,7 +381,7 @@ def test_bad_frames_skipped_in_training_are_counted(tmp_path, capsys):
 def test_auto_precision_is_bf16_only_where_the_cpu_has_bf16(tmp_path, monkeypatch):
     # emulated bf16 autocast is several times slower than fp32 (benchmarks/bench_train.py):
     # auto picks it only where the CPU's flags say it runs natively
-    import distill.train.trainer as trainer
+    import distill.train.precision as trainer
 
     info = tmp_path / "cpuinfo"
     info.write_text("processor\t: 0\nflags\t\t: fpu sse avx2 avx512f\n")
@@ -393,7 +393,7 @@ def test_auto_precision_is_bf16_only_where_the_cpu_has_bf16(tmp_path, monkeypatc
     assert not trainer.cpu_has_bf16(str(tmp_path / "missing"))
     cpu = torch.device("cpu")
     monkeypatch.setattr(trainer, "cpu_has_bf16", lambda: False)
-    assert trainer._precision("auto", cpu) is None
+    assert trainer.resolve_precision("auto", cpu) is None
     monkeypatch.setattr(trainer, "cpu_has_bf16", lambda: True)
-    assert trainer._precision("auto", cpu) is torch.bfloat16
-    assert trainer._precision("bf16", cpu) is torch.bfloat16    # asked for: as asked
+    assert trainer.resolve_precision("auto", cpu) is torch.bfloat16
+    assert trainer.resolve_precision("bf16", cpu) is torch.bfloat16    # asked for: as asked

@@ -44,6 +44,7 @@ from distill.losses.objective import DistillObjective, LossConfig
 from distill.models import checkpoint as ckpt
 from distill.models.student import StudentConfig, build_student, freeze_encoder, param_groups
 from distill.train.distributed import DistInfo, all_reduce_sum, barrier, cleanup, setup
+from distill.train.precision import resolve_device, resolve_precision
 from distill.train.schedule import warmup_cosine
 
 log = logging.getLogger(__name__)
@@ -239,41 +240,6 @@ def _wrap(module: torch.nn.Module, info: DistInfo, device: torch.device,
     return torch.compile(model) if compile_model else model
 
 
-def _device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    dev = torch.device(name)
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise ConfigError(f"trainer.device={name}: CUDA is not available on this machine")
-    return dev
-
-
-def cpu_has_bf16(cpuinfo: str = "/proc/cpuinfo") -> bool:
-    """Whether the CPU has bf16 instructions (AVX512-BF16 or AMX-BF16). Without them torch
-    emulates bf16 autocast, several times slower than fp32 (benchmarks/bench_train.py), so
-    ``precision: auto`` trains in fp32 there. Where the flags cannot be read: no."""
-    try:
-        text = Path(cpuinfo).read_text()
-    except OSError:
-        return False
-    flags = next((ln.split(":", 1)[1].split() for ln in text.splitlines()
-                  if ln.startswith("flags")), [])
-    return "avx512_bf16" in flags or "amx_bf16" in flags
-
-
-def _precision(name: str, device: torch.device) -> torch.dtype | None:
-    if name == "auto":
-        if device.type == "cpu":
-            return torch.bfloat16 if cpu_has_bf16() else None
-        return torch.float16
-    table = {"bf16": torch.bfloat16, "fp16": torch.float16, "fp32": None}
-    if name not in table:
-        raise ConfigError(f"trainer.precision: expected auto, bf16, fp16 or fp32, got {name!r}")
-    if name == "fp16" and device.type == "cpu":
-        raise ConfigError("trainer.precision=fp16 needs CUDA; use bf16 on the CPU")
-    return table[name]
-
-
 def _seed_all(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed % 2**32)  # noqa: NPY002 - seeds third-party users of the global RNG
@@ -403,8 +369,8 @@ def train(cfg: DictConfig, hooks: Hooks | None = None) -> dict[str, Any]:
     tc = to_dataclass(TrainerConfig, cfg.trainer, "trainer")
     if tc.best_mode not in ("min", "max"):
         raise ConfigError(f"trainer.best_mode: expected min or max, got {tc.best_mode!r}")
-    device = _device(tc.device)
-    dtype = _precision(tc.precision, device)
+    device = resolve_device(tc.device)
+    dtype = resolve_precision(tc.precision, device)
     if tc.precision == "auto":
         log.info("precision auto: %s on %s", {None: "fp32", torch.bfloat16: "bf16 autocast",
                                                torch.float16: "fp16 autocast"}[dtype], device)
