@@ -104,3 +104,33 @@ def test_the_matrix_drives_layouts_and_names_what_the_robot_hit(tmp_path):
     assert "layout 0 | layout 1" in text
     with pytest.raises(ValueError, match="has no layouts"):
         run_all(compose("sim", ["layouts=[0]", f"out={tmp_path}/x"]), progress=False)
+
+
+def _walls_y(scene):
+    """The inner faces of the two long walls (the boxes spanning most of the length)."""
+    long = (scene.box_max[:, 0] - scene.box_min[:, 0]) > 3.0
+    long &= scene.box_class == WALL
+    left = long & (scene.box_min[:, 1] > 0)
+    right = long & (scene.box_max[:, 1] < 0)
+    return float(scene.box_max[right, 1].max()), float(scene.box_min[left, 1].min())
+
+
+def test_each_layout_draws_its_width_off_the_lattice_and_keeps_its_stations():
+    widths = [HazardRouteConfig(layout_seed=s).layout_width(None) for s in range(40)]
+    assert all(1.55 <= w <= 1.7 for w in widths) and np.std(widths) > 0.02
+    # half-widths land anywhere within a 5 cm cell, not on its edges only
+    assert len({int((w / 2 / 0.05 % 1) * 4) for w in widths}) == 4
+    # the width has its own stream: the kinds and the stations' x do not move with it
+    a, b = _layout(5), _layout(5, width=1.6)
+    free_a = a.box_class != WALL
+    free_b = b.box_class != WALL
+    # (a door's leaf is as long as the station is deep, so its slabs move a little)
+    np.testing.assert_allclose(a.box_min[free_a, 0], b.box_min[free_b, 0], atol=0.05)
+    lo, hi = _walls_y(b)
+    assert (lo, hi) == pytest.approx((-0.8, 0.8))
+    lo, hi = _walls_y(a)
+    assert hi - lo == pytest.approx(HazardRouteConfig(layout_seed=5).layout_width(None))
+    with pytest.raises(ValueError, match="scene.width"):
+        HazardRouteConfig(width=(1.7, 1.5))
+    with pytest.raises(ValueError, match="scene.gap"):
+        HazardRouteConfig(width=(0.9, 1.7))

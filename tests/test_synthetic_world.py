@@ -120,3 +120,21 @@ def test_pedestrians_never_walk_through_the_robot():
         centres = np.array([c[:2] for _, _, c in fr.moving])
         assert (np.hypot(centres[:, 0] - x, centres[:, 1] - y) >= 0.6 - 0.25).all()
         assert fr.gt[fr.gt > 0].min() > 0.2  # never a camera inside a person
+
+
+def test_the_static_map_lies_on_the_costmap_lattice_so_resampling_widens_nothing():
+    """Bounds off the 5 cm lattice (a hazard corridor 1.63 m wide): a wall whose face is at
+    y = 0.815 m fills the lattice cells it overlaps (rows [0.80, 0.85) on) and none before
+    it; a map on the bounds' own offset would have widened it by a cell on the window."""
+    from distill.data.synthetic.hazard_route import HazardRouteConfig, hazard_route
+
+    scene = hazard_route(HazardRouteConfig(layout_seed=0, width=1.63, stations=1,
+                                           kinds=("glass_pane",), pedestrians=0),
+                         np.random.default_rng(0))
+    assert abs(scene.bounds[1] / 0.05 - round(scene.bounds[1] / 0.05)) > 0.1  # off lattice
+    m = static_map(scene)
+    assert np.allclose(np.array(m.origin[:2]) / 0.05, np.round(np.array(m.origin[:2]) / 0.05))
+    g = Grid((1.0, 0.60), (8, 4), 0.05)          # x 1.0-1.2 (no station), y 0.60-1.00
+    column = true_grid(m, None, g)[:, 0]
+    # rows: 0.60, 0.65, 0.70, 0.75 free; 0.80 (face at 0.815), 0.85, 0.90 (to 0.935) wall
+    assert column.tolist() == [False, False, False, False, True, True, True, False]

@@ -9,7 +9,8 @@ name: hazard_route
 layout_seed: 0          # null: drawn from the world's seed and sequence (a synth store of
                         # many layouts)
 length: 14.0
-width: 1.6
+width: [1.55, 1.7]    # between the walls (m): a range is drawn per layout, off the
+                      # costmap's 5 cm lattice as real walls are; a number fixes it
 height: 2.5
 end_margin: 0.6
 floor: floor_tile_matte

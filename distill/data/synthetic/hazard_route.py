@@ -45,7 +45,9 @@ class HazardRouteConfig:
     layout_seed: int | None = 0      # the layout; null: drawn from the world's seed and
                                      # sequence (a frame store of many layouts)
     length: float = 14.0             # metres of corridor the robot drives
-    width: float = 1.6               # between the walls
+    width: float | tuple[float, float] = (1.55, 1.7)  # between the walls: metres, or a
+                                     # [lo, hi] range drawn per layout (off the costmap's
+                                     # 5 cm lattice, as real walls are)
     height: float = 2.5
     end_margin: float = 0.6
     floor: str = "floor_tile_matte"
@@ -69,15 +71,39 @@ class HazardRouteConfig:
                              f"{self.polished_fraction}")
         if int(self.stations) < 1:
             raise InputError(f"scene.stations must be >= 1, got {self.stations}")
+        w = self.width_range
+        if not 0.5 < w[0] <= w[1]:
+            raise InputError(f"scene.width must be metres or [lo, hi] with 0.5 < lo <= hi, "
+                             f"got {self.width}")
         lo, hi = self.gap
-        if not 0.4 < lo <= hi < self.width:
+        if not 0.4 < lo <= hi < w[0]:
             raise InputError(f"scene.gap must be [lo, hi] with 0.4 < lo <= hi < width "
-                             f"({self.width}), got {list(self.gap)}")
+                             f"({w[0]}), got {list(self.gap)}")
         end = self.first_x + (int(self.stations) - 1) * self.spacing[1]
         if end > self.length - 1.0:
             raise InputError(f"scene: {self.stations} stations {list(self.spacing)} m apart "
                              f"from x = {self.first_x} do not fit a {self.length} m corridor "
                              f"(the last would stand at up to {end:.1f} m)")
+
+    @property
+    def width_range(self) -> tuple[float, float]:
+        w = self.width
+        if isinstance(w, (int, float)):
+            return float(w), float(w)
+        if len(w) != 2:
+            raise InputError(f"scene.width must be metres or [lo, hi], got {w}")
+        return float(w[0]), float(w[1])
+
+    def layout_width(self, rng: np.random.Generator) -> float:
+        """The layout's width, drawn from ``width``'s range: by a stream of the layout seed's
+        own, so the rest of the layout does not depend on it, or from ``rng`` (the world's)
+        where the layout seed is null."""
+        lo, hi = self.width_range
+        if lo == hi:
+            return lo
+        if self.layout_seed is not None:
+            rng = np.random.default_rng([int(self.layout_seed), 4099, 1])
+        return float(rng.uniform(lo, hi))
 
 
 def station_kinds(cfg: HazardRouteConfig, rng: np.random.Generator) -> list[str]:
@@ -165,7 +191,8 @@ def hazard_route(cfg: HazardRouteConfig, rng: np.random.Generator) -> Scene:
     lay = rng if cfg.layout_seed is None else np.random.default_rng([int(cfg.layout_seed),
                                                                       4099])
     b = SceneBuilder("hazard_route", ceiling_height=cfg.height, floor=cfg.floor)
-    L, hw, m = cfg.length, cfg.width / 2, cfg.end_margin
+    width = cfg.layout_width(lay)
+    L, hw, m = cfg.length, width / 2, cfg.end_margin
     t = 0.12
     walls = ("wall_paint_white", "wall_paint_beige", "wall_paint_grey")
     kinds = station_kinds(cfg, lay)
@@ -193,7 +220,7 @@ def hazard_route(cfg: HazardRouteConfig, rng: np.random.Generator) -> Scene:
     side = int(lay.choice([-1, 1]))
     for kind, x in zip(kinds, xs, strict=True):
         gap = float(lay.uniform(*cfg.gap))
-        _station(b, kind, x + float(lay.uniform(-0.2, 0.2)), side, cfg.width - gap, hw, lay,
+        _station(b, kind, x + float(lay.uniform(-0.2, 0.2)), side, width - gap, hw, lay,
                  cfg)
         side = side if lay.random() < 0.25 else -side
     for xd in doors:

@@ -11,8 +11,14 @@ from distill.data.true_occupancy import Grid, in_band, rasterise_boxes, rasteris
 
 def static_map(scene: Scene, resolution: float = 0.05,
                band: tuple[float, float] = (0.05, 2.0)) -> OccupancyMap:
-    """Every static box and cylinder overlapping the band, rasterised conservatively."""
+    """Every static box and cylinder overlapping the band, rasterised conservatively, on the
+    world lattice of ``resolution`` (cell edges at multiples of it, as the costmap's).
+
+    The bounds are widened outward to the lattice: a map offset from it would be resampled
+    onto a costmap window by "any overlapped cell" and so widen every obstacle by a cell.
+    """
     xmin, ymin, xmax, ymax = scene.bounds
+    xmin, ymin = (float(np.floor(v / resolution + 1e-6)) * resolution for v in (xmin, ymin))
     shape = (int(np.ceil((ymax - ymin) / resolution)), int(np.ceil((xmax - xmin) / resolution)))
     grid = Grid((xmin, ymin), shape, resolution)
     keep = in_band(scene.box_min[:, 2], scene.box_max[:, 2], band)
