@@ -68,7 +68,7 @@ demo: $(STAMP) $(DEMO_DRIVE)/dataset.yaml
 	@echo "  runtime replay    $(DEMO_RUNS)/run/table.md, $(DEMO_RUNS)/run/costmap_overlay.png, $(DEMO_RUNS)/run/costmap_overlay.gif"
 	@echo "  closed loop       $(DEMO_RUNS)/sim/table.md, $(DEMO_RUNS)/sim/episode.gif, $(DEMO_RUNS)/sim/sim.json"
 	@echo "                    (the hazard route: the LiDAR alone beside the demo's route specialist, 500 steps"
-	@echo "                    at 96x128; make specialist ROUTE=hazard_route trains the full one in about 25 minutes)"
+	@echo "                    at 96x128; make specialist ROUTE=hazard_route trains the full one in about 20 minutes)"
 	@echo "  TensorBoard       $(VENV)/bin/tensorboard --logdir $(DEMO_RUNS)"
 
 $(DEMO_RUNS)/run/table.md: $(DEMO_BUNDLE)/manifest.json
