@@ -46,7 +46,7 @@ DEMO_EXP ?= demo
 DEMO_BUNDLE ?= export/demo_v9
 DEMO_ROUTE ?= export/demo_route
 DEMO_DRIVE ?= data/demo_hazard_drive
-DEMO_RECORD_LAYOUTS ?= [100,101,102,103,104,105]
+DEMO_RECORD_LAYOUTS ?= [100,101,102,103,104]
 DEMO_SIM_LAYOUTS ?= [100,101,102]
 DEMO_RUNS := runs/$(DEMO_EXP)
 # no static INT8 in these bundles: the fp32-trained students fail its parity (0.21 m RMSE
@@ -67,7 +67,7 @@ demo: $(STAMP) $(DEMO_DRIVE)/dataset.yaml
 	@echo "  export bundles    $(DEMO_BUNDLE)/, $(DEMO_ROUTE)/ (README.md, manifest.json: parity per artifact)"
 	@echo "  runtime replay    $(DEMO_RUNS)/run/table.md, $(DEMO_RUNS)/run/costmap_overlay.png, $(DEMO_RUNS)/run/costmap_overlay.gif"
 	@echo "  closed loop       $(DEMO_RUNS)/sim/table.md, $(DEMO_RUNS)/sim/episode.gif, $(DEMO_RUNS)/sim/sim.json"
-	@echo "                    (the hazard route: the LiDAR alone beside the demo's route specialist, 500 steps"
+	@echo "                    (the hazard route: the LiDAR alone beside the demo's route specialist, 300 steps"
 	@echo "                    at 96x128; make specialist ROUTE=hazard_route trains the full one in about 20 minutes)"
 	@echo "  TensorBoard       $(VENV)/bin/tensorboard --logdir $(DEMO_RUNS)"
 
