@@ -67,7 +67,7 @@ demo: $(STAMP) $(DEMO_DRIVE)/dataset.yaml
 	@echo "  export bundles    $(DEMO_BUNDLE)/, $(DEMO_ROUTE)/ (README.md, manifest.json: parity per artifact)"
 	@echo "  runtime replay    $(DEMO_RUNS)/run/table.md, $(DEMO_RUNS)/run/costmap_overlay.png, $(DEMO_RUNS)/run/costmap_overlay.gif"
 	@echo "  closed loop       $(DEMO_RUNS)/sim/table.md, $(DEMO_RUNS)/sim/episode.gif, $(DEMO_RUNS)/sim/sim.json"
-	@echo "                    (the hazard route: the LiDAR alone beside the demo's route specialist, 400 steps"
+	@echo "                    (the hazard route: the LiDAR alone beside the demo's route specialist, 300 steps"
 	@echo "                    at 96x128; make specialist ROUTE=hazard_route trains the full one in about 20 minutes)"
 	@echo "  TensorBoard       $(VENV)/bin/tensorboard --logdir $(DEMO_RUNS)"
 

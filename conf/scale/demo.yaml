@@ -1,6 +1,6 @@
 # @package _global_
 # The `make demo` scale: the whole ablation in a few CPU minutes (96x128 input, 150-frame
-# synthetic stores, 50 steps per phase at batch 8, the route specialist 400), so that
+# synthetic stores, 50 steps per phase at batch 8, the route specialist 300), so that
 # `make demo` stays under 10 minutes from a fresh clone on 2 cores (docs/recipes.md has what
 # each step costs). Far from the paper's numbers; `small` learns more, `paper` is the
 # paper's budget, and `make specialist ROUTE=hazard_route` trains the full hazard specialist.
@@ -11,7 +11,7 @@ scale:
     train: {max_epochs: 100, max_steps: 50, batch_size: 8}
     finetune: {max_epochs: 100, max_steps: 50, batch_size: 8}
     pretrain: {max_epochs: 100, max_steps: 50, batch_size: 8}
-    route: {max_epochs: 100, max_steps: 400, batch_size: 8}     # the route specialist
+    route: {max_epochs: 100, max_steps: 300, batch_size: 8}     # the route specialist
 dataset:
   size: [96, 128]
   loader:
