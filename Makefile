@@ -40,8 +40,9 @@ $(RUNTIME_VENV)/.installed: pyproject.toml
 # the end-to-end demo: a short recording of the hazard route (docs/sim.md), the V3..V9
 # ablation and the route specialist at the demo scale (synthetic data rendered on first
 # use), the V9 and route bundles, the runtime over a live synthetic corridor, the hazard
-# route driven by the LiDAR alone and by the route specialist. Every step reuses what an earlier run produced (the recording, phase
-# fingerprints, up-to-date bundles, make's own timestamps for the replay and the simulation).
+# route driven by the LiDAR alone and by the route specialist. Every step reuses what an
+# earlier run produced (the recording, phase fingerprints, up-to-date bundles, make's own
+# timestamps for the replay and the simulation).
 DEMO_EXP ?= demo
 DEMO_BUNDLE ?= export/demo_v9
 DEMO_ROUTE ?= export/demo_route
@@ -52,12 +53,12 @@ DEMO_RUNS := runs/$(DEMO_EXP)
 # no static INT8 in these bundles: the fp32-trained students fail its parity (0.21 m RMSE
 # for make specialist ROUTE=hazard_route's, 0.28 m for the demo's V9, against the 0.2 m
 # limit; minmax and percentile calibration alike); the runtime drives model.onnx
-SPEC_EXPORT_HAZARD := artifacts=[fp32,fp16,engine]
+EXPORT_NO_INT8 := artifacts=[fp32,fp16,engine]
 
 demo: $(STAMP) $(DEMO_DRIVE)/dataset.yaml
 	$(VENV)/bin/distill ablate scale=demo experiment=$(DEMO_EXP) roles.route.path=$(DEMO_DRIVE)
-	$(VENV)/bin/distill export checkpoint=v9 experiment=$(DEMO_EXP) out=$(DEMO_BUNDLE) $(SPEC_EXPORT_HAZARD)
-	$(VENV)/bin/distill export checkpoint=route experiment=$(DEMO_EXP) out=$(DEMO_ROUTE) $(SPEC_EXPORT_HAZARD)
+	$(VENV)/bin/distill export checkpoint=v9 experiment=$(DEMO_EXP) out=$(DEMO_BUNDLE) $(EXPORT_NO_INT8)
+	$(VENV)/bin/distill export checkpoint=route experiment=$(DEMO_EXP) out=$(DEMO_ROUTE) $(EXPORT_NO_INT8)
 	@$(MAKE) --no-print-directory $(DEMO_RUNS)/run/table.md $(DEMO_RUNS)/sim/table.md
 	@echo ""
 	@echo "demo outputs:"
@@ -108,7 +109,7 @@ HAZARD_RECORD ?= [$(shell seq -s, 100 123)]
 HAZARD_SEEN ?= [100,101,102,103,104]
 HAZARD_HELD_OUT ?= [210,211,212,213,214]
 SPEC_RECORD_ARGS := scene=hazard_route layouts=$(HAZARD_RECORD) seeds=1 seed_offset=1000 config=L+D
-SPEC_EXPORT_ARGS := $(SPEC_EXPORT_HAZARD)
+SPEC_EXPORT_ARGS := $(EXPORT_NO_INT8)
 else ifeq ($(ROUTE),nav_corridor_pillars)
 SPEC_EXP ?= specialist
 SPEC_DRIVE ?= data/route_drive

@@ -24,5 +24,6 @@ dataset:
   hybrid:
     # glass-aware targets where the recording has labels (a user's own bag without them
     # trains on the plain hybrid targets): on the hazard route, plain targets let the
-    # specialist hit glass in 8 of 50 episodes, glass-aware ones in none (docs/recipes.md)
+    # specialist hit glass in 8 of 50 episodes, glass-aware ones in none (at the
+    # route's earlier fixed 1.60 m width; docs/recipes.md)
     glass_contact: auto

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -60,3 +61,46 @@ def all_reduce_sum(vec: np.ndarray, info: DistInfo) -> np.ndarray:
 def barrier(info: DistInfo) -> None:
     if info.enabled:
         dist.barrier()
+
+
+def broadcast_object(obj: Any, info: DistInfo) -> Any:
+    if not info.enabled:
+        return obj
+    box = [obj]
+    torch.distributed.broadcast_object_list(box, src=0)
+    return box[0]
+
+
+def broadcast_buffers(model: torch.nn.Module, info: DistInfo) -> None:
+    """Norm statistics drift apart across ranks (each updates them with its own batches)."""
+    if info.enabled:
+        for t in model.buffers():
+            torch.distributed.broadcast(t, src=0)
+
+
+def all_agree(flag: torch.Tensor, info: DistInfo) -> bool:
+    """True when the flag holds on every rank (all must skip together, or DDP deadlocks)."""
+    f = flag.to(torch.float32).reshape(1)
+    if info.enabled:
+        torch.distributed.all_reduce(f, op=torch.distributed.ReduceOp.MIN)
+    return bool(f.item() > 0)
+
+
+def mean_over_ranks(terms: dict[str, float], info: DistInfo) -> dict[str, float]:
+    keys = sorted(terms)
+    v = torch.tensor([terms[k] for k in keys], dtype=torch.float64)
+    torch.distributed.all_reduce(v, op=torch.distributed.ReduceOp.SUM)
+    return {k: float(x) / info.world_size for k, x in zip(keys, v.tolist(), strict=True)}
+
+
+def ddp_weight_difference(model: torch.nn.Module, info: DistInfo) -> float | None:
+    """Largest difference of any weight from rank 0's, over all ranks (0.0 when DDP kept
+    them in step; None without DDP). Cheap, once per run."""
+    if not info.enabled:
+        return None
+    flat = torch.cat([p.detach().float().reshape(-1) for p in model.parameters()])
+    ref = flat.clone()
+    torch.distributed.broadcast(ref, src=0)
+    diff = (flat - ref).abs().max()
+    torch.distributed.all_reduce(diff, op=torch.distributed.ReduceOp.MAX)
+    return float(diff)

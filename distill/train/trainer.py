@@ -24,7 +24,7 @@ import os
 import random
 import subprocess
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,66 +32,45 @@ from typing import Any
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
-from torch.utils.data import DataLoader, DistributedSampler, Sampler
+from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from distill import __version__
 from distill.config import ConfigError, to_dataclass
 from distill.core.errors import DistillError
 from distill.core.metrics import DepthMetrics, SegMetrics
-from distill.data.dataset import FrameDataset, LoaderConfig, MixedDataset, build_dataset
+from distill.data.dataset import LoaderConfig, build_dataset
 from distill.losses.objective import DistillObjective, LossConfig
 from distill.models import checkpoint as ckpt
 from distill.models.student import StudentConfig, build_student, freeze_encoder, param_groups
-from distill.train.distributed import DistInfo, all_reduce_sum, barrier, cleanup, setup
+from distill.train.distributed import (
+    DistInfo,
+    all_agree,
+    all_reduce_sum,
+    barrier,
+    broadcast_buffers,
+    broadcast_object,
+    cleanup,
+    ddp_weight_difference,
+    mean_over_ranks,
+    setup,
+)
+from distill.train.loading import (
+    ResumableSampler,
+    ShardSampler,
+    training_data,
+    val_dataset,
+    worker_options,
+)
 from distill.train.precision import resolve_device, resolve_precision
 from distill.train.schedule import warmup_cosine
+from distill.train.signals import StopSignals, TrainingInterrupted
 
 log = logging.getLogger(__name__)
 
 
 class TrainingError(DistillError, RuntimeError):
     """The run cannot go on (for example too many non-finite losses in a row)."""
-
-
-class TrainingInterrupted(KeyboardInterrupt):
-    """SIGINT or SIGTERM stopped the run at a step boundary, after saving ``last.pt``. The
-    message says where and how to resume; ``exit_code`` is 128 + the signal (130, 143)."""
-
-    def __init__(self, message: str, exit_code: int):
-        super().__init__(message)
-        self.exit_code = exit_code
-
-
-class StopSignals:
-    """While active, SIGINT and SIGTERM ask the loop to stop at the next step boundary (it
-    saves ``last.pt`` first); a second signal stops at once. Only the main thread can
-    install handlers; elsewhere the signals keep Python's defaults."""
-
-    def __init__(self) -> None:
-        self.received: int | None = None
-        self._old: dict[int, Any] = {}
-
-    def __enter__(self) -> StopSignals:
-        import signal
-        import threading
-
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._old[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def _handle(self, signum: int, _frame: Any) -> None:
-        if self.received is not None:
-            raise KeyboardInterrupt
-        self.received = signum
-        log.warning("stopping after this step to save last.pt (again to stop at once)")
-
-    def __exit__(self, *exc: Any) -> None:
-        import signal
-
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
 
 
 @dataclass
@@ -145,43 +124,6 @@ class Hooks:
     on_step_end: Callable[[int, dict[str, float]], None] | None = None
 
 
-class ResumableSampler(DistributedSampler):
-    """A DistributedSampler that can start part-way into an epoch (``set_start``), so a
-    resumed run sees exactly the batches an uninterrupted one would have."""
-
-    def __init__(self, dataset, num_replicas: int, rank: int, shuffle: bool, seed: int,
-                 batch_size: int):
-        super().__init__(dataset, num_replicas=num_replicas, rank=rank, shuffle=shuffle,
-                         seed=seed, drop_last=True)
-        self.batch_size = batch_size
-        self.start_batch = 0
-
-    def set_start(self, batch_index: int) -> None:
-        self.start_batch = int(batch_index)
-
-    def __iter__(self) -> Iterator[tuple[int, int]]:
-        """(epoch, index) keys: the dataset draws the epoch's augmentation from them, so
-        persistent workers need no fresh copy of the dataset per epoch."""
-        idx = list(super().__iter__())
-        return iter([(self.epoch, i) for i in idx[self.start_batch * self.batch_size:]])
-
-    def __len__(self) -> int:
-        return max(0, self.num_samples - self.start_batch * self.batch_size)
-
-
-class ShardSampler(Sampler):
-    """Validation order: every rank takes every ``world``-th item, nothing repeated."""
-
-    def __init__(self, n: int, rank: int, world: int):
-        self.idx = list(range(rank, n, world))
-
-    def __iter__(self) -> Iterator[int]:
-        return iter(self.idx)
-
-    def __len__(self) -> int:
-        return len(self.idx)
-
-
 class TrainModule(torch.nn.Module):
     """Student and objective in one module, so DDP also averages the Kendall gradients."""
 
@@ -195,34 +137,6 @@ class TrainModule(torch.nn.Module):
 
 
 # --------------------------------------------------------------------------- set-up
-
-
-LOADER_TIMEOUT_S = 600  # a worker that delivers nothing for this long is an error, not a hang
-
-
-def _worker_options(num_workers: int) -> dict[str, Any]:
-    """DataLoader worker settings. Workers are spawned: forking the training process (which
-    runs thread pools: OpenMP, TensorBoard's writer) can deadlock a child on a lock held by
-    another thread at fork time, and a fork server's children outlive a killed trainer.
-    Spawned workers are the trainer's own children and exit with it."""
-    if num_workers <= 0:
-        return {"num_workers": 0}
-    return {"num_workers": num_workers, "multiprocessing_context": "spawn",
-            "worker_init_fn": _quiet_worker, "timeout": LOADER_TIMEOUT_S}
-
-
-def _quiet_worker(_worker_id: int) -> None:
-    """Loader workers use one OpenCV thread (torch already gives them one): on a small
-    machine their thread pools would otherwise compete with the training step's. They
-    ignore SIGINT: a terminal's Ctrl-C reaches the whole process group, and the trainer
-    stops them itself after saving. SIGTERM keeps its default, which is how the loader
-    (and the interpreter at exit) ends a worker that does not answer."""
-    import signal
-
-    import cv2
-
-    cv2.setNumThreads(1)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _wrap(module: torch.nn.Module, info: DistInfo, device: torch.device,
@@ -445,7 +359,7 @@ class TrainingRun:
             return None
         st.last_val_step = st.step
         evaluated = self.ema.module if self.ema is not None else self.student
-        _broadcast_buffers(evaluated, self.info)  # every rank validates rank 0's model
+        broadcast_buffers(evaluated, self.info)  # every rank validates rank 0's model
         sample: list | None = [] if self.tb is not None and not self.images_logged else None
         metrics = validate(evaluated, self.val_loader, self.device, self.dtype, self.info,
                            tc.channels_last, sample)
@@ -505,7 +419,7 @@ def _finished(run: TrainingRun) -> dict[str, Any] | None:
                  f"are kept. Raise trainer.max_steps (or max_epochs) to train on, or use "
                  f"another experiment/phase for a new run")
     result = json.loads(metrics.read_text()) if run.info.main else {}
-    result = _broadcast_object(result, run.info)
+    result = broadcast_object(result, run.info)
     return {**result, "finished": True}
 
 
@@ -526,7 +440,7 @@ def _build(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
                           "spawned loader workers for the whole run (a new pool per epoch "
                           "costs seconds each and is not tested for an exact resume)")
     train_ds = build_dataset(data_cfg, aug=aug)
-    val_ds = _maybe_val(data_cfg, data_cfg.get("val_split"))
+    val_ds = val_dataset(data_cfg, data_cfg.get("val_split"))
     sampler = ResumableSampler(train_ds, info.world_size, info.rank, True, int(cfg.seed),
                                lc.batch_size)
     steps_per_epoch = len(sampler) // lc.batch_size
@@ -536,7 +450,7 @@ def _build(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
     total = tc.max_steps if tc.max_steps is not None else tc.max_epochs * steps_per_epoch
     # persistent workers: the sampler's (epoch, index) keys carry the epoch to them, so the
     # augmentation stays a function of (seed, epoch, index) without a new pool per epoch
-    workers = _worker_options(lc.num_workers)
+    workers = worker_options(lc.num_workers)
     persistent = bool(workers.get("num_workers"))
     loader = DataLoader(train_ds, batch_size=lc.batch_size, sampler=sampler, drop_last=True,
                         pin_memory=lc.pin_memory and device.type == "cuda",
@@ -589,7 +503,7 @@ def _resume_path(run: TrainingRun) -> Path | None:
                               f"use resume=auto, or another experiment/phase (or delete them)")
     else:
         path = Path(resume)
-    return _broadcast_object(path, run.info)
+    return broadcast_object(path, run.info)
 
 
 def _restore(run: TrainingRun) -> None:
@@ -662,7 +576,7 @@ def _optimise(run: TrainingRun, forward: Any, b: dict[str, Any]) -> tuple[Any, A
         out, loss = forward(b)
     optimizer.zero_grad(set_to_none=True)
     grad_norm = float("nan")
-    ok = _all_agree(torch.isfinite(loss.total.detach()), run.info)
+    ok = all_agree(torch.isfinite(loss.total.detach()), run.info)
     if ok:
         scaler.scale(loss.total).backward()
         scaler.unscale_(optimizer)
@@ -715,7 +629,7 @@ class _StepLog:
         terms = loss.scalars()
         log_now = step % tc.log_every_steps == 0 or step == 1
         if run.info.enabled and log_now:
-            terms = _mean_over_ranks(terms, run.info)
+            terms = mean_over_ranks(terms, run.info)
         for k, v in terms.items():
             if math.isfinite(v):
                 self.running[k] = v if k not in self.running else 0.9 * self.running[k] + 0.1 * v
@@ -797,7 +711,7 @@ def _loop(run: TrainingRun, hooks: Hooks, stop: StopSignals | None = None
                 per = (time.perf_counter() - t0) / ETA_AFTER_STEPS
                 log.info(f"{per:.2f} s per step: about {_duration(per * (run.total - state.step))}"
                          f" for the {run.total - state.step} steps left (validation aside)")
-            if stop is not None and not _all_agree(
+            if stop is not None and not all_agree(
                     torch.tensor(stop.received is None, device=run.device), run.info):
                 _interrupt(run, stop, bar)
             if state.step >= run.total:
@@ -844,94 +758,13 @@ def _finish(run: TrainingRun, running: dict[str, float],
     st = run.state
     result = {"steps": st.step, "skipped_nonfinite": st.skipped_nonfinite,
               "world_size": run.info.world_size,
-              "ddp_max_weight_difference": _ddp_weight_difference(run.student, run.info),
+              "ddp_max_weight_difference": ddp_weight_difference(run.student, run.info),
               "best": st.best, "best_metric": run.tc.best_metric,
               "train": running, "val": val_metrics, "top_k": st.top_k, **run.report}
     if run.info.main:
         (run.run_dir / "metrics.json").write_text(json.dumps(result, indent=2, default=str))
         run.tb.close()
     return result
-
-
-def _broadcast_object(obj: Any, info: DistInfo) -> Any:
-    if not info.enabled:
-        return obj
-    box = [obj]
-    torch.distributed.broadcast_object_list(box, src=0)
-    return box[0]
-
-
-def _broadcast_buffers(model: torch.nn.Module, info: DistInfo) -> None:
-    """Norm statistics drift apart across ranks (each updates them with its own batches)."""
-    if info.enabled:
-        for t in model.buffers():
-            torch.distributed.broadcast(t, src=0)
-
-
-def _all_agree(flag: torch.Tensor, info: DistInfo) -> bool:
-    """True when the flag holds on every rank (all must skip together, or DDP deadlocks)."""
-    f = flag.to(torch.float32).reshape(1)
-    if info.enabled:
-        torch.distributed.all_reduce(f, op=torch.distributed.ReduceOp.MIN)
-    return bool(f.item() > 0)
-
-
-def _mean_over_ranks(terms: dict[str, float], info: DistInfo) -> dict[str, float]:
-    keys = sorted(terms)
-    v = torch.tensor([terms[k] for k in keys], dtype=torch.float64)
-    torch.distributed.all_reduce(v, op=torch.distributed.ReduceOp.SUM)
-    return {k: float(x) / info.world_size for k, x in zip(keys, v.tolist(), strict=True)}
-
-
-def _ddp_weight_difference(model: torch.nn.Module, info: DistInfo) -> float | None:
-    """Largest difference of any weight from rank 0's, over all ranks (0.0 when DDP kept
-    them in step; None without DDP). Cheap, once per run."""
-    if not info.enabled:
-        return None
-    flat = torch.cat([p.detach().float().reshape(-1) for p in model.parameters()])
-    ref = flat.clone()
-    torch.distributed.broadcast(ref, src=0)
-    diff = (flat - ref).abs().max()
-    torch.distributed.all_reduce(diff, op=torch.distributed.ReduceOp.MAX)
-    return float(diff)
-
-
-def training_data(cfg: DictConfig, info: DistInfo) -> dict[str, Any]:
-    """The ``dataset`` section with its data: ``data=``, ``dataset.path``/``mix``, or else
-    the stores of ``train_roles`` (synthetic ones rendered on first use, by rank 0)."""
-    if OmegaConf.select(cfg, "recipe.phases") is not None:
-        raise ConfigError("recipe=ablation is the ablation graph, not a recipe: run "
-                          "`distill ablate` (or pick a phase, e.g. recipe=v5)")
-    data_cfg = OmegaConf.to_container(cfg.dataset, resolve=True)
-    if cfg.get("data"):
-        data_cfg["path"] = str(cfg.data)
-    if data_cfg.get("path") or data_cfg.get("mix") or not cfg.get("train_roles"):
-        return data_cfg
-    from distill.data.roles import roles_dataset
-
-    roles = list(cfg.train_roles)
-    if info.main:
-        log.info(f"data: roles {roles} (roles.<name>.path=... points a role at a frame store)")
-        roles_dataset(cfg, roles, render=True, progress=bool(cfg.trainer.progress))
-    barrier(info)
-    data_cfg.update(roles_dataset(cfg, roles, render=False))
-    return data_cfg
-
-
-def _maybe_val(data_cfg: dict[str, Any], val_split: str | None
-               ) -> FrameDataset | MixedDataset | None:
-    """The validation set, or None (said once) when the store(s) have no such split."""
-    if not val_split:
-        return None
-    paths = [data_cfg.get("path")] if not data_cfg.get("mix") else [
-        m.get("path") for m in data_cfg["mix"]]
-    from distill.data.framestore import FrameStore
-
-    missing = [p for p in paths if p and val_split not in FrameStore(p).meta.splits]
-    if missing:
-        log.warning(f"no validation: split {val_split!r} is not in {missing} (dataset.val_split)")
-        return None
-    return build_dataset({**data_cfg, "split": val_split}, aug=None)
 
 
 def run(cfg: DictConfig) -> int:
