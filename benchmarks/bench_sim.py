@@ -2,7 +2,8 @@
 
 Runs a few seeded episodes per depth source on the default `distill sim` corridor (12 m,
 three pillars, 160x120 camera) and prints, per source: the mean wall time of a control step
-split into rendering the sensors, network inference, the fusion runtime and MPPI (each as a
+split into rendering the sensors, network inference, the fusion runtime, the global planner
+and MPPI (each as a
 share of the step), steps per episode, episodes per minute, and the projected wall time of
 a 10-seed table row. Everything is measured in this run, on this machine.
 
@@ -18,7 +19,7 @@ import time
 from distill.config import compose
 from distill.sim.closed_loop import run_all
 
-PARTS = ("render", "inference", "runtime", "mppi")
+PARTS = ("render", "inference", "runtime", "planner", "mppi")
 
 
 def main() -> None:
@@ -50,7 +51,7 @@ def main() -> None:
     for s, summ, steps, per_ep in rows:
         ms = summ["ms_per_step"]
         total = sum(ms.values())
-        parts = "".join(f"{ms[p]:>6.1f} ({ms[p] / total:>3.0%})" for p in PARTS)
+        parts = "".join(f"{ms.get(p, 0.0):>6.1f} ({ms.get(p, 0.0) / total:>3.0%})" for p in PARTS)
         print(f"{s:<9}{total:>9.1f}{parts}{steps:>10.0f}{per_ep:>11.1f}{60 / per_ep:>8.1f}"
               f"{10 * per_ep / 60:>8.1f} min")
     print("(ms/step is the mean wall time of one control step; a 10-second episode at dt 0.1 s"

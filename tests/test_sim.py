@@ -17,9 +17,10 @@ from distill.sim.episode import EpisodeConfig, route
 from distill.sim.robot import RobotConfig, step
 from distill.sim.sources import DepthSource
 
-# a 4 m corridor with one pillar leaving a 0.75 m gap off the centre line: the centre line
-# collides, the gap is passable for the 0.4 m footprint
-SHORT = ["scene.length=4.0", "scene.pillars=[[2.0,1,0.45,0.4]]", "episode.timeout_s=20",
+# a 4 m corridor with one pillar leaving a 0.65 m gap off the centre line: the centre line
+# collides (by 1-3 cm: a pillar 0.45 m out left a path planned a cell off the line clear of
+# it), the gap is passable for the 0.4 m footprint
+SHORT = ["scene.length=4.0", "scene.pillars=[[2.0,1,0.55,0.4]]", "episode.timeout_s=20",
          "rig.width=128", "rig.height=96"]
 
 

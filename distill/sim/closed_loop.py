@@ -25,6 +25,7 @@ from distill.data.synthetic.world import SyntheticWorld, world_config
 from distill.runtime.pipeline import FusionPipeline, PipelineConfig, named_config
 from distill.sim.controller import MppiConfig
 from distill.sim.episode import OUTCOMES, EpisodeConfig, EpisodeResult, run_episode
+from distill.sim.planner import PlannerConfig
 from distill.sim.robot import RobotConfig
 from distill.sim.sources import DepthSource
 from distill.sim.topview import TopView
@@ -180,6 +181,7 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
     robot = to_dataclass(RobotConfig, OmegaConf.to_container(cfg.robot), "sim.robot")
     mppi = to_dataclass(MppiConfig, OmegaConf.to_container(cfg.mppi), "sim.mppi")
     ep = to_dataclass(EpisodeConfig, OmegaConf.to_container(cfg.episode), "sim.episode")
+    planner = to_dataclass(PlannerConfig, OmegaConf.to_container(cfg.planner), "sim.planner")
     sources = _names(cfg.sources, "sources")
     configs = _names(cfg.config, "config")
     oracle = bool(cfg.get("oracle_labels", False))
@@ -249,7 +251,7 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
                 res = run_episode(world, src or _NoDepth(), FusionPipeline(
                     pcfgs[c], None if src is None else src.backend, frame_labels_first=oracle),
                     robot, mppi, ep, seed,
-                    record, every, on_frame, layout, oracle)
+                    record, every, on_frame, layout, oracle, planner)
                 if recorder is not None:
                     recorder.end(world)
                 if record is not None:

@@ -9,7 +9,8 @@ them by their cost:
   inflated cell ``w_obstacle * cost / 252``; an unknown cell (255, with
   ``track_unknown``) ``unknown_cost``. Cells outside the window cost nothing (the costmap
   knows nothing there);
-* path: ``w_path`` per metre away from the global path (a polyline, the corridor's centre);
+* path: ``w_path`` per metre away from the global path (a polyline: the corridor's centre,
+  or the planner's path on the costmap, :mod:`distill.sim.planner`);
 * goal: ``w_goal`` per metre from the goal at every step, ``w_terminal`` at the last;
 * reversing: ``w_reverse`` per m/s of backward speed (reverse is for recovery).
 
@@ -62,11 +63,7 @@ class Controller:
 
         self.robot, self.cfg, self.dt = robot, cfg, float(dt)
         self.goal = torch.tensor(goal, dtype=torch.float32)
-        p = torch.as_tensor(np.asarray(path, np.float32).reshape(-1, 2))
-        if len(p) < 2:
-            raise InputError("the path needs at least two points")
-        self.seg_a, self.seg_d = p[:-1], p[1:] - p[:-1]
-        self.seg_len2 = (self.seg_d ** 2).sum(1).clamp_min(1e-12)
+        self.set_path(path)
         self.grid = torch.zeros((1, 1))
         self.origin = (0.0, 0.0)
         self.resolution = 1.0
@@ -122,6 +119,15 @@ class Controller:
         self.grid = torch.from_numpy(np.asarray(costs, np.float32))
         self.origin = (float(origin_xy[0]), float(origin_xy[1]))
         self.resolution = float(resolution)
+
+    def set_path(self, path: np.ndarray) -> None:
+        """The path (N, 2) to follow from now on (the scene's, or a plan on the costmap)."""
+        p = torch.as_tensor(np.asarray(path, np.float32).reshape(-1, 2))
+        if len(p) < 2:
+            raise InputError("the path needs at least two points")
+        self.path = p.numpy().copy()
+        self.seg_a, self.seg_d = p[:-1], p[1:] - p[:-1]
+        self.seg_len2 = (self.seg_d ** 2).sum(1).clamp_min(1e-12)
 
     def command(self, state: np.ndarray) -> np.ndarray:
         """The velocity command (v, w) for robot state (x, y, yaw, v, w)."""

@@ -28,6 +28,7 @@ from distill.data.synthetic.world import SyntheticWorld
 from distill.runtime.pipeline import FusionPipeline, LidarSpec, RuntimeFrame
 from distill.sim.collision import clearance, nearest_obstacle
 from distill.sim.controller import Controller, MppiConfig
+from distill.sim.planner import PlannerConfig, plan
 from distill.sim.robot import RobotConfig, step
 
 OUTCOMES = ("success", "collision", "stuck", "timeout")
@@ -135,14 +136,17 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
                 robot: RobotConfig, mppi: MppiConfig, cfg: EpisodeConfig, seed: int,
                 record: Any = None, record_every: int = 1,
                 on_frame: Any = None, layout: int | None = None,
-                oracle_labels: bool = False) -> EpisodeResult:
+                oracle_labels: bool = False,
+                planner: PlannerConfig | None = None) -> EpisodeResult:
     """Drive from the noisy start to the goal; ``record(state, result, controller, world,
     goal)`` (optional) returns a top-view image, every ``record_every``-th step;
     ``on_frame(k, frame)`` (optional) sees every rendered frame (a route recording).
 
     The runtime gets what a robot has: labels come from the depth model's own head (the
     student's segmentation) or nowhere; ``oracle_labels`` hands it the world's labels
-    instead, for rows named as oracles."""
+    instead, for rows named as oracles. ``planner`` (:mod:`distill.sim.planner`) replans the
+    controller's path on the costmap every ``planner.period_s``; None or ``kind: none``:
+    the controller follows the scene's path."""
     start, heading, goal, path = route(world.scene.path, world.scene.loop, cfg)
     pose = start_pose(start, heading, cfg, seed)
     state = np.array([*pose, 0.0, 0.0])
@@ -158,7 +162,10 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
     spec = LidarSpec(lid.angle_min, lid.angle_increment, lid.range_min, lid.range_max,
                      lid.T_base_lidar)
     traj, frames = [state[:3].copy()], []
-    ms = {"render": 0.0, "inference": 0.0, "runtime": 0.0, "mppi": 0.0}
+    ms = {"render": 0.0, "inference": 0.0, "runtime": 0.0, "planner": 0.0, "mppi": 0.0}
+    replan = None if planner is None or planner.kind == "none" else \
+        max(1, int(round(planner.period_s / cfg.dt)))
+    replan_now = True
     path_m, recoveries, k = 0.0, 0, 0
     # backing up needs a reverse speed; a robot without one turns on the spot instead
     recovery_u = np.array([robot.v_min, 0.0]) if robot.v_min < 0 else \
@@ -185,6 +192,14 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
         ms["inference"] += infer_ms * 1e-3
         ms["runtime"] += sum(res.timings_ms.values()) * 1e-3 - infer_ms * 1e-3
         ctrl.set_costmap(res.costmap, res.costmap_origin, pipeline.cfg.costmap.resolution)
+        t0 = time.perf_counter()
+        if replan is not None and (replan_now or k % replan == 0):
+            p = plan(res.costmap, res.costmap_origin, pipeline.cfg.costmap.resolution,
+                     state[:2], path, planner)
+            if p is not None:
+                ctrl.set_path(p)
+            replan_now = False
+        ms["planner"] += time.perf_counter() - t0
         t0 = time.perf_counter()
         u = recovery_u if t < recovering_until else ctrl.command(state)
         ms["mppi"] += time.perf_counter() - t0
@@ -220,6 +235,7 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
             recoveries += 1
             recovering_until = t + cfg.dt + cfg.recovery_s
             ctrl.reset()
+            replan_now = True
             progress = [(t + cfg.dt, d_goal)]
     else:
         k = n_steps

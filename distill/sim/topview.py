@@ -2,7 +2,8 @@
 
 North up, the costmap window filling the picture: free cells dark, inflation in grey,
 inscribed cells orange, lethal cells white; the true obstacles outlined in red; sampled
-rollouts in blue, the chosen plan in yellow; the footprint in green; the goal in magenta.
+rollouts in blue, the chosen plan in yellow, the path it follows (the global plan) in cyan;
+the footprint in green; the goal in magenta.
 :meth:`TopView.caption` adds the title (source, seed, outcome, time), the step's time, a
 1 m bar and the legend once the episode's outcome is known.
 """
@@ -20,6 +21,7 @@ from distill.runtime.costmap import INSCRIBED, LETHAL
 LEGEND = [("lethal", (255, 255, 255), "box"), ("inscribed", (230, 140, 40), "box"),
           ("inflation", (110, 110, 110), "box"), ("true obstacle", (220, 50, 50), "edge"),
           ("rollouts", (70, 110, 220), "line"), ("plan", (250, 220, 40), "line"),
+          ("path", (60, 210, 230), "line"),
           ("robot", (60, 220, 90), "ring"), ("goal", (230, 60, 230), "dot")]
 
 
@@ -67,6 +69,7 @@ class TopView:
             if c[3] < self.height and c[4] > 0:
                 cv2.circle(img, tuple(int(v) for v in px(c[:2])[0]), int(c[2] / self.res * s * 16),
                            (220, 50, 50), 1, **kw)
+        cv2.polylines(img, [px(ctrl.path)], False, (60, 210, 230), 1, **kw)
         if ctrl.rollouts is not None:
             step = max(1, len(ctrl.rollouts) // self.rollouts)
             for r in ctrl.rollouts[::step]:
