@@ -53,6 +53,14 @@ mppi:                       # distill/sim/controller.py: MppiConfig
   w_goal: 2.0
   w_terminal: 20.0
   w_reverse: 2.0
+planner:                    # distill/sim/planner.py: PlannerConfig, a global plan on the
+  kind: navfn               # costmap for MPPI to follow (Nav2's planner server, NavFn's
+  period_s: 1.0             # costs), replanned at 1 Hz; kind=none: the scene's centre line
+  neutral_cost: 50.0
+  cost_factor: 0.8
+  allow_unknown: true
+  margin: 0.3               # m: the plan's target stays this far inside the costmap window
+  spacing: 0.2              # m between the plan's points
 episode:                    # distill/sim/episode.py: EpisodeConfig
   dt: 0.1
   timeout_s: 60.0
@@ -64,6 +72,7 @@ episode:                    # distill/sim/episode.py: EpisodeConfig
   stuck_progress: 0.1
   recovery_s: 1.0
   max_recoveries: 2
+  recovery_clears_costmap: true   # Nav2's recovery clears the costmap (a person's trail) first
   robot_height: 0.5
 gif: true                   # animate one episode (top view: costmap, footprint, rollouts)
 gif_every: 3                # one picture every n control steps

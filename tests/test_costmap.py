@@ -10,8 +10,10 @@ import pytest
 
 from distill.runtime import costmap as costmap_mod
 from distill.runtime.costmap import (
+    FREE_SPACE,
     INSCRIBED,
     LETHAL,
+    NO_CLASS,
     NO_INFORMATION,
     SENSOR_DEPTH,
     CostmapConfig,
@@ -395,6 +397,18 @@ def test_footprint_clearing_frees_marks_under_the_robot():
     assert len(lethal_cells(cmap)) == 5
     cmap.update((RX, RY), [])
     assert lethal_cells(cmap) == {cell_of(cmap, RX + 0.3, RY), cell_of(cmap, RX + 0.5, RY)}
+
+
+@pytest.mark.parametrize("track_unknown", [False, True])
+def test_clear_forgets_every_mark_as_nav2s_clear_entire_costmap(track_unknown):
+    cmap = RollingCostmap(CostmapConfig(track_unknown=track_unknown), (RX, RY))
+    cmap.update((RX, RY), [Observation((RX, RY), [[RX + 1.0, RY], [RX, RY + 1.2]],
+                                       [True, True])])
+    assert len(lethal_cells(cmap)) == 2 and cmap.owner.any()
+    cmap.clear()
+    assert not lethal_cells(cmap) and not cmap.owner.any()
+    assert (cmap.classes == NO_CLASS).all()
+    assert (cmap.layer == (NO_INFORMATION if track_unknown else FREE_SPACE)).all()
 
 
 # --- rolling window ---------------------------------------------------------------------------

@@ -86,12 +86,22 @@ def test_ground_truth_reaches_the_goal_and_a_blind_robot_collides(tmp_path):
     assert (png[:22] > 200).any() and (png[-42:] == (230, 60, 230)).all(-1).any()  # title, legend
 
 
-def test_a_blocked_corridor_ends_stuck_after_the_recoveries(tmp_path):
+@pytest.mark.parametrize("clears", [True, False])
+def test_a_blocked_corridor_ends_stuck_after_the_recoveries(tmp_path, monkeypatch, clears):
+    from distill.runtime.pipeline import FusionPipeline
+
+    calls = []
+    real = FusionPipeline.clear_costmap
+    monkeypatch.setattr(FusionPipeline, "clear_costmap",
+                        lambda self: (calls.append(1), real(self)))
     cfg = compose("sim", [*SHORT, "scene.pillars=[[2.0,1,1.15,0.4]]", "sources=[gt]",
                           "seeds=1", "gif=false", "episode.stuck_window_s=2.0",
-                          "episode.max_recoveries=1", f"out={tmp_path}"])
+                          "episode.max_recoveries=1", f"out={tmp_path}",
+                          f"episode.recovery_clears_costmap={str(clears).lower()}"])
     e = run_all(cfg, progress=False)["episodes"][0]
+    # the wall is real: cleared, it is seen again, and the robot stays stuck
     assert e["outcome"] == "stuck" and e["recoveries"] == 1 and e["collisions"] == 0
+    assert len(calls) == (1 if clears else 0)   # Nav2's recovery clears the costmap first
 
 
 def test_the_student_source_runs_its_bundle(tmp_path, capsys, far_student):

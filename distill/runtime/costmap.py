@@ -670,6 +670,13 @@ class RollingCostmap:
             lut[int(cid)] = float(rad)
         return lut[k]
 
+    def clear(self) -> None:
+        """Forget every mark (Nav2's ClearEntireCostmap, its recovery's first step): every
+        cell back to its unseen value, classes and owners with it."""
+        self.layer[:] = self.default_value
+        self.classes[:] = NO_CLASS
+        self.owner[:] = 0
+
     def clear_footprint(self) -> None:
         """Free every cell whose centre is within ``footprint_radius`` of the robot."""
         res, rad = self.config.resolution, self.config.footprint_radius

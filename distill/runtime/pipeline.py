@@ -309,6 +309,14 @@ class FusionPipeline:
         self.persistence = None if guard.persistence is None else MarkPersistence(
             *guard.persistence, (self.cfg.costmap.height_cells, self.cfg.costmap.width_cells))
 
+    def clear_costmap(self) -> None:
+        """Forget the costmap's marks and the persistence history (a recovery: the robot
+        rebuilds its map from what it sees next)."""
+        if self.costmap is not None:
+            self.costmap.clear()
+        if self.persistence is not None:
+            self.persistence.history[:] = 0
+
     def _stride(self, frame: RuntimeFrame) -> int:
         if self.cfg.cloud.stride is not None:
             return int(self.cfg.cloud.stride)

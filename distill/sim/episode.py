@@ -10,7 +10,8 @@ An episode ends with:
 * ``success``: the robot is within ``goal_tolerance`` of the goal;
 * ``collision``: the footprint overlaps a true obstacle (counted, the episode stops);
 * ``stuck``: no progress towards the goal for ``stuck_window_s`` even after
-  ``max_recoveries`` recovery manoeuvres (back up for ``recovery_s``, forget the plan);
+  ``max_recoveries`` recovery manoeuvres (clear the costmap, as Nav2's recovery does, back
+  up for ``recovery_s``, forget the plan and replan);
 * ``timeout``: ``timeout_s`` of simulated time without any of the above.
 """
 
@@ -48,6 +49,8 @@ class EpisodeConfig:
     stuck_progress: float = 0.1      # m towards the goal within the window
     recovery_s: float = 1.0
     max_recoveries: int = 2
+    recovery_clears_costmap: bool = True   # Nav2's recovery: clear the costmap first (the
+                                           # marks a person left behind), then back up
     robot_height: float = 0.5        # obstacles lower than this count for collisions
 
     def __post_init__(self) -> None:
@@ -235,6 +238,8 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
             recoveries += 1
             recovering_until = t + cfg.dt + cfg.recovery_s
             ctrl.reset()
+            if cfg.recovery_clears_costmap:
+                pipeline.clear_costmap()
             replan_now = True
             progress = [(t + cfg.dt, d_goal)]
     else:
