@@ -66,6 +66,7 @@ PAIRS: list[tuple] = [
       for level in ("fp32", "fp16", "int8", "engine")],   # no dataclass defaults: one home
     ("sim", "robot", "distill.sim.robot:RobotConfig", True),
     ("sim", "mppi", "distill.sim.controller:MppiConfig", True),
+    ("sim", "planner", "distill.sim.planner:PlannerConfig", True),
     ("sim", "episode", "distill.sim.episode:EpisodeConfig", True),
     ("synth", "rig", "distill.data.synthetic.rig:RigConfig", True),
     ("synth", "trajectory", "distill.data.synthetic.trajectory:TrajectoryConfig", True),

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from distill.core.errors import InputError
 from distill.runtime import costmap as costmap_mod
 from distill.runtime.costmap import (
     FREE_SPACE,
@@ -16,6 +17,7 @@ from distill.runtime.costmap import (
     NO_CLASS,
     NO_INFORMATION,
     SENSOR_DEPTH,
+    SENSOR_LIDAR,
     CostmapConfig,
     Observation,
     RollingCostmap,
@@ -409,6 +411,24 @@ def test_clear_forgets_every_mark_as_nav2s_clear_entire_costmap(track_unknown):
     assert not lethal_cells(cmap) and not cmap.owner.any()
     assert (cmap.classes == NO_CLASS).all()
     assert (cmap.layer == (NO_INFORMATION if track_unknown else FREE_SPACE)).all()
+
+
+@pytest.mark.parametrize("sensor", [SENSOR_LIDAR, SENSOR_DEPTH])
+def test_kept_classes_stay_marked_against_rays_through_them(sensor):
+    glass, wall = 4, 1
+    cmap = RollingCostmap(CostmapConfig(keep_classes=[glass], lidar_clears_depth=True),
+                          (RX, RY))
+    a, b = cell_of(cmap, RX + 1.0, RY), cell_of(cmap, RX, RY + 1.0)
+    cmap.mark([[RX + 1.0, RY], [RX, RY + 1.0]], (RX, RY), classes=[glass, wall],
+              sensor=SENSOR_DEPTH)
+    assert lethal_cells(cmap) == {a, b}
+    # rays through both marks (depth seeing through the pane, or the scan passing it)
+    cmap.clear_rays((RX, RY), [[RX + 2.0, RY], [RX, RY + 2.0]], [True, True], sensor)
+    assert lethal_cells(cmap) == {a}
+    cmap.clear()
+    assert not lethal_cells(cmap)
+    with pytest.raises(InputError, match="keep_classes"):
+        CostmapConfig(keep_classes=[300])
 
 
 # --- rolling window ---------------------------------------------------------------------------

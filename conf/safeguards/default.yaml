@@ -13,6 +13,8 @@ glass_contact: true    # glass pixels without a ToF return take the depth of the
                        # line (the segmentation's glass; the model's head, else the frame's)
 glass_span: 4          # the pane is the vertical plane through the floor-line feet of the columns
                        # this far to either side (0: the plane facing the camera)
+glass_keep: true       # cells glass pixels marked stay marked against later rays (up close, depth
+                       # looks through a pane and would clear it); a recovery clears them
 uncertainty_ratio: 0.2 # drop learned pixels whose expected error (the log_b head of a model
                        # trained with model.uncertainty) exceeds this x their depth; a model
                        # without the head passes unchanged

@@ -8,6 +8,7 @@ persistence: null
 tof_edge_ratio: null
 glass_contact: false
 glass_span: 4
+glass_keep: false
 uncertainty_ratio: null
 floor_from_tof: false
 floor_tof_k: 2.0

@@ -90,6 +90,10 @@ class CostmapConfig:
     # until a depth ray passes through it; True: one layer that every sensor clears (one
     # ObstacleLayer with both observation sources; docs/runtime.md, "Who clears what")
     lidar_clears_depth: bool = False
+    # class ids whose marks no ray clears (safeguards.glass_keep: a pane the glass rule placed
+    # stays when, closer in, depth looks through it); the window, a recovery's clear() or a
+    # mark of another class still replace them
+    keep_classes: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         for name in ("width_cells", "height_cells"):
@@ -98,7 +102,7 @@ class CostmapConfig:
                 raise InputError(f"{name} must be a positive integer, got {v!r}")
         for f in fields(self):
             if f.name in ("width_cells", "height_cells", "track_unknown", "class_radii",
-                          "corridor_inflation", "lidar_clears_depth"):
+                          "corridor_inflation", "lidar_clears_depth", "keep_classes"):
                 continue
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, int | float | np.number) \
@@ -107,6 +111,11 @@ class CostmapConfig:
         for name in ("resolution", "obstacle_max_range", "raytrace_max_range"):
             if getattr(self, name) <= 0:
                 raise InputError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if self.keep_classes is not None:
+            kept = tuple(int(v) for v in self.keep_classes)
+            if any(not 0 <= v < 255 for v in kept):
+                raise InputError(f"keep_classes: class ids 0..254, got {self.keep_classes}")
+            self.keep_classes = kept
         if self.inflation_radius < self.inscribed_radius:
             raise InputError(f"inflation_radius ({self.inflation_radius}) must be >= "
                              f"inscribed_radius ({self.inscribed_radius})")
@@ -583,7 +592,7 @@ class RollingCostmap:
         Rays come from a table of every ray within the reach, built on first use (about 3 MB
         and 20 ms at the defaults, shared by costmaps of one size); a reach too long for it
         rasterises each frame's rays. With ``lidar_clears_depth=false`` a LiDAR ray frees
-        only cells that no depth point marked.
+        only cells that no depth point marked; no ray frees a cell of ``keep_classes``.
         """
         o = np.asarray(origin_xy, np.float64).reshape(2)
         ends = np.asarray(end_xy, np.float64).reshape(-1, 2)
@@ -625,6 +634,12 @@ class RollingCostmap:
             sel = ((rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
                    & ~((k == n) & keep_end[ray]))
             freed = (rows[sel], cols[sel])
+        if self.config.keep_classes:   # kept classes' marks stay whatever passes
+            if isinstance(freed, tuple):
+                stay = np.isin(self.classes[freed], self.config.keep_classes)
+                freed = (freed[0][~stay], freed[1][~stay])
+            else:
+                freed = freed & ~np.isin(self.classes, self.config.keep_classes)
         if sensor == SENSOR_LIDAR and not self.config.lidar_clears_depth:
             depth = (self.owner[freed] & (1 << SENSOR_DEPTH)) > 0
             self.owner[freed] = np.where(depth, np.uint8(1 << SENSOR_DEPTH), np.uint8(0))

@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 import yaml
 
-from distill.core.classes import CLASS_ID, check_class_names
+from distill.core.classes import CLASS_ID, GLASS, check_class_names
 from distill.core.errors import InputError
 from distill.core.validity import ValidityConfig, valid_mask
 from distill.runtime.backproject import BackProjector, CloudConfig, auto_stride
@@ -347,7 +347,9 @@ class FusionPipeline:
                                                                             frame.stamp_s)
         x, y, yaw = frame.pose
         if self.costmap is None:
-            self.costmap = RollingCostmap(cfg.costmap, (x, y))
+            cm = cfg.costmap if not cfg.safeguards.glass_keep else replace(
+                cfg.costmap, keep_classes=(*(cfg.costmap.keep_classes or ()), GLASS))
+            self.costmap = RollingCostmap(cm, (x, y))
         want_depth = cfg.use_tof or cfg.use_learned
         fused = source = None
         doubt: dict[str, Any] = {}
@@ -405,7 +407,7 @@ class FusionPipeline:
             t0 = time.perf_counter()
             guard = cfg.safeguards
             need_labels = cfg.class_aware or (learned is not None and (
-                guard.floor_labels or guard.glass_contact))
+                guard.floor_labels or guard.glass_contact or guard.glass_keep))
             labels_w = self._labels(frame, inf_labels, tof_w.shape) if need_labels else None
             projector = self._projector_for(frame, tof_w.shape, k)
             if guard.glass_contact and learned is not None:
@@ -429,6 +431,9 @@ class FusionPipeline:
                 classes_w = labels_w if frame.class_labels is None else cv2.resize(
                     np.asarray(frame.class_labels, np.uint8), (tof_w.shape[1], tof_w.shape[0]),
                     interpolation=cv2.INTER_NEAREST)
+            elif guard.glass_keep and learned is not None and labels_w is not None:
+                # only the glass class travels with the points: its marks are kept
+                classes_w = np.where(labels_w == GLASS, np.uint8(GLASS), np.uint8(NO_CLASS))
             cloud, (cloud_src, cloud_cls), cloud_pix = projector.points_with(
                 depth_in, source, classes_w, with_index=True, raised=raised)
             if raised is not None:

@@ -33,6 +33,11 @@ observations pass unchanged.
   pane: the vertical plane through the feet (where the floor line meets the ground plane)
   of the columns ``glass_span`` to either side (:func:`glass_contact_depth`); the glass
   becomes an obstacle where it is, not the room behind it.
+- ``glass_keep``: closer than about 1.4 m a pane's floor line leaves the view, the rule can
+  no longer place it, and learned depth looks through it; its rays would clear the marks
+  the pane left from farther away. The costmap keeps the marks of glass pixels against
+  every later ray (``CostmapConfig.keep_classes``); the window moving on, a mark of another
+  class or a recovery's clear replace them.
 - ``uncertainty_ratio`` (0.2): a student with an uncertainty head (``model.uncertainty``)
   predicts the log of its expected absolute error, ``log_b``; learned pixels whose expected
   error exceeds this fraction of their depth are dropped. A model without the head is
@@ -72,6 +77,8 @@ class SafeguardConfig:
     glass_contact: bool = True           # glass pixels get the depth of their pane's floor line
     glass_span: int = 4                  # columns either side whose feet give the pane's
                                          # direction (0: the plane facing the camera)
+    glass_keep: bool = True              # cells marked by glass pixels stay marked against
+                                         # later rays (depth looking through the pane up close)
     uncertainty_ratio: float | None = 0.2    # drop learned pixels whose expected error
                                              # (the model's log_b head) exceeds this x depth
     floor_from_tof: bool = False         # the floor margin from the ToF's own floor: k x the
@@ -115,7 +122,8 @@ class SafeguardConfig:
     def off(cls) -> SafeguardConfig:
         """Every safeguard off: learned depth enters the costmap as in the paper."""
         return cls(floor_margin=None, floor_labels=False, edge_ratio=None, persistence=None,
-                   tof_edge_ratio=None, glass_contact=False, uncertainty_ratio=None)
+                   tof_edge_ratio=None, glass_contact=False, glass_keep=False,
+                   uncertainty_ratio=None)
 
 
 _3X3 = np.ones((3, 3), np.uint8)
