@@ -16,41 +16,66 @@ Conventions (the same as ``nav2_costmap_2d`` and ``nav_msgs/OccupancyGrid``):
 
 The obstacle layer holds only 0 (free), 254 (lethal) and 255 (unknown; only with
 ``track_unknown``). Per :meth:`RollingCostmap.update`: re-centre the window, clear along every
-clearing ray (exact Bresenham, Nav2's error-term convention, vectorised), mark every marking
-point within ``obstacle_max_range``, then free the robot footprint. Marks persist until a
-later ray passes through them.
+clearing ray (Nav2's Bresenham: :mod:`distill.runtime.raytrace`), mark every marking point
+within ``obstacle_max_range``, then free the robot footprint. Marks persist until a later ray
+passes through them.
 
-:meth:`RollingCostmap.costs` combines the layer with inflation by ``max``; an unknown (255)
-cell takes the inflation cost wherever that is > 0 (lethal, inscribed or inflated), so it stays
-255 only where no inflation applies. This is Nav2's ``inflate_unknown: true``; with Nav2's
-default (false) unknown cells only become 253 inside the inscribed radius.
+:meth:`RollingCostmap.costs` combines the layer with inflation (:mod:`distill.runtime.inflation`)
+by ``max``; an unknown (255) cell takes the inflation cost wherever that is > 0 (lethal,
+inscribed or inflated), so it stays 255 only where no inflation applies. This is Nav2's
+``inflate_unknown: true``; with Nav2's default (false) unknown cells only become 253 inside the
+inscribed radius.
 
 Choices beyond Nav2's documentation: a ray is rasterised in full (range-clipped, in metres)
 and its cells outside the window dropped, instead of first moving the end point onto the window
 edge, so the cells a ray clears do not depend on where the window is; a hit's own end cell is
 never cleared, so a hit beyond ``obstacle_max_range`` leaves an earlier mark in its cell intact.
 
-Imports numpy and OpenCV only (onboard runtime).
+Inflation, the cost scale and the OccupancyGrid mapping live in :mod:`distill.runtime.inflation`,
+the Bresenham rays and the ray table in :mod:`distill.runtime.raytrace` (split off to keep each
+module readable in one sitting); every name they define is re-exported here, so imports from
+this module keep working. Imports numpy only (OpenCV through the inflation; onboard runtime).
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, fields
 from typing import Any
 
-import cv2
 import numpy as np
 import numpy.typing as npt
 
 from distill.core.errors import InputError
 
-FREE_SPACE = 0
-MAX_NON_OBSTACLE = 252
-INSCRIBED = 253
-LETHAL = 254
-NO_INFORMATION = 255
+# the inflation and ray-tracing modules' names, re-exported: they were defined here
+from distill.runtime.inflation import (  # noqa: F401
+    _OCCUPANCY_LUT,
+    FREE_SPACE,
+    INSCRIBED,
+    LETHAL,
+    MAX_NON_OBSTACLE,
+    NO_INFORMATION,
+    _check_mask,
+    _cost_lut,
+    _max_sq,
+    _occupancy_lut,
+    cell_radius,
+    cost_table,
+    inflation_costs,
+    to_occupancy_grid,
+)
+from distill.runtime.raytrace import (  # noqa: F401
+    _RAY_TABLE_MAX_CELLS,
+    _first_per_key,
+    _group_starts,
+    _ray_cells,
+    _ray_table,
+    _RayTable,
+    bresenham,
+    bresenham_rays,
+)
+
 NO_CLASS = 255        # a cell without a semantic class (class-aware inflation)
 SENSOR_LIDAR, SENSOR_DEPTH = 0, 1   # Observation.sensor: who marks and clears
 
@@ -151,255 +176,6 @@ def shift_window(arr: np.ndarray, dx: int, dy: int, fill: Any) -> np.ndarray:
         src = (..., slice(max(0, dy), h - max(0, -dy)), slice(max(0, dx), w - max(0, -dx)))
         fresh[dst] = arr[src]
     return fresh
-
-
-# ---------------------------------------------------------------------------------------------
-# Inflation
-
-
-def _check_mask(lethal: npt.ArrayLike) -> BoolArray:
-    m = np.asarray(lethal)
-    if m.ndim != 2:
-        raise InputError(f"lethal must be a 2-D mask, got shape {m.shape}")
-    return m.astype(bool, copy=False)
-
-
-def cell_radius(radius: float, resolution: float) -> int:
-    """Nav2's ``Costmap2D::cellDistance``: ``ceil(radius / resolution)`` cells, in double
-    precision (0.53 m at 0.05 m cells: 11 cells, not 10.6)."""
-    return int(max(0.0, math.ceil(radius / resolution)))
-
-
-@functools.lru_cache(maxsize=16)
-def _cost_lut(max_sq: int, resolution: float, inscribed_radius: float,
-              cost_scaling_factor: float) -> npt.NDArray[np.uint8]:
-    """Cost for every squared cell distance 0..max_sq+1 (the last entry, 0, is 'beyond').
-
-    Nav2's ``InflationLayer::computeCost`` entry by entry, in double precision as Nav2 has
-    it: ``d`` the distance in cells (the square root of an integer, correctly rounded, as
-    Nav2's ``hypot`` of the cell offsets), 254 at ``d == 0``, 253 where ``d * resolution <=
-    inscribed_radius`` (no tolerance: at 0.30 m and 0.05 m cells, 6 * 0.05 is just above
-    0.30 and that ring gets 251), else ``(unsigned char) (252 * exp(-k (d * resolution -
-    inscribed_radius)))``. Only squared distances up to ``max_sq`` (``cell_radius**2``) are
-    inflated, as Nav2 enqueues a cell only when ``d <= cellDistance(inflation_radius)``.
-
-    Both inflation implementations read costs from this table, so they agree exactly whenever
-    they agree on the (integer) squared distance to the nearest lethal cell. Cached per
-    setting (every costmap update reads it; treat the array as read-only).
-    """
-    lut = np.zeros(max_sq + 2, np.uint8)
-    lut[0] = LETHAL
-    for sq in range(1, max_sq + 1):
-        d_m = math.sqrt(sq) * resolution
-        if d_m <= inscribed_radius:
-            lut[sq] = INSCRIBED
-        else:
-            lut[sq] = int(MAX_NON_OBSTACLE * math.exp(-cost_scaling_factor
-                                                      * (d_m - inscribed_radius)))
-    lut.flags.writeable = False   # shared by the cache
-    return lut
-
-
-def _max_sq(resolution: float, inflation_radius: float) -> int:
-    return cell_radius(inflation_radius, resolution) ** 2
-
-
-def cost_table(resolution: float, inscribed_radius: float, inflation_radius: float,
-               cost_scaling_factor: float) -> tuple[npt.NDArray[np.uint8], int]:
-    """(Nav2 cost per squared cell distance, the largest inflated squared distance): the
-    table :func:`inflation_costs` reads, for other distance transforms to read too (entry
-    ``max_sq + 1`` is 0, beyond)."""
-    max_sq = _max_sq(resolution, inflation_radius)
-    return _cost_lut(max_sq, resolution, inscribed_radius, cost_scaling_factor), max_sq
-
-
-def inflation_costs(lethal: npt.ArrayLike, resolution: float, inscribed_radius: float,
-                    inflation_radius: float, cost_scaling_factor: float) -> npt.NDArray[np.uint8]:
-    """Nav2 inflation costs (uint8) of every cell from an exact Euclidean distance transform.
-
-    254 on lethal cells, 253 within ``inscribed_radius``, ``int(252 * exp(-k (d - r_ins)))``
-    out to ``ceil(inflation_radius / resolution)`` cells, 0 beyond; ``d`` is the distance
-    between cell centres in metres (Nav2's exact comparisons: :func:`_cost_lut`).
-    OpenCV's ``DIST_MASK_PRECISE`` is exact; its float32 distance is turned back into the
-    integer squared distance, which indexes a cost table.
-    """
-    m = _check_mask(lethal)
-    out = np.zeros(m.shape, np.uint8)
-    if not m.any():
-        return out
-    dist = cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    max_sq = _max_sq(resolution, inflation_radius)
-    lut = _cost_lut(max_sq, resolution, inscribed_radius, cost_scaling_factor)
-    # float32 is exact here: dist is the root of an integer below (max_sq + 1) ~ 10^2..10^4
-    d = np.minimum(dist, np.float32(math.sqrt(max_sq + 1)))
-    sq = np.minimum(np.rint(d * d), np.float32(max_sq + 1)).astype(np.intp)
-    return lut[sq]
-
-
-# ---------------------------------------------------------------------------------------------
-# OccupancyGrid
-
-
-def _occupancy_lut() -> npt.NDArray[np.int8]:
-    c = np.arange(256)
-    lut = 1 + 97 * (c - 1) // 251
-    lut[0] = 0
-    lut[INSCRIBED] = 99
-    lut[LETHAL] = 100
-    lut[NO_INFORMATION] = -1
-    return lut.astype(np.int8)
-
-
-_OCCUPANCY_LUT = _occupancy_lut()
-
-
-def to_occupancy_grid(costs: npt.ArrayLike) -> npt.NDArray[np.int8]:
-    """Costmap costs -> nav_msgs/OccupancyGrid values (Nav2's costmap_2d_publisher table).
-
-    0 -> 0, 1..252 -> 1 + 97 (c - 1) // 251, 253 -> 99, 254 -> 100, 255 -> -1; same shape.
-    """
-    c = np.asarray(costs)
-    if c.dtype != np.uint8:
-        raise InputError(f"costs must be uint8, got {c.dtype}")
-    return _OCCUPANCY_LUT[c]
-
-
-# ---------------------------------------------------------------------------------------------
-# Ray traversal
-
-
-def bresenham(r0: int, c0: int, r1: int, c1: int) -> IntArray:
-    """Cells (K, 2) as (row, col) from (r0, c0) to (r1, c1), both ends included, in order.
-
-    Nav2's ``bresenham2D``: the axis with the larger |delta| (columns on a tie) steps every
-    cell; the error term starts at ``|d_major| // 2`` and the minor axis steps when it reaches
-    ``|d_major|``. A per-ray loop: the reference for :func:`bresenham_rays`.
-    """
-    r0, c0, r1, c1 = int(r0), int(c0), int(r1), int(c1)
-    dr, dc = r1 - r0, c1 - c0
-    sr, sc = (dr > 0) - (dr < 0), (dc > 0) - (dc < 0)
-    ar, ac = abs(dr), abs(dc)
-    cells = []
-    r, c = r0, c0
-    if ac >= ar:
-        err = ac // 2
-        for _ in range(ac):
-            cells.append((r, c))
-            c += sc
-            err += ar
-            if err >= ac:
-                r += sr
-                err -= ac
-    else:
-        err = ar // 2
-        for _ in range(ar):
-            cells.append((r, c))
-            r += sr
-            err += ac
-            if err >= ar:
-                c += sc
-                err -= ar
-    cells.append((r, c))
-    return np.asarray(cells, np.int64).reshape(-1, 2)
-
-
-def _ray_cells(r0: IntArray, c0: IntArray, r1: IntArray,
-               c1: IntArray) -> tuple[IntArray, IntArray, IntArray, IntArray, IntArray]:
-    """Vectorised Bresenham: (ray index, step k, steps n of that ray, rows, cols)."""
-    dr, dc = r1 - r0, c1 - c0
-    ar, ac = np.abs(dr), np.abs(dc)
-    col_major = ac >= ar
-    n = np.maximum(ar, ac)
-    minor_d = np.where(col_major, ar, ac)
-    counts = n + 1
-    ray = np.repeat(np.arange(r0.size), counts)
-    starts = np.cumsum(counts) - counts
-    k = np.arange(int(counts.sum()), dtype=np.int64) - starts[ray]
-    nr = n[ray]
-    # after k major steps the error term has accumulated n//2 + k*|d_minor|: one minor step
-    # per n of it (closed form of the loop in `bresenham`)
-    minor = (nr // 2 + k * minor_d[ray]) // np.maximum(nr, 1)
-    cm = col_major[ray]
-    rows = r0[ray] + np.sign(dr)[ray] * np.where(cm, minor, k)
-    cols = c0[ray] + np.sign(dc)[ray] * np.where(cm, k, minor)
-    return ray, k, nr, rows, cols
-
-
-def bresenham_rays(r0: npt.ArrayLike, c0: npt.ArrayLike, r1: npt.ArrayLike,
-                   c1: npt.ArrayLike) -> tuple[IntArray, IntArray, IntArray]:
-    """:func:`bresenham` for many rays at once: (ray index, rows, cols), rays in order.
-
-    The cells of ray i, in order, are ``rows[ray == i], cols[ray == i]``; identical to the
-    loop version (closed form of its error term).
-    """
-    a = [np.atleast_1d(np.asarray(v, np.int64)) for v in (r0, c0, r1, c1)]
-    if len({v.shape for v in a}) != 1 or a[0].ndim != 1:
-        raise InputError("r0, c0, r1, c1 must be 1-D and of one length")
-    ray, _, _, rows, cols = _ray_cells(*a)
-    return ray, rows, cols
-
-
-def _first_per_key(key: IntArray) -> IntArray:
-    """Indices of one element per distinct non-negative key: the first in (key, index) order.
-
-    One plain sort of the key packed with the index (numpy's vectorised integer sort) instead
-    of a stable argsort; keys too wide to pack fall back to the stable argsort.
-    """
-    n = key.size
-    if n == 0:
-        return np.zeros(0, np.int64)
-    bits = max(1, int(n - 1).bit_length())
-    if int(key.max()) < (1 << (62 - bits)):
-        s = np.sort((key.astype(np.int64) << bits) | np.arange(n, dtype=np.int64))
-        return s[_group_starts(s >> bits)] & ((1 << bits) - 1)
-    order = np.argsort(key, kind="stable")
-    return order[_group_starts(key[order])]
-
-
-def _group_starts(sorted_keys: IntArray) -> BoolArray:
-    """True where a run of equal keys begins (written into one array: ``np.r_`` costs more
-    than the comparison at the runtime's sizes)."""
-    starts = np.empty(sorted_keys.size, bool)
-    starts[0] = True
-    np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=starts[1:])
-    return starts
-
-
-class _RayTable:
-    """The Bresenham cells of every ray from a cell to a cell at most ``reach`` away, once.
-
-    Row ``(dr + reach) * (2 reach + 1) + dc + reach`` holds the cells of the ray (0, 0) ->
-    (dr, dc) as flat offsets into a grid ``stride`` cells wide, so a ray from any origin is the
-    origin's flat index plus a slice of :attr:`flat`. Built with :func:`_ray_cells`, one
-    row of ``dr`` at a time (bounded temporaries), so the cells are Nav2's. Read-only and
-    shared by every costmap of the same reach and width (:func:`_ray_table`).
-    """
-
-    def __init__(self, reach: int, stride: int) -> None:
-        d = np.arange(-reach, reach + 1, dtype=np.int64)
-        parts = []
-        for dr0 in d:
-            dr = np.full(d.size, dr0)
-            _, _, _, rows, cols = _ray_cells(np.zeros_like(d), np.zeros_like(d), dr, d)
-            parts.append((rows * stride + cols).astype(np.int32))
-        dr, dc = (a.ravel() for a in np.meshgrid(d, d, indexing="ij"))
-        self.reach, self.side = reach, 2 * reach + 1
-        self.flat = np.concatenate(parts)
-        self.length = np.maximum(np.abs(dr), np.abs(dc)) + 1
-        self.start = np.cumsum(self.length) - self.length
-
-    @staticmethod
-    def size(reach: int) -> int:
-        """Cells the table holds for ``reach`` (at most (2 reach + 1)^2 (reach + 1))."""
-        return (2 * reach + 1) ** 2 * (reach + 1)
-
-
-_RAY_TABLE_MAX_CELLS = 8_000_000   # 32 MB of int32: a reach up to ~125 cells (6 m at 5 cm)
-
-
-@functools.lru_cache(maxsize=4)
-def _ray_table(reach: int, stride: int) -> _RayTable:
-    return _RayTable(reach, stride)
 
 
 # ---------------------------------------------------------------------------------------------
