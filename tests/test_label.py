@@ -12,7 +12,7 @@ from distill.cli.main import main
 from distill.config import ConfigError, compose
 from distill.data.dataset import FrameDataset
 from distill.data.framestore import Frame, FrameRef, FrameStore
-from distill.teachers.base import TeacherInput, preprocess, to_frame_size
+from distill.teachers.base import TeacherInput, output_to_frame, preprocess
 from distill.teachers.label import build_teacher, label
 from distill.teachers.onnx_teacher import OnnxTeacher
 from distill.teachers.sim_teacher import SimTeacher
@@ -123,7 +123,7 @@ def test_hf_teacher_from_a_local_folder(tiny_store, tmp_path):
     x = torch.from_numpy(preprocess(fr.rgb[None], teacher.spec))
     with torch.no_grad():
         direct = model(pixel_values=x).predicted_depth.numpy()
-    expect = to_frame_size(direct, *fr.rgb.shape[:2], "direct")[0]
+    expect = output_to_frame(direct, *fr.rgb.shape[:2], teacher.spec, "direct")[0]
     np.testing.assert_allclose(fr.teacher, expect, rtol=2e-3, atol=1e-4)
     with pytest.raises(ConfigError, match="config.json"):
         build_teacher({"type": "hf", "path": str(tmp_path), "kind": "relative_disparity"})

@@ -14,3 +14,7 @@ input:
   mean: [0.485, 0.456, 0.406]
   std: [0.229, 0.224, 0.225]
   interpolation: cubic
+  keep_aspect_ratio: null  # null: from preprocessor_config.json (else false)
+  rescale_factor: null     # null: from preprocessor_config.json (else 1/255)
+  backend: null            # null: transformers where the folder has a preprocessor_config.json
+                           # (its torchvision resampling in, bicubic out), else opencv

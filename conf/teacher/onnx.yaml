@@ -12,3 +12,6 @@ input:                   # distill/teachers/base.py: TeacherInput (a fixed-size 
   mean: [0.485, 0.456, 0.406]
   std: [0.229, 0.224, 0.225]
   interpolation: cubic
+  keep_aspect_ratio: null  # with size: scale both sides by the factor nearer 1 (DPT's rule)
+  rescale_factor: null     # null: 1/255
+  backend: null            # null / opencv: cv2 resampling; transformers: as its processor

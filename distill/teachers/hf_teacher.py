@@ -2,8 +2,14 @@
 folder (``save_pretrained`` output); nothing is downloaded (``local_files_only``).
 Needs the optional extra: ``pip install bootstrap-distill[teachers]``.
 
-Input size and normalisation come from the teacher config; where it leaves them unset,
-from the folder's ``preprocessor_config.json`` (``image_mean``, ``image_std``, ``size``).
+Input size and normalisation come from the teacher config; where it leaves them unset
+(``from_preprocessor``), from the folder's ``preprocessor_config.json``, read whole as
+transformers' ``DPTImageProcessor`` (the processor of DPT and Depth Anything) applies it:
+``do_resize``/``size``, ``keep_aspect_ratio``, ``ensure_multiple_of``, ``resample``,
+``do_rescale``/``rescale_factor``, ``do_normalize``/``image_mean``/``image_std``, with its
+torchvision resampling in and ``post_process_depth_estimation``'s bicubic out
+(``teacher.input.backend=transformers``). Another processor type, or ``do_pad``, is refused
+with the fields to set by hand instead.
 """
 
 from __future__ import annotations
@@ -15,24 +21,58 @@ import numpy as np
 
 from distill.config import ConfigError
 from distill.data.framestore import Frame
-from distill.teachers.base import TeacherInput, check_kind, preprocess, to_frame_size
+from distill.teachers.base import TeacherInput, check_kind, output_to_frame, preprocess
+
+# preprocessor_config.json's ``resample`` (PIL's ids) -> teacher.input.interpolation
+_RESAMPLE = {0: "nearest", 2: "linear", 3: "cubic"}
+_PROCESSORS = ("DPTImageProcessor", "DPTImageProcessorFast", "DPTImageProcessorPil")
 
 
 def _from_preprocessor(folder: Path, spec: TeacherInput, set_norm: bool) -> TeacherInput:
     f = folder / "preprocessor_config.json"
     if not f.is_file():
         return spec
-    pc = json.loads(f.read_text())
-    if set_norm and pc.get("image_mean") and pc.get("image_std"):
-        spec.mean, spec.std = list(pc["image_mean"]), list(pc["image_std"])
+    try:
+        pc = json.loads(f.read_text())
+    except json.JSONDecodeError as e:
+        raise ConfigError(f"{f}: not valid JSON ({e})") from e
+    kind = pc.get("image_processor_type")
+    if kind is not None and kind not in _PROCESSORS:
+        raise ConfigError(f"{f}: image_processor_type {kind!r} is not one this loader reads "
+                          f"({', '.join(_PROCESSORS)}); set teacher.input (size, "
+                          f"keep_aspect_ratio, multiple_of, mean, std) by hand and "
+                          f"teacher.from_preprocessor=false")
+    if pc.get("do_pad"):
+        raise ConfigError(f"{f}: do_pad=true (padding to size_divisor) is not supported; set "
+                          f"teacher.input by hand and teacher.from_preprocessor=false")
+    if set_norm:
+        if pc.get("do_normalize", True) is False:
+            spec.mean, spec.std = [0.0, 0.0, 0.0], [1.0, 1.0, 1.0]
+        elif pc.get("image_mean") and pc.get("image_std"):
+            spec.mean, spec.std = list(pc["image_mean"]), list(pc["image_std"])
     size = pc.get("size") or {}
-    if spec.size is None and spec.short_side is None:
+    if isinstance(size, int):
+        size = {"height": size, "width": size}
+    if spec.size is None and spec.short_side is None and pc.get("do_resize", True):
         if "height" in size and "width" in size:
             spec.size = [int(size["height"]), int(size["width"])]
         elif "shortest_edge" in size:
             spec.short_side = int(size["shortest_edge"])
     if spec.multiple_of == 1 and pc.get("ensure_multiple_of"):
         spec.multiple_of = int(pc["ensure_multiple_of"])
+    if spec.keep_aspect_ratio is None:
+        spec.keep_aspect_ratio = bool(pc.get("keep_aspect_ratio", False))
+    if spec.rescale_factor is None:
+        spec.rescale_factor = float(pc.get("rescale_factor", 1 / 255)) \
+            if pc.get("do_rescale", True) else 1.0
+    if "resample" in pc:
+        if int(pc["resample"]) not in _RESAMPLE:
+            raise ConfigError(f"{f}: resample {pc['resample']} (PIL's id) has no equivalent "
+                              f"here; one of {_RESAMPLE} (nearest, bilinear, bicubic)")
+        spec.interpolation = _RESAMPLE[int(pc["resample"])]
+    if spec.backend is None:
+        spec.backend = "transformers"
+    spec.__post_init__()
     return spec
 
 
@@ -69,5 +109,5 @@ class HFTeacher:
         x = self.torch.from_numpy(preprocess(rgb, self.spec)).to(self.device)
         with self.torch.no_grad():
             out = self.model(pixel_values=x).predicted_depth
-        return to_frame_size(out.float().cpu().numpy(), rgb.shape[1], rgb.shape[2],
-                             str(self.path))
+        return output_to_frame(out.float().cpu().numpy(), rgb.shape[1], rgb.shape[2],
+                               self.spec, str(self.path))

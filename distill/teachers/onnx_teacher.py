@@ -10,7 +10,7 @@ import numpy as np
 
 from distill.config import ConfigError
 from distill.data.framestore import Frame
-from distill.teachers.base import TeacherInput, check_kind, preprocess, to_frame_size
+from distill.teachers.base import TeacherInput, check_kind, output_to_frame, preprocess
 
 
 class OnnxTeacher:
@@ -48,4 +48,5 @@ class OnnxTeacher:
         step = self.fixed_batch or len(x)
         out = [self.session.run([self.output], {self.input_name: x[i:i + step]})[0]
                for i in range(0, len(x), step)]
-        return to_frame_size(np.concatenate(out), rgb.shape[1], rgb.shape[2], str(self.path))
+        return output_to_frame(np.concatenate(out), rgb.shape[1], rgb.shape[2], self.spec,
+                               str(self.path))

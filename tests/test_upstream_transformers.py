@@ -1,0 +1,88 @@
+"""Conformance with transformers itself: a Depth Anything folder saved by its own
+``save_pretrained`` (model and ``DPTImageProcessor``), run by our HF teacher and by
+transformers' own processor, model and ``post_process_depth_estimation``."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from distill.config import ConfigError
+from distill.teachers.base import TeacherInput, preprocess
+from distill.teachers.hf_teacher import HFTeacher
+
+transformers = pytest.importorskip("transformers")
+
+
+def tiny_depth_anything(folder, **processor):
+    bb = transformers.Dinov2Config(hidden_size=32, num_hidden_layers=4, num_attention_heads=2,
+                                   intermediate_size=64, image_size=56, patch_size=14,
+                                   out_features=["stage1", "stage2", "stage3", "stage4"],
+                                   reshape_hidden_states=False)
+    cfg = transformers.DepthAnythingConfig(backbone_config=bb, fusion_hidden_size=16,
+                                           neck_hidden_sizes=[8, 16, 32, 32], head_hidden_size=8,
+                                           reassemble_hidden_size=32, patch_size=14)
+    torch.manual_seed(0)
+    model = transformers.DepthAnythingForDepthEstimation(cfg).eval()
+    model.save_pretrained(str(folder))
+    proc = transformers.DPTImageProcessor(**processor)
+    proc.save_pretrained(str(folder))
+    return model
+
+
+def test_depth_equals_transformers_own_pipeline(tmp_path):
+    # Depth Anything's processor settings at a small size: 56 with the aspect kept, x14
+    folder = tmp_path / "da"
+    model = tiny_depth_anything(folder, size={"height": 56, "width": 56},
+                                keep_aspect_ratio=True, ensure_multiple_of=14, resample=3,
+                                image_mean=[0.485, 0.456, 0.406],
+                                image_std=[0.229, 0.224, 0.225])
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (2, 48, 64, 3), dtype=np.uint8)
+    proc = transformers.AutoImageProcessor.from_pretrained(str(folder))
+    inputs = proc(images=list(rgb), return_tensors="pt")
+    with torch.no_grad():
+        out = model(**inputs)
+    theirs = np.stack([r["predicted_depth"].numpy() for r in proc.post_process_depth_estimation(
+        out, target_sizes=[(48, 64)] * 2)])
+    teacher = HFTeacher(folder, "relative_disparity")
+    assert teacher.spec.backend == "transformers" and teacher.spec.keep_aspect_ratio
+    x = preprocess(rgb, teacher.spec)
+    assert x.shape == tuple(inputs["pixel_values"].shape) == (2, 3, 42, 56)
+    np.testing.assert_allclose(x, inputs["pixel_values"].numpy(), rtol=0, atol=1e-6)
+    ours = teacher.predict(rgb)
+    assert ours.shape == theirs.shape == (2, 48, 64)
+    np.testing.assert_allclose(ours, theirs, rtol=1e-5, atol=1e-6)
+
+
+def test_the_518_processor_gives_transformers_size_for_a_vga_quarter_frame(tmp_path):
+    # DA-V2's processor: 518 x 518, keep_aspect_ratio, multiples of 14. transformers gives
+    # 392 x 518 for a 240 x 320 frame; an exact 518 x 518 stretches it
+    proc = transformers.DPTImageProcessor(size={"height": 518, "width": 518},
+                                          keep_aspect_ratio=True, ensure_multiple_of=14,
+                                          resample=3)
+    proc.save_pretrained(str(tmp_path))
+    rgb = np.random.default_rng(1).integers(0, 256, (1, 240, 320, 3), dtype=np.uint8)
+    from distill.teachers.hf_teacher import _from_preprocessor
+
+    spec = _from_preprocessor(tmp_path, TeacherInput(), True)
+    assert spec.network_size(240, 320) == (392, 518)
+    theirs = proc(images=list(rgb), return_tensors="pt")["pixel_values"].numpy()
+    np.testing.assert_allclose(preprocess(rgb, spec), theirs, rtol=0, atol=1e-6)
+    # without the key the YAML's own behaviour stays: an exact size stretches
+    assert TeacherInput(size=[518, 518], multiple_of=14).network_size(240, 320) == (518, 518)
+
+
+def test_processors_and_settings_it_cannot_follow_are_named(tmp_path):
+    (tmp_path / "preprocessor_config.json").write_text(
+        '{"image_processor_type": "ZoeDepthImageProcessor"}')
+    from distill.teachers.hf_teacher import _from_preprocessor
+
+    with pytest.raises(ConfigError, match="ZoeDepthImageProcessor"):
+        _from_preprocessor(tmp_path, TeacherInput(), True)
+    (tmp_path / "preprocessor_config.json").write_text('{"do_pad": true}')
+    with pytest.raises(ConfigError, match="do_pad"):
+        _from_preprocessor(tmp_path, TeacherInput(), True)
+    with pytest.raises(ConfigError, match="area"):
+        TeacherInput(interpolation="area", backend="transformers")
