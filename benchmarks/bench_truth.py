@@ -4,9 +4,11 @@ Live synthetic replays (distill run's SyntheticSource) of each scene at each see
 depth model (``teacher``: the simulated teacher through backend labels, as ``distill run``
 does by default; ``--bundle NAME=PATH``: an export bundle through ONNX Runtime) and each
 variant (a named set of safeguards./calibration. overrides applied to every configuration,
-``base`` = none). Every (scene, seed) is rendered once into memory and replayed through all
-pipelines; configurations without learned depth (L, L+S) depend on neither model nor
-variant and run once per (scene, seed). Per (model, variant, scene, configuration): the
+``base`` = none). The runtime gets labels only from the model (``--labels model``, what a
+robot has) unless ``--labels truth`` hands it the world's (an oracle). Every (scene,
+seed) is rendered once into memory and replayed through all pipelines; configurations
+without learned depth (L, L+S) depend on neither model nor variant and run once per (scene,
+seed). Per (model, variant, scene, configuration): the
 mean over seeds and the min-max over seeds of precision, precision within one cell, seen
 recall and its ratio to L, observable recall, jitter, flicker and its ratio to L, and the
 false cells per frame by source, class and cause (docs/runtime.md, "The truth table").
@@ -19,7 +21,8 @@ replayed along a closed-loop drive of true depth under L+D instead (``--drive-ev
 Usage: python benchmarks/bench_truth.py [--scenes corridor glass_corridor lobby]
     [--seeds 11 12 13] [--frames 90] [--models teacher] [--bundle v9=export/v9]
     [--variant floor safeguards.floor_margin=0.3]
-    [--variant persist "safeguards.persistence=[3,5]"] [--out runs/bench_truth]
+    [--variant persist "safeguards.persistence=[3,5]"] [--labels model|truth]
+    [--out runs/bench_truth]
 """
 
 from __future__ import annotations
@@ -123,6 +126,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                          "under L+D, every n-th control step (10 Hz)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench_truth"),
                     help="folder for truth.json and truth.md (default runs/bench_truth)")
+    ap.add_argument("--labels", choices=["model", "truth"], default="model",
+                    help="where the runtime gets its labels: model (the depth model's head "
+                         "only; the simulated teacher has none: what a robot has) or truth "
+                         "(the world's, an oracle; the rows are named so)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap.parse_args(argv)
 
@@ -295,7 +302,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
                 for v in variants:
                     bar.set_postfix_str(f"{scene} seed {seed}: {m} {v}")
                     runs[m, v] = replay(src, learned, backend, learned[0], base=bases[v],
-                                        progress=False)
+                                        progress=False, labels=args.labels)
                     bar.update()
             ref = ref_run["configs"][REFERENCE]
             for m in models:
@@ -313,6 +320,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             "frames": int(args.frames), "start": int(args.start), "size": image_size,
             "configs": configs, "shared_configs": shared, "reference": REFERENCE,
             "models": models, "variants": variants, "truth_mode": truth_mode,
+            "labels": args.labels,
             "metrics": [k for k, _, _ in SCALARS] + ["recall", "learned_fraction",
                                                       *GROUPS],
             "wall_s": time.perf_counter() - t0, "timing": timing, "results": results}
@@ -352,7 +360,12 @@ def table(res: dict[str, Any]) -> str:
                  f"`{m}` " + (s.get("path") or "simulated teacher (backend labels)")
                  for m, s in res["models"].items()) + f". L and L+S do not depend on the "
              f"model or on a variant of learned depth: one row each (a variant with "
-             f"{', '.join(SENSOR_KEYS)} has its own L+S row). Wall time {res['wall_s']:.0f} s."]
+             f"{', '.join(SENSOR_KEYS)} has its own L+S row). Labels: "
+             + ("the world's (an oracle: `--labels truth`)" if res.get("labels") == "truth"
+                else "from the model only (`label_source` model or none: the simulated "
+                     "teacher has no head, so its floor-label and glass safeguards are "
+                     "skipped)")
+             + f". Wall time {res['wall_s']:.0f} s."]
     head = ["model", "variant", "config", *scenes]
     for key, title, pct in SCALARS:
         lines += ["", f"## {title}{' (%)' if pct else ''}", "",

@@ -40,6 +40,10 @@ bag: false            # also write out/replay_bag: an mcap ROS 2 bag with /<ns>/
                       # (Image 32FC1), /<ns>/obstacles (PointCloud2), /<ns>/costmap
                       # (OccupancyGrid); <ns> = the config in lower case, + as _ (/l_d/costmap)
 progress: true        # a bar over the frames (stderr)
+labels: model         # model: the runtime gets labels only from a model (the depth model's
+                      # head, a detector): what a robot has | truth: the frames' own labels
+                      # (the synthetic world's, a store's), in place of the model's: an
+                      # oracle, named so in the table (metrics.json: label_source per config)
 semantics:            # labels for the class-aware configurations (A5, A6, L+D+dyn) from a
   kind: none          # detector: none | sim (the synthetic world's simulated detector,
                       # synthetic.scenes only) | onnx (semantics.detector=<detector YAML>)

@@ -323,3 +323,30 @@ def test_true_labels_and_the_people_table(tmp_path, capsys):
     assert set(m["configs"]["A5"]["people"]) == {"precision", "recall", "cells"}
     assert "people" not in m["configs"]["L"]   # not class-aware: no person labels
     assert "person precision" in capsys.readouterr().out
+
+
+def test_the_runtime_gets_labels_only_from_a_model_unless_truth_is_asked_for():
+    from distill.eval.replay import FrameListSource, SyntheticSource
+    from distill.runtime.backend import Inference
+
+    held = FrameListSource.of(SyntheticSource("glass_corridor", frames=3, seed=3, size=(48, 64)))
+    kind = held.teacher_kind
+
+    class WithHead(LabelBackend):   # the teacher's depth and a segmentation head (all floor)
+        def infer(self, rgb):
+            return Inference(np.asarray(self.current, np.float32), self.kind,
+                             np.zeros(rgb.shape[:2], np.uint8), 0.0)
+
+    robot = replay(held, ["L", "L+D"], LabelBackend(kind))["configs"]
+    # no head and no world labels: the label safeguards are skipped and counted
+    assert robot["L+D"]["label_source"] == robot["L"]["label_source"] == "none"
+    assert robot["L+D"]["counts"]["guard_glass_no_labels"] == 3
+    assert "labels_frame" not in robot["L+D"]["counts"]
+    head = replay(held, ["L", "L+D"], WithHead(kind))["configs"]["L+D"]
+    assert head["label_source"] == "model" and head["counts"]["labels_model"] == 3
+    oracle = replay(held, ["L", "L+D"], WithHead(kind), labels="truth")
+    assert oracle["configs"]["L+D"]["label_source"] == "truth"   # in place of the head too
+    assert oracle["configs"]["L+D"]["counts"]["labels_frame"] == 3
+    assert "| L+D (oracle labels) |" in table(oracle)
+    with pytest.raises(InputError, match="labels="):
+        replay(held, ["L"], None, labels="world")

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace as dc_replace
 from pathlib import Path
 from typing import Any
 
@@ -264,12 +265,21 @@ def _length(source: Any) -> int | None:
 
 def replay(source: Any, configs: list[str], backend: Any = None,
            reference: str = "L", base: PipelineConfig | None = None, out: Path | None = None,
-           bag: bool = False, progress: bool = True, semantics: Any = None) -> dict[str, Any]:
+           bag: bool = False, progress: bool = True, semantics: Any = None,
+           labels: str = "model") -> dict[str, Any]:
     """Replay ``source`` (a :class:`StoreSource`, a :class:`SyntheticSource` or a frame
     store path) through one pipeline per configuration; returns the metrics. ``progress``:
     a bar over the frames (on stderr). ``semantics``
     (:class:`~distill.runtime.semantics.Semantics`): a detector, refined on events, gives
-    the class-aware configurations their labels; its cost and trigger rate are reported."""
+    the class-aware configurations their labels; its cost and trigger rate are reported.
+
+    ``labels``: ``model`` (what a robot has: the pipelines never see the frames' own labels;
+    the depth model's head, or a detector, gives them) or ``truth`` (the frames' labels, in
+    place of the model's too: an oracle, named so in the table). Every configuration's
+    summary names its ``label_source`` (:func:`label_source`)."""
+    if labels not in LABEL_MODES:
+        raise InputError(f"labels={labels!r}: one of {list(LABEL_MODES)}")
+    oracle = labels == "truth"
     if isinstance(source, str | Path):
         source = StoreSource(source)
     unknown = [c for c in configs if c not in CONFIGS]
@@ -277,10 +287,11 @@ def replay(source: Any, configs: list[str], backend: Any = None,
         raise InputError(f"configs {unknown}: known configurations {list(CONFIGS)}")
     if reference not in configs:
         configs = [reference, *configs]
-    labels = backend if isinstance(backend, LabelBackend) else None
+    teacher_labels = backend if isinstance(backend, LabelBackend) else None
     base = base or PipelineConfig()
     pipes = {c: FusionPipeline(named_config(c, base),
-                               backend if CONFIGS[c]["use_learned"] else None)
+                               backend if CONFIGS[c]["use_learned"] else None,
+                               frame_labels_first=oracle)
              for c in configs}
     truth_map = source.truth_map
     scene_truth = getattr(source, "scene_truth", None)
@@ -314,11 +325,13 @@ def replay(source: Any, configs: list[str], backend: Any = None,
                   desc=f"replay {getattr(source, 'name', '')} ({len(configs)} configs)")
     sem_steps: list[Any] = []
     for frame, teacher, moving, gt in frames:
-        if labels is not None:
-            labels.current = teacher
+        if teacher_labels is not None:
+            teacher_labels.current = teacher
         if semantics is not None:
             frame = with_semantics(frame, semantics, source, base, sem_steps)
-        results = {c: p.step(frame) for c, p in pipes.items()}
+        # the frame's own labels stay with the harness unless asked for (an oracle)
+        seen = frame if oracle else dc_replace(frame, labels=None)
+        results = {c: p.step(seen) for c, p in pipes.items()}
         cells = {c: _cells(r.costmap, pipes[c].costmap.origin_cell)
                  for c, r in results.items()}
         ref = cells[reference]
@@ -383,7 +396,10 @@ def replay(source: Any, configs: list[str], backend: Any = None,
         frames_done += 1
     if sink is not None:
         sink.close()
-    summary = {c: _summary(per[c], per[reference], last[c]) for c in configs}
+    summary = {c: {**_summary(per[c], per[reference], last[c]),
+                   "label_source": label_source(c, pipes[c], "truth" if oracle else "model",
+                                                semantics)}
+               for c in configs}
     result = {"source": source.name, "frames": frames_done,
               "reference": reference, "truth": truth_map is not None,
               "backend": getattr(backend, "name", None), "configs": summary}
@@ -404,6 +420,27 @@ def replay(source: Any, configs: list[str], backend: Any = None,
 
 
 
+LABEL_MODES = ("model", "truth")
+LABEL_SOURCES = ("model", "detector", "segmenter", "none", "truth")
+
+
+def label_source(config: str, pipe: FusionPipeline, labels: str, semantics: Any) -> str:
+    """Where configuration ``config``'s runtime got its labels: ``truth`` (the frames' own:
+    ``labels=truth``, or ``semantics.kind=truth`` for a class-aware configuration),
+    ``segmenter`` / ``detector`` (a class-aware configuration's semantics), ``model`` (the
+    depth model's segmentation head, in at least one frame: the pipeline counts whose
+    labels it used) or ``none``."""
+    if labels == "truth":
+        return "truth"
+    if CONFIGS[config].get("class_aware") and semantics is not None:
+        if isinstance(semantics, TrueLabels):
+            return "truth"
+        return "segmenter" if getattr(semantics, "segmenter", None) is not None else "detector"
+    if pipe.counts.get("labels_frame", 0):
+        return "truth"
+    return "model" if pipe.counts.get("labels_model", 0) else "none"
+
+
 class TrueLabels:
     """``semantics.kind=truth``: the frame's own labels (the synthetic world's, or a
     store's) drive the class-aware inflation, the bound that a detector's labels and the
@@ -416,8 +453,6 @@ def with_semantics(frame: RuntimeFrame, semantics: Any, source: Any, base: Pipel
                     steps: list[Any]) -> RuntimeFrame:
     """``frame`` with the detector's labels for the class-aware inflation (a simulated
     detector is fed the live render first), or its own labels (:class:`TrueLabels`)."""
-    from dataclasses import replace as dc_replace
-
     if isinstance(semantics, TrueLabels):
         if frame.labels is None:
             raise InputError(f"semantics.kind=truth: {getattr(source, 'name', 'the source')} "
@@ -591,7 +626,8 @@ def table(result: dict[str, Any]) -> str:
         lines.append(f"({result['truth_note']})")
     lines += ["", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for c, s in result["configs"].items():
-        row = [c, f"{s['occupied_mean']:.0f} +- {s['occupied_std']:.0f}",
+        name = f"{c} (oracle labels)" if s.get("label_source") == "truth" else c
+        row = [name, f"{s['occupied_mean']:.0f} +- {s['occupied_std']:.0f}",
                f"{s['occupied_delta_vs_ref']:+.0f} ({_pct(s['occupied_delta_vs_ref_pct'])})",
                _f(s["jitter"]), _f(s.get("flicker")), _f(s["centroid_drift_m"]),
                _f(s["iou_ref"]), _f(s["detection_ref"], True), _f(s["fpr_ref"], True)]
@@ -857,7 +893,8 @@ def run(cfg: Any) -> int:
         semantics = build_semantics(sem_sec, int(cfg.synthetic.get("seed") or 0))
         results[name] = replay(src, configs, backend, str(cfg.reference), base=base,
                                out=out, bag=bool(cfg.get("bag", False)),
-                               progress=bool(cfg.get("progress", True)), semantics=semantics)
+                               progress=bool(cfg.get("progress", True)), semantics=semantics,
+                               labels=str(cfg.get("labels") or "model"))
         if (results[name].get("semantics") or {}).get("kind") == "detector":
             sm = results[name]["semantics"]
             rate = "" if sm["trigger_rate"] is None else \

@@ -588,6 +588,8 @@ class FusionPipeline:
         if lab is None:
             self.counts["no_labels"] = self.counts.get("no_labels", 0) + 1
             return None
+        who = "labels_model" if lab is model_labels else "labels_frame"
+        self.counts[who] = self.counts.get(who, 0) + 1   # where the labels came from
         return cv2.resize(np.asarray(lab, np.uint8), (shape[1], shape[0]),
                           interpolation=cv2.INTER_NEAREST)
 

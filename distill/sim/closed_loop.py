@@ -77,6 +77,9 @@ def summarise(episodes: list[EpisodeResult]) -> dict[str, Any]:
                           for lay in layouts},
             "supervisor": {k: int(sum(e.supervisor.get(k, 0) for e in episodes))
                            for k in ("slowed", "stopped")},
+            "label_source": ("truth" if any(e.label_source == "truth" for e in episodes)
+                             else "model" if any(e.label_source == "model" for e in episodes)
+                             else "none"),
             "min_clearance_m": float(min(e.min_clearance_m for e in episodes)),
             "ms_per_step": {k: float(np.mean([e.ms[k] for e in episodes]))
                             for k in episodes[0].ms}}

@@ -91,6 +91,7 @@ class EpisodeResult:
                                      # obstacle, board, pedestrian, wall, ...; collision.py)
     layout: int | None = None        # the scene's layout seed, where the scene has one
     supervisor: dict[str, int] = field(default_factory=dict)   # frames slowed / stopped
+    label_source: str = "none"       # where the runtime's labels came from: model | truth | none
 
     @property
     def success(self) -> bool:
@@ -103,6 +104,7 @@ class EpisodeResult:
                 "min_clearance_m": round(self.min_clearance_m, 4),
                 "start_pose": [round(v, 4) for v in self.start_pose], "steps": self.steps,
                 "cause": self.cause, "layout": self.layout, "supervisor": self.supervisor,
+                "label_source": self.label_source,
                 "ms_per_step": {k: round(v, 3) for k, v in self.ms.items()}}
 
 
@@ -253,4 +255,6 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
     return EpisodeResult(source.name, int(seed), outcome, k * cfg.dt, path_m,
                          int(outcome == "collision"), recoveries, float(min_clear), pose,
                          np.asarray(traj), {n: v / steps * 1e3 for n, v in ms.items()}, k,
-                         frames, cause, layout, pipeline.supervisor.stats())
+                         frames, cause, layout, pipeline.supervisor.stats(),
+                         "truth" if pipeline.counts.get("labels_frame") else
+                         "model" if pipeline.counts.get("labels_model") else "none")
