@@ -350,3 +350,25 @@ def test_the_runtime_gets_labels_only_from_a_model_unless_truth_is_asked_for():
     assert "| L+D (oracle labels) |" in table(oracle)
     with pytest.raises(InputError, match="labels="):
         replay(held, ["L"], None, labels="world")
+
+
+def test_no_silent_zero_a_model_below_eps_is_named_and_counted(caplog):
+    from distill.eval.replay import FrameListSource, SyntheticSource
+    from distill.runtime.backend import Inference
+
+    held = FrameListSource.of(SyntheticSource("glass_corridor", frames=3, seed=3, size=(48, 64)))
+
+    class Tiny(LabelBackend):     # the teacher's depth in units 10^4 too small
+        def infer(self, rgb):
+            return Inference(np.asarray(self.current, np.float32) * 1e-5, self.kind, None, 0.0)
+
+    with caplog.at_level("WARNING"):
+        res = replay(held, ["L", "L+D"], Tiny(held.teacher_kind))
+    h = res["configs"]["L+D"]["learned_health"]
+    assert h["frames_without_learned"] == 3 and h["below_eps"] == 3
+    assert len(res["warnings"]) == 1 and "calibration.eps" in res["warnings"][0]
+    assert res["warnings"][0].startswith("L+D: no learned pixels in 3 of 3 frames")
+    assert "calibration.eps" in caplog.text
+    fine = replay(held, ["L", "L+D"], LabelBackend(held.teacher_kind))
+    assert fine["warnings"] == [] and fine["configs"]["L+D"]["learned_health"]["below_eps"] == 0
+    assert "learned_health" not in fine["configs"]["L"]   # no learned depth, nothing to say

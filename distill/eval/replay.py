@@ -24,6 +24,7 @@ variation and health counts, and the mean time per stage.
 from __future__ import annotations
 
 import json
+import logging
 import math
 from dataclasses import replace as dc_replace
 from pathlib import Path
@@ -57,6 +58,8 @@ from distill.runtime.pipeline import (
     RuntimeFrame,
     named_config,
 )
+
+log = logging.getLogger(__name__)
 
 
 class LabelBackend:
@@ -408,6 +411,8 @@ def replay(source: Any, configs: list[str], backend: Any = None,
                       truth_counts=truth_counts)
     if semantics is not None:
         result["semantics"] = _semantics_summary(semantics, sem_steps)
+    result["warnings"] = _health(configs, per, last, pipes, summary,
+                                 result.get("semantics"), frames_done)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "metrics.json").write_text(json.dumps(result, indent=2, default=float))
@@ -418,6 +423,33 @@ def replay(source: Any, configs: list[str], backend: Any = None,
             save_gif(gif, out / "costmap_overlay.gif")
     return result
 
+
+
+def _health(configs: list[str], per: dict[str, dict[str, list[float]]], last: dict[str, Any],
+            pipes: dict[str, FusionPipeline], summary: dict[str, dict[str, Any]],
+            semantics: dict[str, Any] | None, frames: int) -> list[str]:
+    """No silent zero (:mod:`distill.eval.health`): each learned configuration's counts
+    into its summary (``learned_health``), and one logged line per configuration (or
+    detector) that gave nothing."""
+    from distill.eval.health import detector_health, learned_health
+
+    lines = []
+    for c in configs:
+        if not CONFIGS[c]["use_learned"] or c not in last:
+            continue
+        est = last[c].scale
+        counts, line = learned_health(c, per[c].get("learned_fraction", []),
+                                      {} if est is None else est.counts, pipes[c].counts,
+                                      pipes[c].cfg.calibration.eps)
+        summary[c]["learned_health"] = counts
+        if line:
+            lines.append(line)
+    det = detector_health(semantics, frames)
+    if det:
+        lines.append(det)
+    for line in lines:
+        log.warning(line)
+    return lines
 
 
 LABEL_MODES = ("model", "truth")

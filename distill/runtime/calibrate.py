@@ -196,7 +196,7 @@ class ScaleCalibrator:
         self.last_good_t: float | None = None
         self.rejected_in_row = 0
         self.counts = {"frames": 0, "fits": 0, "gated": 0, "held": 0, "lost": 0,
-                       "failed_fits": 0, "low_coverage": 0}
+                       "failed_fits": 0, "low_coverage": 0, "below_eps": 0}
 
     def update(self, tof: np.ndarray, pred: np.ndarray, valid: np.ndarray, stamp_s: float
                ) -> ScaleEstimate:
@@ -221,6 +221,9 @@ class ScaleCalibrator:
             self.counts["low_coverage"] += 1
         elif fit is None:
             self.counts["failed_fits"] += 1
+            p = pred[valid]
+            if not np.any(np.isfinite(p) & (p > cfg.eps)):   # the model's output, not the ToF
+                self.counts["below_eps"] += 1
         if fit is None:
             return self._hold(coverage, stamp_s)
         s, sh, n = fit
