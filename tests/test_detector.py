@@ -123,3 +123,53 @@ def test_bad_models_are_one_line_errors(tmp_path, change, message):
     assert message in str(e.value) and "\n" not in str(e.value)
     with pytest.raises(InputError, match="detector YAML not found"):
         OnnxDetector(tmp_path / "missing.yaml")
+
+
+def test_letterbox_as_ultralytics_and_boxes_mapped_back_through_it(tmp_path):
+    from distill.runtime.detector import letterbox, letterbox_params
+
+    # a 48 x 64 frame into 32 x 32: r = 0.5, 24 x 32 resized, 4 rows of grey above and below
+    (nh, nw), (gy, gx), pads = letterbox_params((48, 64), (32, 32))
+    assert (nh, nw) == (24, 32) and (gy, gx) == (0.5, 0.5) and pads == (4, 4, 0, 0)
+    # an odd split: 5 rows of padding go 2 above, 3 below (round(2.5 -+ 0.1))
+    assert letterbox_params((54, 64), (32, 32))[2] == (2, 3, 0, 0)
+    rgb = np.full((48, 64, 3), 200, np.uint8)
+    img = letterbox(rgb, (32, 32))
+    assert img.shape == (32, 32, 3) and (img[:4] == 114).all() and (img[-4:] == 114).all()
+    assert (img[4:28] == 200).all()
+    _model(tmp_path / "det.onnx", _v8())
+    d = OnnxDetector(_yaml(tmp_path / "det.yaml", resize="letterbox")).detect(rgb)
+    # the person at (8, 8) +- 4 in the canvas: minus 4 rows of padding, over the 0.5 gain
+    np.testing.assert_allclose(d.boxes[0], [(8 - 4) / 0.5, (8 - 4 - 4) / 0.5,
+                                            (8 + 4) / 0.5, (8 + 4 - 4) / 0.5], rtol=1e-6)
+
+
+def test_an_nms_export_and_the_class_names_in_its_metadata(tmp_path):
+    # ultralytics' nms=True export: (1, N, 6) x0, y0, x1, y1, score, class id (suppressed)
+    out = np.zeros((1, 4, 6), np.float32)
+    out[0, 0] = (4, 4, 12, 12, 0.9, 0)      # a person
+    out[0, 1] = (20, 14, 28, 26, 0.7, 1)    # a chair
+    out[0, 2] = (17, 3, 23, 9, 0.95, 2)     # a cup: not mapped
+    out[0, 3] = (0, 0, 0, 0, 0.0, 0)        # padding rows score 0
+    _model(tmp_path / "det.onnx", out)
+    m = onnx.load(str(tmp_path / "det.onnx"))
+    meta = m.metadata_props.add()           # as ultralytics writes it: str(dict)
+    meta.key, meta.value = "names", str({i: n for i, n in enumerate(CLASSES)})
+    onnx.save(m, str(tmp_path / "det.onnx"))
+    spec = yaml.safe_load(open(_yaml(tmp_path / "det.yaml", layout="nms")))
+    del spec["classes"]                      # from the export's metadata
+    (tmp_path / "det.yaml").write_text(yaml.safe_dump(spec))
+    det = OnnxDetector(tmp_path / "det.yaml")
+    assert det.spec.classes == CLASSES
+    d = det.detect(np.zeros((32, 32, 3), np.uint8))
+    assert d.classes.tolist() == [CLASS_ID["person"], CLASS_ID["furniture"]]
+    np.testing.assert_allclose(d.boxes, [[4, 4, 12, 12], [20, 14, 28, 26]])
+    # the (1, 300, 6) export under a yolov8 YAML is refused with the layout to use
+    spec["layout"] = "yolov8"
+    (tmp_path / "det.yaml").write_text(yaml.safe_dump(spec))
+    with pytest.raises(InputError, match=r"\(1, 4 \+ C, N\)"):
+        OnnxDetector(tmp_path / "det.yaml")
+    # no classes and no metadata: named
+    _model(tmp_path / "det.onnx", out)
+    with pytest.raises(InputError, match="no 'names' in its metadata"):
+        OnnxDetector(tmp_path / "det.yaml")

@@ -5,15 +5,25 @@ exported model is::
 
     model: yolov8n.onnx          # relative to the YAML
     input: {size: [640, 640], mean: [0, 0, 0], std: [1, 1, 1]}   # RGB / 255, then this
+    resize: letterbox            # letterbox: ultralytics' (the long side scaled, centred,
+    pad_value: 114               #   grey padding; boxes mapped back through it); stretch
+                                 #   (the default without the key): both sides to size
     layout: yolov8               # yolov8: (1, 4 + C, N) cx, cy, w, h, C class scores
                                  # yolov5: (1, N, 5 + C) cx, cy, w, h, objectness, C scores
-    classes: [person, bicycle, ..., chair, ...]   # the detector's class names, by id
+                                 # nms: (1, N, 6) x0, y0, x1, y1, score, class id (an
+                                 #   export with nms=True: suppression already done)
+    classes: [person, bicycle, ..., chair, ...]   # the detector's class names, by id; left
+                                 # out: the export's own metadata ('names', as ultralytics
+                                 # writes it)
     class_map: {person: person, chair: furniture, dining table: furniture}
     score_threshold: 0.25
     iou_threshold: 0.45          # non-maximum suppression, per class
     max_detections: 100
 
-Boxes come in the model's input pixels and are scaled back to the image. Detector classes
+Boxes come in the model's input pixels and are mapped back to the image: through the
+letterbox as ultralytics' ``LetterBox`` and ``scale_boxes`` do (``r = min(H / h, W / w)``,
+each side ``round(side * r)``, the padding split ``round(d / 2 -+ 0.1)``), or by the
+stretch. Detector classes
 missing from ``class_map`` are dropped. :func:`boxes_to_labels` paints the boxes onto a
 label grid (255: none) in the paper's priority, person > glass > furniture > wall, so the
 runtime can use them as ``RuntimeFrame.labels``.
@@ -32,7 +42,8 @@ from distill.core.classes import CLASS_ID, IGNORE_INDEX, check_class_names
 from distill.core.errors import InputError
 from distill.runtime.backend import InputSpec, ort_session, read_yaml
 
-LAYOUTS = ("yolov8", "yolov5")
+LAYOUTS = ("yolov8", "yolov5", "nms")
+RESIZES = ("stretch", "letterbox")
 # who wins where boxes overlap: the paper's class-aware order, the most important last
 PRIORITY = ("other", "floor", "wall", "furniture", "glass", "person")
 
@@ -48,6 +59,8 @@ class DetectorSpec:
     iou_threshold: float = 0.45
     max_detections: int = 100
     source: str = ""
+    resize: str = "stretch"
+    pad_value: int = 114
 
 
 @dataclass
@@ -68,11 +81,11 @@ def read_detector_spec(path: str | Path) -> DetectorSpec:
     p = Path(path)
     y = read_yaml(p, "detector YAML")
     known = {"model", "input", "layout", "classes", "class_map", "score_threshold",
-             "iou_threshold", "max_detections"}
+             "iou_threshold", "max_detections", "resize", "pad_value"}
     unknown = sorted(set(y) - known)
     if unknown:
         raise InputError(f"{p}: unknown keys {unknown}; known keys are {sorted(known)}")
-    for key in ("model", "input", "classes", "class_map"):
+    for key in ("model", "input", "class_map"):
         if key not in y:
             raise InputError(f"{p}: '{key}' is required")
     inp = y["input"] or {}
@@ -81,20 +94,26 @@ def read_detector_spec(path: str | Path) -> DetectorSpec:
     layout = str(y.get("layout", "yolov8"))
     if layout not in LAYOUTS:
         raise InputError(f"{p}: layout {layout!r}: one of {list(LAYOUTS)}")
-    classes = [str(c) for c in y["classes"]]
+    resize = str(y.get("resize", "stretch"))
+    if resize not in RESIZES:
+        raise InputError(f"{p}: resize {resize!r}: one of {list(RESIZES)}")
+    model = Path(y["model"])
+    model = model if model.is_absolute() else p.parent / model
+    if y.get("classes") is not None:
+        classes = [str(c) for c in y["classes"]]
+    else:
+        classes = metadata_names(model, p)
     cmap = {str(k): str(v) for k, v in (y["class_map"] or {}).items()}
     check_class_names(cmap.values(), f"{p}: class_map values")
     not_theirs = sorted(k for k in cmap if k not in classes)
     if not_theirs:
         raise InputError(f"{p}: class_map names {not_theirs}, which are not in classes")
-    model = Path(y["model"])
-    model = model if model.is_absolute() else p.parent / model
     spec = DetectorSpec(model, InputSpec(tuple(int(v) for v in inp["size"]),
                                          tuple(inp.get("mean", (0.0, 0.0, 0.0))),
                                          tuple(inp.get("std", (1.0, 1.0, 1.0)))),
                         classes, cmap, layout, float(y.get("score_threshold", 0.25)),
                         float(y.get("iou_threshold", 0.45)), int(y.get("max_detections", 100)),
-                        str(p))
+                        str(p), resize, int(y.get("pad_value", 114)))
     if not 0.0 <= spec.score_threshold <= 1.0 or not 0.0 < spec.iou_threshold <= 1.0:
         raise InputError(f"{p}: score_threshold in [0, 1] and iou_threshold in (0, 1] are "
                          f"expected, got {spec.score_threshold} and {spec.iou_threshold}")
@@ -135,10 +154,91 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou: float) -> np.ndarray:
     return np.asarray(keep, np.int64)
 
 
+def metadata_names(model: Path, where: Path) -> list[str]:
+    """The class names an export carries in its metadata (ultralytics writes ``names`` as
+    ``{0: 'person', 1: 'bicycle', ...}``)."""
+    import ast
+
+    import onnx
+
+    try:
+        meta = {p.key: p.value for p in onnx.load(str(model), load_external_data=False)
+                .metadata_props}
+    except (OSError, onnx.onnx_cpp2py_export.checker.ValidationError) as e:   # type: ignore
+        raise InputError(f"{where}: 'classes' is not given and {model} cannot be read for "
+                         f"its metadata ({e})") from e
+    if "names" not in meta:
+        raise InputError(f"{where}: 'classes' is not given and {model} has no 'names' in its "
+                         f"metadata; list the detector's classes by id")
+    try:
+        names = ast.literal_eval(meta["names"])
+    except (ValueError, SyntaxError) as e:
+        raise InputError(f"{model}: metadata 'names' is not a dict or list ({e})") from e
+    if isinstance(names, dict):
+        return [str(names[k]) for k in sorted(names)]
+    return [str(n) for n in names]
+
+
+def letterbox_params(image_hw: tuple[int, int], size: tuple[int, int]
+                     ) -> tuple[tuple[int, int], tuple[float, float], tuple[int, int, int, int]]:
+    """ultralytics' ``LetterBox`` (auto off, scale-up on, centred): the resized (h, w), the
+    per-axis gains (y, x) as ``scale_boxes`` uses them, and the padding (top, bottom, left,
+    right)."""
+    h0, w0 = image_hw
+    r = min(size[0] / h0, size[1] / w0)
+    nh, nw = max(round(h0 * r), 1), max(round(w0 * r), 1)
+    dh, dw = (size[0] - nh) / 2, (size[1] - nw) / 2
+    pads = (round(dh - 0.1), round(dh + 0.1), round(dw - 0.1), round(dw + 0.1))
+    return (nh, nw), (nh / h0, nw / w0), pads
+
+
+def letterbox(rgb: np.ndarray, size: tuple[int, int], pad_value: int = 114) -> np.ndarray:
+    """The image in a ``size`` canvas as ultralytics letterboxes it (bilinear resize)."""
+    (nh, nw), _, (top, bottom, left, right) = letterbox_params(rgb.shape[:2], size)
+    x = rgb if rgb.shape[:2] == (nh, nw) else cv2.resize(rgb, (nw, nh),
+                                                         interpolation=cv2.INTER_LINEAR)
+    return cv2.copyMakeBorder(x, top, bottom, left, right, cv2.BORDER_CONSTANT,
+                              value=(pad_value,) * 3)
+
+
+def prepare(rgb: np.ndarray, spec: DetectorSpec) -> np.ndarray:
+    """(H, W, 3) uint8 RGB -> the detector's (1, 3, h, w) float32 input."""
+    if spec.resize != "letterbox":
+        return spec.input.prepare(rgb)
+    return spec.input.prepare(letterbox(rgb, spec.input.size, spec.pad_value))
+
+
+def to_image(xyxy: np.ndarray, spec: DetectorSpec, image_hw: tuple[int, int]) -> np.ndarray:
+    """Boxes in the model's input pixels -> the image's (through the letterbox or the
+    stretch), clipped to the image."""
+    h, w = spec.input.size
+    xyxy = np.asarray(xyxy, np.float32).reshape(-1, 4).copy()
+    if spec.resize == "letterbox":
+        _, (gy, gx), (top, _, left, _) = letterbox_params(image_hw, (h, w))
+        xyxy -= np.array([left, top, left, top], np.float32)
+        xyxy /= np.array([gx, gy, gx, gy], np.float32)
+    else:
+        xyxy *= np.array([image_hw[1] / w, image_hw[0] / h] * 2, np.float32)
+    return np.clip(xyxy, 0, [image_hw[1], image_hw[0], image_hw[1], image_hw[0]])
+
+
 def decode(raw: np.ndarray, spec: DetectorSpec, image_hw: tuple[int, int]) -> Detections:
     """The model's output for one image -> mapped, thresholded, suppressed detections."""
     a = np.asarray(raw, np.float32)[0]
     c = len(spec.classes)
+    ours = np.array([CLASS_ID.get(spec.class_map.get(n, ""), -1) for n in spec.classes])
+    if spec.layout == "nms":                         # (N, 6): x0, y0, x1, y1, score, class
+        cid = a[:, 5].astype(np.int64) if len(a) else np.zeros(0, np.int64)
+        inside = (cid >= 0) & (cid < c)
+        mapped = np.where(inside, ours[np.clip(cid, 0, max(c - 1, 0))], -1) if c else \
+            np.full(len(a), -1)
+        ok = (a[:, 4] >= spec.score_threshold) & (mapped >= 0) if len(a) else \
+            np.zeros(0, bool)
+        xyxy = to_image(a[ok, :4], spec, image_hw)
+        score, mapped = a[ok, 4], mapped[ok]
+        keep = np.argsort(-score, kind="stable")[:spec.max_detections]
+        return Detections(xyxy[keep].astype(np.float32), score[keep].astype(np.float32),
+                          mapped[keep].astype(np.uint8))
     if spec.layout == "yolov8":
         pred = a.T                                   # (N, 4 + C)
         box, cls_scores = pred[:, :4], pred[:, 4:4 + c]
@@ -146,15 +246,12 @@ def decode(raw: np.ndarray, spec: DetectorSpec, image_hw: tuple[int, int]) -> De
         box, cls_scores = a[:, :4], a[:, 5:5 + c] * a[:, 4:5]   # objectness x class score
     best = cls_scores.argmax(1) if len(cls_scores) else np.zeros(0, np.int64)
     score = cls_scores[np.arange(len(best)), best] if len(best) else np.zeros(0, np.float32)
-    ours = np.array([CLASS_ID.get(spec.class_map.get(n, ""), -1) for n in spec.classes])
     mapped = ours[best] if len(best) else np.zeros(0, np.int64)
     ok = (score >= spec.score_threshold) & (mapped >= 0)
     box, score, mapped = box[ok], score[ok], mapped[ok]
-    h, w = spec.input.size
-    sy, sx = image_hw[0] / h, image_hw[1] / w
-    xyxy = np.stack([(box[:, 0] - box[:, 2] / 2) * sx, (box[:, 1] - box[:, 3] / 2) * sy,
-                     (box[:, 0] + box[:, 2] / 2) * sx, (box[:, 1] + box[:, 3] / 2) * sy], 1)
-    xyxy = np.clip(xyxy, 0, [image_hw[1], image_hw[0], image_hw[1], image_hw[0]])
+    xyxy = to_image(np.stack([box[:, 0] - box[:, 2] / 2, box[:, 1] - box[:, 3] / 2,
+                              box[:, 0] + box[:, 2] / 2, box[:, 1] + box[:, 3] / 2], 1),
+                    spec, image_hw)
     keep: list[int] = []
     for k in np.unique(mapped):   # suppression per class
         idx = np.nonzero(mapped == k)[0]
@@ -180,10 +277,10 @@ class OnnxDetector:
         self.output_name = out.name
         shape = list(out.shape)
         c = len(self.spec.classes)
-        want = 4 + c if self.spec.layout == "yolov8" else 5 + c
-        axis = 1 if self.spec.layout == "yolov8" else 2
+        want, axis, layout = {"yolov8": (4 + c, 1, "(1, 4 + C, N)"),
+                              "yolov5": (5 + c, 2, "(1, N, 5 + C)"),
+                              "nms": (6, 2, "(1, N, 6)")}[self.spec.layout]
         if len(shape) != 3 or (isinstance(shape[axis], int) and shape[axis] != want):
-            layout = "(1, 4 + C, N)" if self.spec.layout == "yolov8" else "(1, N, 5 + C)"
             raise InputError(f"{self.spec.source}: output {out.name!r} has shape {shape}; "
                              f"layout {self.spec.layout} with {c} classes expects {layout} "
                              f"with {want} on axis {axis}")
@@ -191,7 +288,7 @@ class OnnxDetector:
     def detect(self, rgb: np.ndarray) -> Detections:
         t0 = time.perf_counter()
         (raw,) = self.session.run([self.output_name],
-                                  {self.input_name: self.spec.input.prepare(rgb)})
+                                  {self.input_name: prepare(rgb, self.spec)})
         dets = decode(raw, self.spec, rgb.shape[:2])
         dets.seconds = time.perf_counter() - t0
         return dets
