@@ -216,3 +216,29 @@ def test_a_carried_mask_grows_with_its_box():
     assert mid[19:34, 10:25].all() and mid.sum() == 15 * 15
     assert big[24:44, 10:30].all() and big.sum() == 20 * 20 and not big[:24].any()
     assert cache.missed == []
+
+
+def test_sams_longest_side_resize_pads_and_scales_the_prompts_as_segment_anything():
+    from distill.runtime.backend import InputSpec
+    from distill.runtime.segmenter import SegmenterSpec, longest_side_shape, prepare
+
+    assert longest_side_shape(480, 640, 1024) == (768, 1024)   # get_preprocess_shape
+    assert longest_side_shape(240, 321, 1024) == (766, 1024)   # int(765.6 + 0.5)
+    spec = SegmenterSpec(None, None, InputSpec((S, S)), "test", "longest_side")
+    rgb = np.full((H, W, 3), 128, np.uint8)
+    x, scale = prepare(rgb, spec)
+    # 48 x 64 -> 24 x 32, zero-padded below after normalising; the prompts scaled alike
+    assert x.shape == (1, 3, S, S) and (x[0, :, 24:] == 0).all() and (x[0, :, :24] != 0).all()
+    np.testing.assert_allclose(scale, [0.5, 0.5])
+    stretched, s2 = prepare(rgb, SegmenterSpec(None, None, InputSpec((S, S)), "test"))
+    np.testing.assert_allclose(s2, [S / W, S / H])   # the default without the key
+    assert (stretched != 0).all()
+
+
+def test_an_unknown_resize_is_named(tmp_path):
+    y = _models(tmp_path)
+    spec = yaml.safe_load(open(y))
+    spec["resize"] = "pad"
+    y.write_text(yaml.safe_dump(spec))
+    with pytest.raises(InputError, match="resize 'pad'"):
+        OnnxSegmenter(y)

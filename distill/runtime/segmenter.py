@@ -11,9 +11,15 @@ embeddings, ``point_coords`` (1, K, 2), ``point_labels`` (1, K), ``mask_input``
     encoder: sam_vit_b_encoder.onnx
     decoder: sam_vit_b_decoder.onnx
     input: {size: [1024, 1024]}     # ImageNet mean/std unless given
+    resize: longest_side            # as segment-anything: the long side to 1024, the rest
+                                    # padded; stretch (the default without the key): both
 
-The image is resized to the input size (segment-anything pads the long side instead; the
-box coordinates are scaled the same way, so the prompt still falls on the object).
+``resize: longest_side`` follows segment-anything's ``ResizeLongestSide`` and its
+``SamOnnxModel``: the long side scaled to the input size (each side ``int(side * s +
+0.5)``), normalised, zero-padded at the bottom and right to the square; the box corners
+scaled by the same factors (``apply_coords``); ``orig_im_size`` the frame's (h, w), from
+which the decoder itself crops the padding and resizes the masks back. ``stretch`` resizes
+both sides to the input size and scales the boxes the same way.
 
 :class:`~distill.runtime.trigger.EventTrigger` decides when to run it, and
 :class:`MaskCache` carries the masks of the last refinement forward by the detector's boxes
@@ -38,21 +44,51 @@ DECODER_INPUTS = ("image_embeddings", "point_coords", "point_labels", "mask_inpu
                   "has_mask_input", "orig_im_size")
 
 
+RESIZES = ("stretch", "longest_side")
+
+
 @dataclass
 class SegmenterSpec:
     encoder: Path
     decoder: Path
     input: InputSpec
     source: str = ""
+    resize: str = "stretch"
+
+
+def longest_side_shape(h: int, w: int, side: int) -> tuple[int, int]:
+    """segment-anything's ``get_preprocess_shape``: the long side to ``side``."""
+    s = side / max(h, w)
+    return int(h * s + 0.5), int(w * s + 0.5)
+
+
+def prepare(rgb: np.ndarray, spec: SegmenterSpec) -> tuple[np.ndarray, np.ndarray]:
+    """The encoder's (1, 3, S, S) input and the (x, y) factors that take image pixels to
+    its pixels (for the prompts)."""
+    h, w = rgb.shape[:2]
+    sh, sw = spec.input.size
+    if spec.resize != "longest_side":
+        return spec.input.prepare(rgb), np.array([sw / w, sh / h], np.float32)
+    nh, nw = longest_side_shape(h, w, max(sh, sw))
+    x = rgb if (nh, nw) == (h, w) else cv2.resize(
+        rgb, (nw, nh), interpolation=cv2.INTER_AREA if nh < h else cv2.INTER_LINEAR)
+    x = (x.astype(np.float32) / 255.0 - np.asarray(spec.input.mean, np.float32)) / \
+        np.asarray(spec.input.std, np.float32)
+    out = np.zeros((1, 3, sh, sw), np.float32)     # padded after normalising, as SAM does
+    out[0, :, :nh, :nw] = x.transpose(2, 0, 1)
+    return out, np.array([nw / w, nh / h], np.float32)
 
 
 def read_segmenter_spec(path: str | Path) -> SegmenterSpec:
     p = Path(path)
     y = read_yaml(p, "segmenter YAML")
-    unknown = sorted(set(y) - {"encoder", "decoder", "input"})
+    unknown = sorted(set(y) - {"encoder", "decoder", "input", "resize"})
     if unknown:
         raise InputError(f"{p}: unknown keys {unknown}; known keys are "
-                         f"['decoder', 'encoder', 'input']")
+                         f"['decoder', 'encoder', 'input', 'resize']")
+    resize = str(y.get("resize", "stretch"))
+    if resize not in RESIZES:
+        raise InputError(f"{p}: resize {resize!r}: one of {list(RESIZES)}")
     for key in ("encoder", "decoder"):
         if key not in y:
             raise InputError(f"{p}: '{key}' (an ONNX file) is required")
@@ -64,7 +100,7 @@ def read_segmenter_spec(path: str | Path) -> SegmenterSpec:
     def rel(f: str) -> Path:
         return Path(f) if Path(f).is_absolute() else p.parent / f
 
-    return SegmenterSpec(rel(y["encoder"]), rel(y["decoder"]), spec, str(p))
+    return SegmenterSpec(rel(y["encoder"]), rel(y["decoder"]), spec, str(p), resize)
 
 
 class OnnxSegmenter:
@@ -92,10 +128,8 @@ class OnnxSegmenter:
     def masks(self, rgb: np.ndarray, boxes: np.ndarray) -> list[np.ndarray]:
         t0 = time.perf_counter()
         h, w = rgb.shape[:2]
-        (emb,) = self.encoder.run(None, {self.encoder.get_inputs()[0].name:
-                                         self.spec.input.prepare(rgb)})
-        sh, sw = self.spec.input.size
-        scale = np.array([sw / w, sh / h], np.float32)
+        image, scale = prepare(rgb, self.spec)
+        (emb,) = self.encoder.run(None, {self.encoder.get_inputs()[0].name: image})
         out = []
         for box in np.asarray(boxes, np.float32).reshape(-1, 4):
             coords = (box.reshape(2, 2) * scale)[None].astype(np.float32)
