@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo specialist test test-slow lint bench clean-demo help runtime
+.PHONY: demo specialist test test-slow lint bench clean-demo help runtime upstream
 
 help:
 	@echo "make demo       end to end on the synthetic world: ablation V3..V9, export, runtime replay, closed loop"
@@ -14,6 +14,7 @@ help:
 	@echo "make lint       ruff"
 	@echo "make bench      speed measurements (benchmarks/, ratios measured in one run)"
 	@echo "make runtime    the robot's install in .venv-runtime: the runtime alone (no torch, timm, tensorboard, matplotlib, Hydra)"
+	@echo "make upstream   .venv-upstream: ultralytics in its own environment, for the conformance tests (make test builds it)"
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +36,19 @@ $(RUNTIME_VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(RUNTIME_VENV)
 	$(RUNTIME_VENV)/bin/python -m pip install --quiet $(RUNTIME_DEPS)
 	$(RUNTIME_VENV)/bin/python -m pip install --quiet --no-deps -e .
+	touch $@
+
+# the upstream tools in an environment of their own (ultralytics pulls the non-headless
+# OpenCV): the conformance tests export models with them and run their own predictors
+# (tests/upstream/, tests/test_upstream_*.py); make test builds it
+UPSTREAM_VENV ?= .venv-upstream
+UPSTREAM_DEPS := ultralytics onnx onnxruntime
+
+upstream: $(UPSTREAM_VENV)/.installed
+
+$(UPSTREAM_VENV)/.installed:
+	$(PYTHON) -m venv $(UPSTREAM_VENV)
+	$(UPSTREAM_VENV)/bin/python -m pip install --quiet $(UPSTREAM_DEPS)
 	touch $@
 
 # the end-to-end demo: a short recording of the hazard route (docs/sim.md), the V3..V9
@@ -145,7 +159,7 @@ $(SPEC_DRIVE)/dataset.yaml: | $(STAMP)
 	$(VENV)/bin/distill sim sources=[gt] $(SPEC_RECORD_ARGS) gif=false record=$(SPEC_DRIVE).partial out=$(SPEC_RUNS)/drive
 	rm -rf $(SPEC_DRIVE) && mv $(SPEC_DRIVE).partial $(SPEC_DRIVE)
 
-test: $(STAMP)
+test: $(STAMP) $(UPSTREAM_VENV)/.installed
 	$(PY) -m pytest -q
 
 test-slow: $(STAMP)

@@ -248,16 +248,18 @@ def decode(raw: np.ndarray, spec: DetectorSpec, image_hw: tuple[int, int]) -> De
     score = cls_scores[np.arange(len(best)), best] if len(best) else np.zeros(0, np.float32)
     mapped = ours[best] if len(best) else np.zeros(0, np.int64)
     ok = (score >= spec.score_threshold) & (mapped >= 0)
-    box, score, mapped = box[ok], score[ok], mapped[ok]
-    xyxy = to_image(np.stack([box[:, 0] - box[:, 2] / 2, box[:, 1] - box[:, 3] / 2,
-                              box[:, 0] + box[:, 2] / 2, box[:, 1] + box[:, 3] / 2], 1),
-                    spec, image_hw)
+    box, score, mapped, best = box[ok], score[ok], mapped[ok], best[ok]
+    # suppression as ultralytics does it: per detector class, on the boxes in the model's
+    # input pixels (before they are mapped back and clipped)
+    xyxy_in = np.stack([box[:, 0] - box[:, 2] / 2, box[:, 1] - box[:, 3] / 2,
+                        box[:, 0] + box[:, 2] / 2, box[:, 1] + box[:, 3] / 2], 1)
     keep: list[int] = []
-    for k in np.unique(mapped):   # suppression per class
-        idx = np.nonzero(mapped == k)[0]
-        keep += idx[nms(xyxy[idx], score[idx], spec.iou_threshold)].tolist()
+    for k in np.unique(best):
+        idx = np.nonzero(best == k)[0]
+        keep += idx[nms(xyxy_in[idx], score[idx], spec.iou_threshold)].tolist()
     keep = sorted(keep, key=lambda i: -score[i])[:spec.max_detections]
-    return Detections(xyxy[keep].astype(np.float32), score[keep].astype(np.float32),
+    xyxy = to_image(xyxy_in[keep], spec, image_hw)
+    return Detections(xyxy.astype(np.float32), score[keep].astype(np.float32),
                       mapped[keep].astype(np.uint8))
 
 
