@@ -14,7 +14,7 @@ help:
 	@echo "make lint       ruff"
 	@echo "make bench      speed measurements (benchmarks/, ratios measured in one run)"
 	@echo "make runtime    the robot's install in .venv-runtime: the runtime alone (no torch, timm, tensorboard, matplotlib, Hydra)"
-	@echo "make upstream   .venv-upstream: ultralytics in its own environment, for the conformance tests (make test builds it)"
+	@echo "make upstream   .venv-upstream: ultralytics and segment-anything in their own environment, for the conformance tests (make test builds it)"
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -42,7 +42,7 @@ $(RUNTIME_VENV)/.installed: pyproject.toml
 # OpenCV): the conformance tests export models with them and run their own predictors
 # (tests/upstream/, tests/test_upstream_*.py); make test builds it
 UPSTREAM_VENV ?= .venv-upstream
-UPSTREAM_DEPS := ultralytics onnx onnxruntime
+UPSTREAM_DEPS := ultralytics segment-anything onnx onnxruntime
 
 upstream: $(UPSTREAM_VENV)/.installed
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -63,3 +65,21 @@ def far_student(tmp_path):
         "input": {"size": [24, 32], "mean": [0.0] * 3, "std": [1.0] * 3},
         "outputs": {"depth": {"kind": "metric_depth"}}}))
     return b
+
+
+UPSTREAM_PYTHON = Path(__file__).resolve().parents[1] / ".venv-upstream" / "bin" / "python"
+
+
+def run_upstream(script: str, out: Path) -> Path:
+    """Run ``tests/upstream/<script>`` in the upstream tools' own environment
+    (.venv-upstream: ultralytics, segment-anything; ``make upstream``, built by ``make
+    test``), writing into ``out``; skipped where that environment is missing."""
+    import subprocess
+
+    if not UPSTREAM_PYTHON.is_file():
+        pytest.skip("no .venv-upstream (make upstream builds it; make test does)")
+    proc = subprocess.run([str(UPSTREAM_PYTHON), str(Path(__file__).parent / "upstream" / script),
+                           str(out)], cwd=out, capture_output=True, text=True, timeout=600)
+    if proc.returncode != 0:
+        raise RuntimeError(f"tests/upstream/{script} failed:\n{proc.stderr[-3000:]}")
+    return out

@@ -7,41 +7,29 @@ frame. ultralytics pulls the non-headless OpenCV, so it lives in its own environ
 
 from __future__ import annotations
 
+import ast
 import json
-import subprocess
-from pathlib import Path
 
 import numpy as np
+import onnx
 import pytest
 import yaml
+from conftest import run_upstream
 
 from distill.runtime.detector import OnnxDetector, box_iou
-
-UPSTREAM = Path(__file__).resolve().parents[1] / ".venv-upstream" / "bin" / "python"
 
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    if not UPSTREAM.is_file():
-        pytest.skip("no .venv-upstream (make .venv-upstream/.installed builds it; make test "
-                    "does)")
-    out = tmp_path_factory.mktemp("ultralytics")
-    script = Path(__file__).parent / "upstream" / "ultralytics_reference.py"
-    subprocess.run([str(UPSTREAM), str(script), str(out)], check=True, cwd=out,
-                   capture_output=True, timeout=600)
+    out = run_upstream("ultralytics_reference.py", tmp_path_factory.mktemp("ultralytics"))
     return out, json.loads((out / "reference.json").read_text())
 
 
 @pytest.mark.parametrize("export, layout", [("yolov8n", "yolov8"), ("yolov8n_nms", "nms")])
 def test_boxes_equal_ultralytics_own_predictor(reference, export, layout):
     out, ref = reference
-    names = None
     # every detector class to one of ours, so nothing is dropped; the names come from the
     # export's metadata (the YAML leaves 'classes' out)
-    import ast
-
-    import onnx
-
     meta = {p.key: p.value for p in onnx.load(str(out / f"{export}.onnx")).metadata_props}
     names = list(ast.literal_eval(meta["names"]).values())
     spec = {"model": f"{export}.onnx", "input": {"size": [64, 64], "mean": [0, 0, 0],

@@ -1,0 +1,99 @@
+"""Run in the upstream environment (.venv-upstream): a reduced SAM built from
+segment-anything's own modules with random weights (a 256-pixel ViT encoder of one block, a
+small prompt decoder), its encoder exported as ``image`` -> ``image_embeddings`` and its
+decoder as segment-anything's ``scripts/export_onnx_model.py`` exports it (``SamOnnxModel``
+with ``orig_im_size``), and the masks segment-anything's own ``SamPredictor`` gives for a
+box on one frame.
+
+    python tests/upstream/sam_reference.py OUT
+
+OUT gets ``encoder.onnx``, ``decoder.onnx``, ``frame.npy`` (RGB, 96 x 128), ``box.npy``
+and ``reference.npy`` (the predictor's mask with the best predicted IoU, bool). No network.
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+import torch
+from segment_anything.modeling import (
+    ImageEncoderViT,
+    MaskDecoder,
+    PromptEncoder,
+    Sam,
+    TwoWayTransformer,
+)
+from segment_anything.predictor import SamPredictor
+from segment_anything.utils.onnx import SamOnnxModel
+
+IMG, PATCH, DIM = 256, 16, 32
+
+
+def small_sam() -> Sam:
+    torch.manual_seed(0)
+    emb = IMG // PATCH
+    sam = Sam(
+        image_encoder=ImageEncoderViT(
+            depth=1, embed_dim=64, img_size=IMG, mlp_ratio=2,
+            norm_layer=partial(torch.nn.LayerNorm, eps=1e-6), num_heads=2,
+            patch_size=PATCH, qkv_bias=True, use_rel_pos=True, global_attn_indexes=[0],
+            window_size=4, out_chans=DIM),
+        prompt_encoder=PromptEncoder(embed_dim=DIM, image_embedding_size=(emb, emb),
+                                     input_image_size=(IMG, IMG), mask_in_chans=4),
+        mask_decoder=MaskDecoder(
+            num_multimask_outputs=3,
+            transformer=TwoWayTransformer(depth=1, embedding_dim=DIM, mlp_dim=64,
+                                          num_heads=2),
+            transformer_dim=DIM, iou_head_depth=2, iou_head_hidden_dim=32),
+        pixel_mean=[123.675, 116.28, 103.53], pixel_std=[58.395, 57.12, 57.375])
+    with torch.no_grad():   # zero-mean mask weights, so a mask is not the whole frame
+        for mlp in sam.mask_decoder.output_hypernetworks_mlps:
+            torch.nn.init.normal_(mlp.layers[-1].weight, 0.0, 1.0)
+            torch.nn.init.zeros_(mlp.layers[-1].bias)
+    return sam.eval()
+
+
+def frame() -> np.ndarray:
+    """A dark room with a bright box in it, and noise, 96 x 128 (4:3 like a camera)."""
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(20, 60, (96, 128, 3)).astype(np.uint8)
+    rgb[30:80, 40:100] = rng.integers(180, 240, (50, 60, 3))
+    return rgb
+
+
+def main(out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    sam = small_sam()
+    rgb, box = frame(), np.array([36, 26, 104, 84], np.float32)
+    np.save(out / "frame.npy", rgb)
+    np.save(out / "box.npy", box)
+    pred = SamPredictor(sam)
+    pred.set_image(rgb)
+    masks, scores, _ = pred.predict(box=box, multimask_output=True)
+    np.save(out / "reference.npy", masks[int(np.argmax(scores))])
+    warnings.filterwarnings("ignore")
+    with torch.no_grad():
+        torch.onnx.export(sam.image_encoder, (torch.zeros(1, 3, IMG, IMG),),
+                          str(out / "encoder.onnx"), input_names=["image"],
+                          output_names=["image_embeddings"], opset_version=17, dynamo=False)
+        onnx_model = SamOnnxModel(sam, return_single_mask=True)
+        emb = IMG // PATCH
+        dummy = {"image_embeddings": torch.randn(1, DIM, emb, emb),
+                 "point_coords": torch.randint(0, IMG, (1, 5, 2), dtype=torch.float),
+                 "point_labels": torch.randint(0, 4, (1, 5), dtype=torch.float),
+                 "mask_input": torch.randn(1, 1, 4 * emb, 4 * emb),
+                 "has_mask_input": torch.tensor([1], dtype=torch.float),
+                 "orig_im_size": torch.tensor([96, 128], dtype=torch.float)}
+        torch.onnx.export(onnx_model, tuple(dummy.values()), str(out / "decoder.onnx"),
+                          input_names=list(dummy), opset_version=17, do_constant_folding=True,
+                          output_names=["masks", "iou_predictions", "low_res_masks"],
+                          dynamic_axes={"point_coords": {1: "num_points"},
+                                        "point_labels": {1: "num_points"}}, dynamo=False)
+
+
+if __name__ == "__main__":
+    main(Path(sys.argv[1]))
