@@ -83,3 +83,20 @@ def run_upstream(script: str, out: Path) -> Path:
     if proc.returncode != 0:
         raise RuntimeError(f"tests/upstream/{script} failed:\n{proc.stderr[-3000:]}")
     return out
+
+
+def tiny_depth_anything(image_size: int):
+    """A Depth Anything model of transformers' own classes with random weights (seed 0), a
+    few thousand parameters: a 4-layer DINOv2 of width 32, patches of 14."""
+    transformers = pytest.importorskip("transformers")
+    import torch
+
+    bb = transformers.Dinov2Config(hidden_size=32, num_hidden_layers=4, num_attention_heads=2,
+                                   intermediate_size=64, image_size=image_size, patch_size=14,
+                                   out_features=["stage1", "stage2", "stage3", "stage4"],
+                                   reshape_hidden_states=False)
+    cfg = transformers.DepthAnythingConfig(backbone_config=bb, fusion_hidden_size=16,
+                                           neck_hidden_sizes=[8, 16, 32, 32], head_hidden_size=8,
+                                           reassemble_hidden_size=32, patch_size=14)
+    torch.manual_seed(0)
+    return transformers.DepthAnythingForDepthEstimation(cfg).eval()

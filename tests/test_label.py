@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from conftest import tiny_depth_anything
 
 from distill.cli.main import main
 from distill.config import ConfigError, compose
@@ -99,16 +100,7 @@ def test_label_command_with_an_onnx_teacher(tiny_store, tiny_onnx, capsys):
 
 
 def test_hf_teacher_from_a_local_folder(tiny_store, tmp_path):
-    transformers = pytest.importorskip("transformers")
-    bb = transformers.Dinov2Config(hidden_size=32, num_hidden_layers=4, num_attention_heads=2,
-                                   intermediate_size=64, image_size=28, patch_size=14,
-                                   out_features=["stage1", "stage2", "stage3", "stage4"],
-                                   reshape_hidden_states=False)
-    cfg = transformers.DepthAnythingConfig(backbone_config=bb, fusion_hidden_size=16,
-                                           neck_hidden_sizes=[8, 16, 32, 32], head_hidden_size=8,
-                                           reassemble_hidden_size=32, patch_size=14)
-    torch.manual_seed(0)
-    model = transformers.DepthAnythingForDepthEstimation(cfg).eval()
+    model = tiny_depth_anything(28)
     folder = tmp_path / "tiny-da"
     model.save_pretrained(str(folder))
     (folder / "preprocessor_config.json").write_text(json.dumps(

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from conftest import tiny_depth_anything
 
 from distill.config import ConfigError
 from distill.teachers.base import TeacherInput, preprocess
@@ -15,26 +16,18 @@ from distill.teachers.hf_teacher import HFTeacher
 transformers = pytest.importorskip("transformers")
 
 
-def tiny_depth_anything(folder, **processor):
-    bb = transformers.Dinov2Config(hidden_size=32, num_hidden_layers=4, num_attention_heads=2,
-                                   intermediate_size=64, image_size=56, patch_size=14,
-                                   out_features=["stage1", "stage2", "stage3", "stage4"],
-                                   reshape_hidden_states=False)
-    cfg = transformers.DepthAnythingConfig(backbone_config=bb, fusion_hidden_size=16,
-                                           neck_hidden_sizes=[8, 16, 32, 32], head_hidden_size=8,
-                                           reassemble_hidden_size=32, patch_size=14)
-    torch.manual_seed(0)
-    model = transformers.DepthAnythingForDepthEstimation(cfg).eval()
+def saved_depth_anything(folder, **processor):
+    """A tiny Depth Anything and its DPTImageProcessor, saved by transformers itself."""
+    model = tiny_depth_anything(56)
     model.save_pretrained(str(folder))
-    proc = transformers.DPTImageProcessor(**processor)
-    proc.save_pretrained(str(folder))
+    transformers.DPTImageProcessor(**processor).save_pretrained(str(folder))
     return model
 
 
 def test_depth_equals_transformers_own_pipeline(tmp_path):
     # Depth Anything's processor settings at a small size: 56 with the aspect kept, x14
     folder = tmp_path / "da"
-    model = tiny_depth_anything(folder, size={"height": 56, "width": 56},
+    model = saved_depth_anything(folder, size={"height": 56, "width": 56},
                                 keep_aspect_ratio=True, ensure_multiple_of=14, resample=3,
                                 image_mean=[0.485, 0.456, 0.406],
                                 image_std=[0.229, 0.224, 0.225])

@@ -128,20 +128,26 @@ def _preprocess_torchvision(rgb: np.ndarray, size: tuple[int, int], spec: Teache
     return tvf.normalize(x.to(torch.float32), mean.tolist(), std.tolist()).numpy()
 
 
-def output_to_frame(raw: np.ndarray, h: int, w: int, spec: TeacherInput,
-                       where: str) -> np.ndarray:
-    """Network output back at the frame size, as ``spec.backend`` resamples it: bilinear
-    (opencv) or transformers' ``post_process_depth_estimation`` (bicubic, torch)."""
-    if spec.backend != "transformers":
-        return to_frame_size(raw, h, w, where)
-    import torch
-
+def _as_bhw(raw: np.ndarray, where: str) -> np.ndarray:
+    """Network output (B, h', w') or (B, 1, h', w') -> (B, h', w') float32."""
     raw = np.asarray(raw, np.float32)
     if raw.ndim == 4 and raw.shape[1] == 1:
         raw = raw[:, 0]
     if raw.ndim != 3:
         raise InputError(f"{where}: expected depth output (B, H, W) or (B, 1, H, W), got "
                          f"{raw.shape}")
+    return raw
+
+
+def output_to_frame(raw: np.ndarray, h: int, w: int, spec: TeacherInput,
+                    where: str) -> np.ndarray:
+    """Network output back at the frame size, as ``spec.backend`` resamples it: bilinear
+    (opencv) or transformers' ``post_process_depth_estimation`` (bicubic, torch)."""
+    if spec.backend != "transformers":
+        return to_frame_size(raw, h, w, where)
+    import torch
+
+    raw = _as_bhw(raw, where)
     if raw.shape[1:] == (h, w):
         return raw
     t = torch.nn.functional.interpolate(torch.from_numpy(raw)[:, None], size=(h, w),
@@ -151,12 +157,7 @@ def output_to_frame(raw: np.ndarray, h: int, w: int, spec: TeacherInput,
 
 def to_frame_size(raw: np.ndarray, h: int, w: int, where: str) -> np.ndarray:
     """Network output (B, h', w') or (B, 1, h', w') -> (B, H, W) float32 (bilinear)."""
-    raw = np.asarray(raw, np.float32)
-    if raw.ndim == 4 and raw.shape[1] == 1:
-        raw = raw[:, 0]
-    if raw.ndim != 3:
-        raise InputError(f"{where}: expected depth output (B, H, W) or (B, 1, H, W), got "
-                         f"{raw.shape}")
+    raw = _as_bhw(raw, where)
     if raw.shape[1:] == (h, w):
         return raw
     return np.stack([cv2.resize(r, (w, h), interpolation=cv2.INTER_LINEAR) for r in raw])
