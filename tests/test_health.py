@@ -6,14 +6,14 @@ from distill.eval.health import detector_health, learned_health
 
 
 def test_a_lost_tof_and_a_gated_scale_are_named_by_their_counts():
-    counts, line = learned_health("L+D", [0.0] * 8 + [0.3, 0.2],
+    counts, line = learned_health("L+D", 10, 8,
                                   {"low_coverage": 6, "gated": 2, "failed_fits": 0}, {}, 1e-3)
     assert counts["frames_without_learned"] == 8 and counts["calibration_rejected"] == 8
     assert line.startswith("L+D: no learned pixels in 8 of 10 frames (6 frames with too few "
                            "valid ToF pixels")
     assert "2 frames whose scale jump was rejected" in line
     # most frames with learned pixels and a scale: nothing to say
-    assert learned_health("L+D", [0.2] * 10, {"fits": 10}, {}, 1e-3)[1] is None
+    assert learned_health("L+D", 10, 0, {"fits": 10}, {}, 1e-3)[1] is None
 
 
 def test_a_detector_that_never_detects_says_so():

@@ -71,6 +71,11 @@ def test_ground_truth_reaches_the_goal_and_a_blind_robot_collides(tmp_path):
     assert blind["success"] == 0 and blind["collisions"] == 2
     assert blind["failures"] == {"collision": 2} and blind["min_clearance_m"] < 0
     assert blind["causes"] == {"collision: wall": 2}    # the pillar
+    # no silent zero: the blind source's zeros are named (below calibration.eps), gt's not
+    assert blind["learned_health"]["below_eps"] == blind["learned_health"]["frames"] > 0
+    assert len(res["warnings"]) == 1 and res["warnings"][0].startswith(
+        "source / blind: no learned pixels in") and "calibration.eps" in res["warnings"][0]
+    assert gt["learned_health"]["frames_without_learned"] == 0
     saved = json.loads((tmp_path / "sim.json").read_text())
     assert [e["outcome"] for e in saved["episodes"]] == ["success", "success",
                                                          "collision", "collision"]

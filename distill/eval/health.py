@@ -12,7 +12,8 @@ the calibrator's and the pipeline's own counts:
 * ``failed_fits``: a fit failed for another reason.
 
 A detector that detects nothing in any frame gets its line too. The lines go to the log and
-into ``metrics.json`` (``warnings``; per configuration ``learned_health``).
+into ``metrics.json`` (``warnings``; per configuration ``learned_health``); ``distill sim``
+does the same per row over its episodes (``sim.json``).
 """
 
 from __future__ import annotations
@@ -22,12 +23,11 @@ from typing import Any
 MOST = 0.5   # "most frames": more than this share
 
 
-def learned_health(config: str, learned_fraction: list[float], scale_counts: dict[str, int],
+def learned_health(config: str, frames: int, empty: int, scale_counts: dict[str, int],
                    pipe_counts: dict[str, int], eps: float) -> tuple[dict[str, Any], str | None]:
-    """(counts, a warning line or None) for configuration ``config``: ``learned_fraction``
-    per frame, the calibrator's counts (``ScaleEstimate.counts``) and the pipeline's."""
-    frames = len(learned_fraction)
-    empty = sum(1 for v in learned_fraction if not v > 0)
+    """(counts, a warning line or None) for configuration ``config``: its ``frames``, the
+    ``empty`` ones without a learned pixel, the calibrator's counts
+    (``ScaleCalibrator.counts``) and the pipeline's."""
     reasons = {
         "below_eps": int(scale_counts.get("below_eps", 0)),
         "no_valid_tof": int(scale_counts.get("low_coverage", 0)),

@@ -271,7 +271,9 @@ def _health(configs: list[str], per: dict[str, dict[str, list[float]]], last: di
         if not CONFIGS[c]["use_learned"] or c not in last:
             continue
         est = last[c].scale
-        counts, line = learned_health(c, per[c].get("learned_fraction", []),
+        fractions = per[c].get("learned_fraction", [])
+        counts, line = learned_health(c, len(fractions),
+                                      sum(1 for v in fractions if not v > 0),
                                       {} if est is None else est.counts, pipes[c].counts,
                                       pipes[c].cfg.calibration.eps)
         summary[c]["learned_health"] = counts

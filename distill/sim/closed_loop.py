@@ -85,6 +85,34 @@ def summarise(episodes: list[EpisodeResult]) -> dict[str, Any]:
                             for k in episodes[0].ms}}
 
 
+def _health(episodes: dict[tuple[str, str | None], list[EpisodeResult]],
+            pcfgs: dict[str, PipelineConfig], summary: dict[str, Any], oracle: bool
+            ) -> list[str]:
+    """No silent zero (:mod:`distill.eval.health`) per row with learned depth, over its
+    episodes: the counts into the row's summary (``learned_health``), one logged line
+    where the source fused nothing in most frames or calibration rejected most."""
+    from distill.eval.health import learned_health
+
+    lines = []
+    for (c, s), eps in episodes.items():
+        if not pcfgs[c].use_learned:
+            continue
+        scale: dict[str, int] = {}
+        for e in eps:
+            for k, v in e.learned.items():
+                if k not in ("frames", "without_learned"):
+                    scale[k] = scale.get(k, 0) + int(v)
+        name = row_name(c, s, oracle)
+        counts, line = learned_health(name, sum(e.learned.get("frames", 0) for e in eps),
+                                      sum(e.learned.get("without_learned", 0) for e in eps),
+                                      scale, {}, pcfgs[c].calibration.eps)
+        summary[name]["learned_health"] = counts
+        if line:
+            lines.append(line)
+            log.warning(line)
+    return lines
+
+
 def row_name(config: str, source: str | None, oracle: bool = False) -> str:
     """A row of the table: the configuration and the depth source (none for a configuration
     without learned depth), e.g. ``L+D / gt``; ``(oracle labels)`` where the runtime got the
@@ -270,10 +298,11 @@ def _run_all(cfg: Any, progress: bool) -> dict[str, Any]:
     if recorder is not None:
         recorder.close()
     summary = {row_name(c, s, oracle): summarise(e) for (c, s), e in episodes.items()}
+    warnings = _health(episodes, pcfgs, summary, oracle)
     result = {"scene": OmegaConf.to_container(cfg.scene), "configs": configs,
               "sources": sources, "seeds": seeds,
               "layouts": None if layouts == [None] else layouts,
-              "oracle_labels": oracle, "summary": summary,
+              "oracle_labels": oracle, "summary": summary, "warnings": warnings,
               "record": None if recorder is None else {"store": str(recorder.root),
                                                        "frames": recorder.frames,
                                                        "episodes": len(recorder.episodes)},

@@ -92,6 +92,8 @@ class EpisodeResult:
     layout: int | None = None        # the scene's layout seed, where the scene has one
     supervisor: dict[str, int] = field(default_factory=dict)   # frames slowed / stopped
     label_source: str = "none"       # where the runtime's labels came from: model | truth | none
+    learned: dict[str, int] = field(default_factory=dict)   # frames without a learned pixel
+                                     # and the calibrator's counts (learned configurations)
 
     @property
     def success(self) -> bool:
@@ -171,6 +173,7 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
     replan = None if planner is None or planner.kind == "none" else \
         max(1, int(round(planner.period_s / cfg.dt)))
     replan_now = True
+    no_learned = 0
     path_m, recoveries, k = 0.0, 0, 0
     # backing up needs a reverse speed; a robot without one turns on the spot instead
     recovery_u = np.array([robot.v_min, 0.0]) if robot.v_min < 0 else \
@@ -193,6 +196,8 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
         res = pipeline.step(RuntimeFrame(t, tuple(state[:3]), world.camera.K,
                                          world.T_base_camera, f.rgb, f.tof.depth, f.tof.conf,
                                          f.scan, spec, f.seg if oracle_labels else None))
+        if pipeline.cfg.use_learned and not res.learned_fraction > 0:
+            no_learned += 1
         infer_ms = res.timings_ms.get("inference", 0.0)
         ms["inference"] += infer_ms * 1e-3
         ms["runtime"] += sum(res.timings_ms.values()) * 1e-3 - infer_ms * 1e-3
@@ -257,4 +262,6 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
                          np.asarray(traj), {n: v / steps * 1e3 for n, v in ms.items()}, k,
                          frames, cause, layout, pipeline.supervisor.stats(),
                          "truth" if pipeline.counts.get("labels_frame") else
-                         "model" if pipeline.counts.get("labels_model") else "none")
+                         "model" if pipeline.counts.get("labels_model") else "none",
+                         {"frames": k, "without_learned": no_learned,
+                          **pipeline.calibrator.counts} if pipeline.cfg.use_learned else {})
