@@ -303,9 +303,7 @@ def label_source(config: str, pipe: FusionPipeline, labels: str, semantics: Any)
         if isinstance(semantics, TrueLabels):
             return "truth"
         return "segmenter" if getattr(semantics, "segmenter", None) is not None else "detector"
-    if pipe.counts.get("labels_frame", 0):
-        return "truth"
-    return "model" if pipe.counts.get("labels_model", 0) else "none"
+    return pipe.label_source()
 
 
 class TrueLabels:

@@ -309,6 +309,13 @@ class FusionPipeline:
         self.persistence = None if guard.persistence is None else MarkPersistence(
             *guard.persistence, (self.cfg.costmap.height_cells, self.cfg.costmap.width_cells))
 
+    def label_source(self) -> str:
+        """Whose labels this pipeline used so far: ``truth`` (a frame's own, in any frame),
+        ``model`` (the depth model's head) or ``none``."""
+        if self.counts.get("labels_frame"):
+            return "truth"
+        return "model" if self.counts.get("labels_model") else "none"
+
     def clear_costmap(self) -> None:
         """Forget the costmap's marks and the persistence history (a recovery: the robot
         rebuilds its map from what it sees next)."""

@@ -261,7 +261,6 @@ def run_episode(world: SyntheticWorld, source: Any, pipeline: FusionPipeline,
                          int(outcome == "collision"), recoveries, float(min_clear), pose,
                          np.asarray(traj), {n: v / steps * 1e3 for n, v in ms.items()}, k,
                          frames, cause, layout, pipeline.supervisor.stats(),
-                         "truth" if pipeline.counts.get("labels_frame") else
-                         "model" if pipeline.counts.get("labels_model") else "none",
+                         pipeline.label_source(),
                          {"frames": k, "without_learned": no_learned,
                           **pipeline.calibrator.counts} if pipeline.cfg.use_learned else {})
