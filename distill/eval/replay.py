@@ -227,6 +227,7 @@ def replay(source: Any, configs: list[str], backend: Any = None,
             gif.append(overlay(results, pipes, configs, cells, truth, frames_done,
                                frame.pose[2], getattr(source, "name", "")))
         if sink is not None:
+            sink.write_frame(frame)
             for c, r in results.items():
                 sink.write(c, r, pipes[c].cfg.costmap.resolution)
         frames_done += 1

@@ -45,6 +45,7 @@ from distill.runtime.costmap import (
     RollingCostmap,
 )
 from distill.runtime.fuse import SOURCE_LEARNED, SOURCE_TOF, fuse, resize_prediction
+from distill.runtime.observation_clouds import observation_clouds
 from distill.runtime.safeguards import (
     FloorMargin,
     GroundRays,
@@ -258,6 +259,10 @@ class StepResult:
     speed_limit: float = 1.0                # the supervisor's limit, a fraction of the top
                                             # speed (1: no doubt, or no supervisor)
     doubt: dict[str, Any] = field(default_factory=dict)   # the supervisor's evidence
+    # what Nav2's observation sources get (base frame; :mod:`.observation_clouds`): the depth
+    # points that marked this update, and the clipped ends of the depth rays that cleared
+    marking_cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    clearing_cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
 
     @property
     def learned_fraction(self) -> float:
@@ -482,13 +487,20 @@ class FusionPipeline:
                     L.range_min, L.range_max, pose))
         self.costmap.update((x, y), obs, yaw)
         costs = self.costmap.costs()
+        clouds = None
+        if want_depth:
+            clouds = observation_clouds(cloud, world, cloud_src, origin, cam, self.costmap,
+                                        self.persistence, cfg.depth_clearing)
+            self.counts["cloud_under_footprint"] = \
+                self.counts.get("cloud_under_footprint", 0) + clouds.under_footprint
         t["costmap"] = (time.perf_counter() - t0) * 1e3
         limit = self.supervisor.update(doubt.get("disagreement"), doubt.get("uncertain"),
                                        doubt.get("health")) if doubt else 1.0
         return StepResult(frame.stamp_s, est, fused, source, cloud, cloud_src, costs,
                           tuple(self.costmap.origin_xy), t, coverage,
                           {**self.counts, **self.costmap.stats}, cloud_pix, stride,
-                          pending_cells, limit, doubt)
+                          pending_cells, limit, doubt,
+                          *(() if clouds is None else (clouds.marking, clouds.clearing)))
 
     def _evidence(self, learned: np.ndarray, tof: np.ndarray, tof_valid: np.ndarray,
                   source: np.ndarray, uncertain: np.ndarray | None,

@@ -132,6 +132,25 @@ def to_confidence(arr: np.ndarray, enc: str, value_range: list[float] | None,
 
 
 
+def matrix_quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a 3x3 rotation (the inverse of :func:`quaternion_matrix`)."""
+    R = np.asarray(R, np.float64)
+    w = math.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
+    x = math.copysign(math.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2, R[2, 1] - R[1, 2])
+    y = math.copysign(math.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2, R[0, 2] - R[2, 0])
+    z = math.copysign(math.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2, R[1, 0] - R[0, 1])
+    return x, y, z, w
+
+
+def pose_matrix(x: float, y: float, yaw: float) -> np.ndarray:
+    """4x4 base -> odom transform of a planar pose."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:2, 3] = x, y
+    return T
+
+
 def image_fields(depth: np.ndarray) -> dict[str, Any]:
     """sensor_msgs/Image fields of fused depth: 32FC1 metres, NaN where there is none."""
     d = np.where(depth > 0, depth, np.nan).astype("<f4")
@@ -178,6 +197,31 @@ class RosMessages:
             is_bigendian=False, point_step=12, row_step=c["row_step"],
             data=np.frombuffer(c["data"], np.uint8), is_dense=True)
 
+    def transform(self, T: np.ndarray, stamp_s: float, parent: str, child: str):
+        """geometry_msgs/TransformStamped of ``T`` (child -> parent)."""
+        G = "geometry_msgs/msg/"
+        q = matrix_quaternion(np.asarray(T)[:3, :3])
+        t = np.asarray(T, np.float64)[:3, 3]
+        return self.T[G + "TransformStamped"](
+            header=self.header(stamp_s, parent), child_frame_id=child,
+            transform=self.T[G + "Transform"](
+                translation=self.T[G + "Vector3"](x=float(t[0]), y=float(t[1]), z=float(t[2])),
+                rotation=self.T[G + "Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])))
+
+    def tf(self, transforms: list[Any]):
+        return self.T["tf2_msgs/msg/TFMessage"](transforms=transforms)
+
+    def scan(self, ranges: np.ndarray, lidar: Any, stamp_s: float, frame_id: str = "laser"):
+        """sensor_msgs/LaserScan of ``ranges`` (m; +inf: no return) and a
+        :class:`~distill.runtime.pipeline.LidarSpec`."""
+        r = np.asarray(ranges, np.float32).reshape(-1)
+        return self.T["sensor_msgs/msg/LaserScan"](
+            header=self.header(stamp_s, frame_id), angle_min=float(lidar.angle_min),
+            angle_max=float(lidar.angle_min + lidar.angle_increment * max(len(r) - 1, 0)),
+            angle_increment=float(lidar.angle_increment), time_increment=0.0, scan_time=0.0,
+            range_min=float(lidar.range_min), range_max=float(lidar.range_max), ranges=r,
+            intensities=np.zeros(0, np.float32))
+
     def occupancy_grid(self, costs: np.ndarray, origin_xy: tuple[float, float],
                        resolution: float, stamp_s: float, frame_id: str = "map"):
         g = grid_fields(costs, origin_xy, resolution)
@@ -195,8 +239,16 @@ class RosMessages:
 
 class BagSink:
     """An mcap (or sqlite3) ROS 2 bag of the runtime's outputs, one topic set per
-    configuration: ``/<ns>/fused_depth``, ``/<ns>/obstacles``, ``/<ns>/costmap``, where
-    ``<ns>`` is the configuration's name in lower case with ``+`` as ``_`` (``/l_d/...``)."""
+    configuration: ``/<ns>/fused_depth``, ``/<ns>/obstacles`` (the marking cloud),
+    ``/<ns>/clearing`` (the clearing cloud), ``/<ns>/costmap``, where ``<ns>`` is the
+    configuration's name in lower case with ``+`` as ``_`` (``/l_d/...``). The clouds are in
+    the depth camera's frame (``camera``; :mod:`distill.runtime.observation_clouds`).
+
+    :meth:`write_frame` adds what Nav2 would read from the robot itself, once per frame:
+    ``/tf`` (odom -> base_link), ``/tf_static`` (base_link -> camera and -> laser, at the
+    first frame) and ``/scan``, so that the bag alone feeds a Nav2 obstacle layer."""
+
+    FRAMES = {"odom": "odom", "base": "base_link", "camera": "camera", "laser": "laser"}
 
     def __init__(self, path, storage: str = "mcap"):
         from rosbags.rosbag2 import StoragePlugin, Writer
@@ -207,6 +259,7 @@ class BagSink:
         self.writer.open()
         self.conns: dict[str, Any] = {}
         self.count = 0
+        self.T_base_camera: np.ndarray | None = None
 
     def _write(self, topic: str, msg: Any, stamp_s: float) -> None:
         if topic not in self.conns:
@@ -216,15 +269,38 @@ class BagSink:
                           self.msgs.ts.serialize_cdr(msg, msg.__msgtype__))
         self.count += 1
 
+    def write_frame(self, frame: Any) -> None:
+        """The frame's pose, mountings and scan (a :class:`~.pipeline.RuntimeFrame`)."""
+        F, m, t = self.FRAMES, self.msgs, frame.stamp_s
+        if self.T_base_camera is None:
+            static = [m.transform(frame.T_base_camera, t, F["base"], F["camera"])]
+            if frame.lidar is not None:
+                static.append(m.transform(frame.lidar.T_base_lidar, t, F["base"], F["laser"]))
+            self._write("/tf_static", m.tf(static), t)
+        self.T_base_camera = np.asarray(frame.T_base_camera, np.float64)
+        self._write("/tf", m.tf([m.transform(pose_matrix(*frame.pose), t, F["odom"],
+                                             F["base"])]), t)
+        if frame.scan is not None and frame.lidar is not None:
+            self._write("/scan", m.scan(frame.scan, frame.lidar, t, F["laser"]), t)
+
     def write(self, name: str, result: Any, resolution: float) -> None:
+        from distill.runtime.observation_clouds import in_camera_frame
+
+        if self.T_base_camera is None:
+            raise InputError("BagSink.write: call write_frame(frame) first (the clouds go "
+                             "out in the camera frame)")
         ns = "/" + name.replace("+", "_").lower()
-        t = result.stamp_s
+        t, cam = result.stamp_s, self.FRAMES["camera"]
         if result.fused is not None:
-            self._write(f"{ns}/fused_depth", self.msgs.depth_image(result.fused, t), t)
-        self._write(f"{ns}/obstacles", self.msgs.cloud(result.cloud, t), t)
+            self._write(f"{ns}/fused_depth", self.msgs.depth_image(result.fused, t, cam), t)
+        for topic, pts in (("obstacles", result.marking_cloud),
+                           ("clearing", result.clearing_cloud)):
+            self._write(f"{ns}/{topic}", self.msgs.cloud(
+                in_camera_frame(pts, self.T_base_camera), t, cam), t)
         self._write(f"{ns}/costmap", self.msgs.occupancy_grid(result.costmap,
                                                               result.costmap_origin,
-                                                              resolution, t), t)
+                                                              resolution, t,
+                                                              self.FRAMES["odom"]), t)
 
     def close(self) -> None:
         self.writer.close()

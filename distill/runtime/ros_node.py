@@ -5,8 +5,12 @@ the node starts).
 Subscribes to an RGB image, a depth image (16UC1 millimetres or 32FC1 metres), an optional
 confidence image, the depth camera's CameraInfo and a LaserScan; the robot pose comes from
 TF (``odom_frame`` -> ``base_frame``), the camera and LiDAR mountings from TF at the first
-frame. Publishes the obstacle cloud (PointCloud2, base frame) and the costmap
-(OccupancyGrid, odom frame), and with ``speed_limit_topic`` the safety supervisor's limit
+frame. Publishes what Nav2's obstacle layer reads (:mod:`.observation_clouds`): the marking
+cloud on ``~/obstacles`` (the depth points that marked the costmap this frame) and the
+clearing cloud on ``~/clearing`` (the clipped ends of the rays that cleared), both
+PointCloud2 in the depth camera's frame, whose origin is the rays' origin (wire them with
+``conf/nav2/local_costmap.yaml``, :mod:`.nav2_params`); and the costmap (OccupancyGrid,
+odom frame), and with ``speed_limit_topic`` the safety supervisor's limit
 (``nav2_msgs/SpeedLimit``, :func:`~.ros_messages.speed_limit_fields`). Message fields are
 built by :mod:`.ros_messages`, the same functions the bag sink uses (tested through it);
 incoming images are decoded by the bag converter's functions.
@@ -36,7 +40,8 @@ PARAMS = {
     "depth_topic": "/camera/depth/image_raw", "confidence_topic": "",
     "camera_info_topic": "/camera/depth/camera_info", "scan_topic": "/scan",
     "base_frame": "base_link", "odom_frame": "odom", "depth_scale": 0.001,
-    "sync_slop": 0.02, "cloud_topic": "~/obstacles", "costmap_topic": "~/costmap",
+    "sync_slop": 0.02, "cloud_topic": "~/obstacles", "clearing_topic": "~/clearing",
+    "costmap_topic": "~/costmap",
     # the paper's stacks P2 / P3: a detector YAML labels the class-aware configurations,
     # a segmenter YAML refines its boxes when the trigger (trigger.*) fires
     "detector": "", "segmenter": "", "refine_boxes": "event",
@@ -122,6 +127,7 @@ def build_node():
 
     from distill.runtime.backend import build_backend
     from distill.runtime.backproject import pointcloud2
+    from distill.runtime.observation_clouds import in_camera_frame
     from distill.runtime.pipeline import FusionPipeline, LidarSpec, RuntimeFrame
     from distill.runtime.ros_messages import (
         grid_fields,
@@ -157,6 +163,7 @@ def build_node():
             self.sync = message_filters.ApproximateTimeSynchronizer(subs, 5, p["sync_slop"])
             self.sync.registerCallback(self._frame)
             self.pub_cloud = self.create_publisher(PointCloud2, p["cloud_topic"], 2)
+            self.pub_clear = self.create_publisher(PointCloud2, p["clearing_topic"], 2)
             self.pub_grid = self.create_publisher(OccupancyGrid, p["costmap_topic"], 2)
             self.pub_speed = None
             if p["speed_limit_topic"]:
@@ -216,19 +223,23 @@ def build_node():
                                       self.K, self.T_base_camera, rgb, depth, conf, scan, lidar,
                                       class_labels=labels)
             res = self.pipe.step(frame)
-            self._publish(res, depth_msg.header.stamp)
+            self._publish(res, depth_msg.header.stamp, depth_msg.header.frame_id)
 
-        def _publish(self, res, stamp) -> None:
-            c = self.pointcloud2(res.cloud, self.p["base_frame"])
+        def _cloud(self, points, stamp, frame_id):
+            c = self.pointcloud2(in_camera_frame(points, self.T_base_camera), frame_id)
             cloud = self.PointCloud2()
-            cloud.header.stamp, cloud.header.frame_id = stamp, self.p["base_frame"]
+            cloud.header.stamp, cloud.header.frame_id = stamp, frame_id
             cloud.height, cloud.width = 1, c["width"]
             cloud.fields = [self.PointField(name=f["name"], offset=f["offset"],
                                             datatype=f["datatype"], count=1)
                             for f in c["fields"]]
             cloud.is_bigendian, cloud.point_step, cloud.row_step = False, 12, c["row_step"]
             cloud.data, cloud.is_dense = c["data"], True
-            self.pub_cloud.publish(cloud)
+            return cloud
+
+        def _publish(self, res, stamp, camera_frame) -> None:
+            self.pub_cloud.publish(self._cloud(res.marking_cloud, stamp, camera_frame))
+            self.pub_clear.publish(self._cloud(res.clearing_cloud, stamp, camera_frame))
             g = self.grid_fields(res.costmap, res.costmap_origin,
                                  self.pipe.cfg.costmap.resolution)
             grid = self.OccupancyGrid()

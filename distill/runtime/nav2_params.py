@@ -1,0 +1,134 @@
+"""A Nav2 params file that wires the node's clouds into ``nav2_costmap_2d``'s obstacle layers.
+
+The local costmap it describes is the one :class:`~distill.runtime.costmap.RollingCostmap`
+keeps, built by Nav2 from what the robot publishes:
+
+* ``scan_layer``: an ``ObstacleLayer`` on the LiDAR's ``LaserScan`` (marking and clearing,
+  ``inf_is_valid``), with the costmap's ``obstacle_max_range`` and ``raytrace_max_range``;
+* ``depth_layer``: an ``ObstacleLayer`` on the node's two clouds
+  (:mod:`distill.runtime.observation_clouds`): ``~/obstacles`` marks (``marking: true,
+  clearing: false``), ``~/clearing`` clears (``marking: false, clearing: true``). The node
+  already applied the marking range and clipped the rays, so this layer's
+  ``obstacle_max_range`` and ``raytrace_max_range`` are set a little longer than the
+  costmap's, and its height band a centimetre wider than the cloud's: Nav2 then drops
+  nothing the node kept. The layer is apart from the scan's, as the costmap keeps depth
+  marks from LiDAR clearing (``costmap.lidar_clears_depth: false``, the default);
+* ``inflation_layer``: Nav2's ``InflationLayer`` with the costmap's radius and scale.
+
+Run ``python -m distill.runtime.nav2_params --config L+D > nav2_local_costmap.yaml`` (the
+shipped ``conf/nav2/local_costmap.yaml`` is this output for ``L+D``) and pass it to Nav2's
+bringup with ``params_file:=``. Only the standard library and the pipeline's configuration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from typing import Any
+
+import yaml
+
+NODE = "distill_fusion"   # the node's name: ~/obstacles is /distill_fusion/obstacles
+HEIGHT_SLACK = 0.01       # m: the depth layer's height band is this much wider than the cloud's
+RANGE_SLACK = 0.5         # m: the depth layer's ranges are this much longer than the costmap's
+
+
+def nav2_params(cfg: Any, scan_topic: str = "/scan", node: str = NODE) -> dict[str, Any]:
+    """The ``local_costmap`` parameters for a :class:`~distill.runtime.pipeline.PipelineConfig`
+    (``cfg.costmap``, ``cfg.cloud``, ``cfg.use_lidar``, ``cfg.use_tof or cfg.use_learned``)."""
+    cm, cloud = cfg.costmap, cfg.cloud
+    width, height = cm.width_cells * cm.resolution, cm.height_cells * cm.resolution
+    if abs(width - round(width)) > 1e-9 or abs(height - round(height)) > 1e-9:
+        raise ValueError(f"Nav2's rolling window takes whole metres; the costmap is "
+                         f"{width:g} x {height:g} m (costmap.width_cells x resolution)")
+    if cm.class_radii or cm.corridor_inflation:
+        raise ValueError("class-aware and corridor-width inflation are our own layers; "
+                         "Nav2's InflationLayer has one radius (use a configuration "
+                         "without class_radii and corridor_inflation)")
+    if abs(cm.inscribed_radius - cm.footprint_radius) > 1e-9:
+        raise ValueError(f"Nav2 takes the inscribed radius from the footprint: "
+                         f"costmap.inscribed_radius ({cm.inscribed_radius}) must equal "
+                         f"costmap.footprint_radius ({cm.footprint_radius})")
+    plugins: list[str] = []
+    p: dict[str, Any] = {
+        "update_frequency": 5.0, "publish_frequency": 2.0, "global_frame": "odom",
+        "robot_base_frame": "base_link", "rolling_window": True, "width": int(round(width)),
+        "height": int(round(height)), "resolution": float(cm.resolution),
+        "robot_radius": float(cm.footprint_radius), "footprint_padding": 0.0,
+        "track_unknown_space": bool(cm.track_unknown), "plugins": plugins}
+    if cfg.use_lidar:
+        plugins.append("scan_layer")
+        p["scan_layer"] = {
+            "plugin": "nav2_costmap_2d::ObstacleLayer", "enabled": True,
+            "footprint_clearing_enabled": True, "combination_method": 1,
+            "observation_sources": "scan",
+            "scan": {"topic": scan_topic, "data_type": "LaserScan", "marking": True,
+                     "clearing": True, "inf_is_valid": True,
+                     "obstacle_max_range": float(cm.obstacle_max_range),
+                     "raytrace_max_range": float(cm.raytrace_max_range),
+                     "min_obstacle_height": 0.0, "max_obstacle_height": 2.0}}
+    if cfg.use_tof or cfg.use_learned:
+        if cm.lidar_clears_depth and cfg.use_lidar:
+            raise ValueError("costmap.lidar_clears_depth: true is one layer that every ray "
+                             "clears; the params file has the depth layer apart (false)")
+        lo, hi = float(cloud.z_min) - HEIGHT_SLACK, float(cloud.z_max) + HEIGHT_SLACK
+        band = {"min_obstacle_height": lo, "max_obstacle_height": hi}
+        reach = float(cm.raytrace_max_range) + RANGE_SLACK
+        # the marking test is in 3D from the camera: longer than any point the node marked
+        mark_reach = math.hypot(float(cm.obstacle_max_range), hi - lo) + RANGE_SLACK
+        plugins.append("depth_layer")
+        p["depth_layer"] = {
+            "plugin": "nav2_costmap_2d::ObstacleLayer", "enabled": True,
+            "footprint_clearing_enabled": True, "combination_method": 1, **band,
+            "observation_sources": "depth_marking depth_clearing",
+            "depth_marking": {"topic": f"/{node}/obstacles", "data_type": "PointCloud2",
+                              "marking": True, "clearing": False,
+                              "obstacle_max_range": round(mark_reach, 3),
+                              "raytrace_max_range": reach, **band},
+            "depth_clearing": {"topic": f"/{node}/clearing", "data_type": "PointCloud2",
+                               "marking": False, "clearing": True,
+                               "obstacle_max_range": round(mark_reach, 3),
+                               "raytrace_max_range": reach, **band}}
+    plugins.append("inflation_layer")
+    p["inflation_layer"] = {"plugin": "nav2_costmap_2d::InflationLayer",
+                            "inflation_radius": float(max(cm.inflation_radius,
+                                                          cm.inscribed_radius)),
+                            "cost_scaling_factor": float(cm.cost_scaling_factor),
+                            "inflate_unknown": True}
+    return {"local_costmap": {"local_costmap": {"ros__parameters": p}}}
+
+
+HEADER = """\
+# Nav2 local costmap fed by the distill_fusion node (generated by
+# `python -m distill.runtime.nav2_params --config {config}`; docs/runtime.md, "Nav2").
+# scan_layer: the LiDAR as Nav2 reads it. depth_layer: the node's marking cloud
+# (~/obstacles) and clearing cloud (~/clearing), published in the depth camera's frame.
+# The depth layer's ranges and height band are wider than the costmap's on purpose: the
+# node already applied them, so Nav2 drops nothing the node kept.
+"""
+
+
+def main(argv: list[str] | None = None) -> int:
+    from distill.runtime.pipeline import named_config
+
+    ap = argparse.ArgumentParser(
+        prog="python -m distill.runtime.nav2_params",
+        description="Print a Nav2 params file whose local costmap is built from the "
+                    "distill_fusion node's marking and clearing clouds and the LiDAR.")
+    ap.add_argument("--config", default="L+D", help="runtime configuration (default L+D)")
+    ap.add_argument("--scan-topic", default="/scan", help="the LiDAR's LaserScan topic")
+    ap.add_argument("--node", default=NODE, help="the fusion node's name (topic prefix)")
+    a = ap.parse_args(argv)
+    try:
+        params = nav2_params(named_config(a.config), a.scan_topic, a.node)
+    except ValueError as e:
+        print(f"nav2_params: {e}", file=sys.stderr)
+        return 2
+    sys.stdout.write(HEADER.format(config=a.config)
+                     + yaml.safe_dump(params, sort_keys=False))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,85 @@
+"""The depth observations as Nav2's observation sources expect them: a marking cloud and a
+clearing cloud (issue 23, "Nav2 gets what our costmap marks").
+
+A robot wires Nav2's own obstacle layer (or STVL) to the node's clouds, so those clouds must
+say what this frame's update of :class:`~distill.runtime.costmap.RollingCostmap` did:
+
+* **marking**: the depth points that marked a cell. They passed every safeguard (the pixel
+  drops, the floor-plane test, persistence), lie closer than ``obstacle_max_range`` to the
+  camera and inside the window, and their cell is not under the robot's footprint (which the
+  costmap frees after marking, as Nav2's footprint clearing does). Every one of them lands
+  on a lethal cell of the same frame's costmap. A learned point still waiting for
+  persistence is not in it: it only clears.
+* **clearing**: the end of every depth ray that cleared, clipped to ``raytrace_max_range``
+  in the plane as the costmap clips it (the point moved back along its ray, z scaled
+  alike), so a Nav2 layer given a slightly longer ``raytrace_max_range``
+  (:mod:`distill.runtime.nav2_params`) traces the same cells. Empty without
+  ``depth_clearing``.
+
+Both are in the base frame here; the node and the bag sink publish them in the depth
+camera's frame (:func:`in_camera_frame`), whose origin is the rays' origin, so Nav2's
+observation buffer takes the right sensor origin from TF without a ``sensor_frame``.
+Imports numpy only (onboard runtime).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from distill.runtime.costmap import LETHAL, RollingCostmap
+from distill.runtime.fuse import SOURCE_LEARNED
+from distill.runtime.safeguards import MarkPersistence
+
+
+@dataclass
+class ObservationClouds:
+    marking: np.ndarray      # (N, 3) float32, base frame: points that marked this update
+    clearing: np.ndarray     # (M, 3) float32, base frame: clipped ends of the clearing rays
+    under_footprint: int     # marking points left out: their cell is under the footprint
+
+
+def observation_clouds(cloud: np.ndarray, world: np.ndarray, source: np.ndarray | None,
+                       origin_xy: np.ndarray, cam_xyz: np.ndarray, costmap: RollingCostmap,
+                       persistence: MarkPersistence | None, clearing: bool
+                       ) -> ObservationClouds:
+    """The marking and clearing clouds of one update, called after
+    :meth:`RollingCostmap.update`. ``cloud`` (N, 3) base-frame depth points, ``world`` (N, 2)
+    the same in the world, ``source`` their SOURCE_* codes, ``origin_xy`` the camera in the
+    world, ``cam_xyz`` the camera in the base frame, ``persistence`` the pipeline's (already
+    updated for this frame), ``clearing`` whether depth rays clear (``depth_clearing``)."""
+    cloud = np.asarray(cloud, np.float32).reshape(-1, 3)
+    world = np.asarray(world, np.float64).reshape(-1, 2)
+    finite = np.isfinite(world).all(1) & np.isfinite(cloud).all(1)
+    cfg = costmap.config
+    rows, cols, inside = costmap.world_to_cell(world)
+    d = world - np.asarray(origin_xy, np.float64).reshape(1, 2)
+    with np.errstate(over="ignore", invalid="ignore"):
+        near = finite & (d[:, 0] ** 2 + d[:, 1] ** 2 < cfg.obstacle_max_range ** 2)
+    ok = np.ones(len(cloud), bool)
+    if persistence is not None and source is not None:
+        learned = (np.asarray(source) == SOURCE_LEARNED) & inside
+        hist = persistence.history[rows[learned], cols[learned]]
+        ok[learned] = persistence._popcount[hist] >= persistence.k
+    marked = near & inside & ok
+    lethal = np.zeros(len(cloud), bool)
+    lethal[marked] = costmap.layer[rows[marked], cols[marked]] == LETHAL
+    under = marked & ~lethal   # marked, then freed by the footprint clearing
+    marking = cloud[marked & lethal]
+    if not clearing:
+        return ObservationClouds(marking, np.zeros((0, 3), np.float32), int(under.sum()))
+    ends = cloud[finite].astype(np.float64)
+    cam = np.asarray(cam_xyz, np.float64).reshape(1, 3)
+    off = ends - cam
+    length = np.hypot(off[:, 0], off[:, 1])
+    clip = length > cfg.raytrace_max_range
+    off[clip] *= (cfg.raytrace_max_range / length[clip])[:, None]
+    return ObservationClouds(marking, (cam + off).astype(np.float32), int(under.sum()))
+
+
+def in_camera_frame(points_base: np.ndarray, T_base_camera: np.ndarray) -> np.ndarray:
+    """Base-frame points (N, 3) in the camera frame of ``T_base_camera`` (camera -> base)."""
+    T = np.asarray(T_base_camera, np.float64)
+    p = np.asarray(points_base, np.float64).reshape(-1, 3) - T[:3, 3]
+    return (p @ T[:3, :3]).astype(np.float32)
