@@ -60,8 +60,7 @@ def observation_clouds(cloud: np.ndarray, world: np.ndarray, source: np.ndarray 
     ok = np.ones(len(cloud), bool)
     if persistence is not None and source is not None:
         learned = (np.asarray(source) == SOURCE_LEARNED) & inside
-        hist = persistence.history[rows[learned], cols[learned]]
-        ok[learned] = persistence._popcount[hist] >= persistence.k
+        ok[learned] = persistence.accepted(rows[learned], cols[learned])
     marked = near & inside & ok
     lethal = np.zeros(len(cloud), bool)
     lethal[marked] = costmap.layer[rows[marked], cols[marked]] == LETHAL

@@ -267,5 +267,10 @@ class MarkPersistence:
         hit = cv2.dilate(hit, np.ones((3, 3), np.uint8))
         self.history = ((self.history << 1) | hit) & self.mask
         ok = np.zeros(len(rows), bool)
-        ok[inside] = self._popcount[self.history[rows[inside], cols[inside]]] >= self.k
+        ok[inside] = self.accepted(rows[inside], cols[inside])
         return ok
+
+    def accepted(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Whether each window cell (rows, cols) was hit in at least k of the last n updates
+        (as of the last :meth:`filter`)."""
+        return self._popcount[self.history[rows, cols]] >= self.k
