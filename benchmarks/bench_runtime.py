@@ -37,6 +37,8 @@ from distill.runtime.costmap import (  # noqa: E402
     Observation,
     RollingCostmap,
     bresenham_rays,
+    clip_to_window,
+    clipped_steps,
     cost_table,
     inflation_costs,
 )
@@ -68,25 +70,27 @@ class Replay:
 
 
 def naive_clear(cm: RollingCostmap, o: Observation) -> None:
-    """Clearing written plainly: every point's ray rasterised, no de-duplication, no table."""
-    rmax = cm.config.raytrace_max_range
-    vec = o.points_xy - o.origin_xy
-    length = np.hypot(vec[:, 0], vec[:, 1])
-    clipped = length > rmax
-    ends = o.origin_xy + vec * np.where(clipped, rmax / np.maximum(length, 1e-9), 1.0)[:, None]
+    """Clearing written plainly (Nav2's rules): every point's ray rasterised, no
+    de-duplication, no table."""
+    res = cm.config.resolution
+    h, w = cm.layer.shape
+    lo = cm.origin_xy
+    x, y = clip_to_window(o.origin_xy, o.points_xy[:, 0], o.points_xy[:, 1], lo,
+                          (lo[0] + w * res, lo[1] + h * res))
     orow, ocol, inside = cm.world_to_cell(o.origin_xy[None])
     if not inside[0]:
         return
-    erow, ecol, _ = cm.world_to_cell(ends)
-    keep_end = o.hit & ~clipped
-    h, w = cm.layer.shape
-    for i in range(0, len(ends), 4096):
+    erow, ecol, ok = cm.world_to_cell(np.stack([x, y], 1))
+    erow, ecol = erow[ok], ecol[ok]
+    steps = clipped_steps(erow - orow[0], ecol - ocol[0],
+                          int(np.ceil(cm.config.raytrace_max_range / res)))
+    for i in range(0, len(erow), 4096):
         sl = slice(i, i + 4096)
         n = len(erow[sl])
         ray, rows, cols = bresenham_rays(np.full(n, orow[0]), np.full(n, ocol[0]), erow[sl],
                                          ecol[sl])
-        last = np.r_[ray[1:] != ray[:-1], True]
-        sel = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w) & ~(last & keep_end[sl][ray])
+        k = np.arange(len(ray)) - np.searchsorted(ray, ray)   # step along each ray
+        sel = k <= steps[sl][ray]
         cm.layer[rows[sel], cols[sel]] = 0
 
 

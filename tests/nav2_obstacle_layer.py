@@ -18,13 +18,6 @@ Transcribed:
 
 One placement is ours: the window follows the grid it is compared with (the same cells),
 where Nav2's rolling window is ``robot - size / 2`` truncated to whole cells.
-
-``distill_rays=True`` swaps in the two ray rules where :class:`RollingCostmap` differs
-from Nav2 (docs/runtime.md, "Nav2"): a ray is clipped in metres to ``raytrace_max_range``
-and rasterised in full, its cells outside the window dropped (Nav2 moves the end onto the
-window's edge and clips in cells along the major axis), and a hit's own end cell is not
-cleared (Nav2 clears it, then marks it again if the hit marks). With it, the layers must
-rebuild the costmap cell for cell; without it, what is left are those two rules' cells.
 """
 
 from __future__ import annotations
@@ -85,18 +78,16 @@ def footprint_from_radius(radius: float) -> list[tuple[float, float]]:
 
 
 def scan_to_cloud(ranges: np.ndarray, angle_min: float, angle_increment: float,
-                  range_min: float, range_max: float, inf_is_valid: bool
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 3) points in the laser frame, as laser_geometry projects them, and which of them
-    were returns (a finite range; the others are ``inf_is_valid``'s)."""
-    r = np.asarray(ranges, np.float32).astype(np.float64)
-    finite = np.isfinite(r)
-    if inf_is_valid:
+                  range_min: float, range_max: float, inf_is_valid: bool) -> np.ndarray:
+    """(N, 3) points in the laser frame, as laser_geometry projects them."""
+    r = np.asarray(ranges, np.float32)
+    if inf_is_valid:   # float message.range_max - float epsilon
         r = np.where(np.isposinf(r), np.float32(range_max) - np.float32(1e-4), r)
+    r = r.astype(np.float64)
     a = angle_min + angle_increment * np.arange(len(r))
     keep = (r < range_max) & (r >= range_min)
     return np.stack([r[keep] * np.cos(a[keep]), r[keep] * np.sin(a[keep]),
-                     np.zeros(int(keep.sum()))], 1), finite[keep]
+                     np.zeros(int(keep.sum()))], 1)
 
 
 class ObstacleLayer:
@@ -107,11 +98,8 @@ class ObstacleLayer:
     ``raytrace_min_range``, ``min_obstacle_height``, ``max_obstacle_height``)."""
 
     def __init__(self, size_x: int, size_y: int, resolution: float, params: dict,
-                 robot_radius: float, track_unknown: bool = False,
-                 distill_rays: bool = False, costmap_raytrace_max_range: float = 3.0):
+                 robot_radius: float, track_unknown: bool = False):
         self.size_x, self.size_y, self.res = size_x, size_y, resolution
-        self.distill_rays = distill_rays
-        self.rmax = float(costmap_raytrace_max_range)   # the costmap's own (distill_rays)
         self.default = UNKNOWN if track_unknown else FREE
         self.grid = np.full(size_x * size_y, self.default, np.uint8)
         self.origin_cell: tuple[int, int] | None = None
@@ -159,10 +147,7 @@ class ObstacleLayer:
             (z >= float(src.get("min_obstacle_height", 0.0)))
         return origin, points[keep]
 
-    def raytrace_freespace(self, src: dict, origin: np.ndarray, cloud: np.ndarray,
-                           hit: np.ndarray | None = None) -> None:
-        if self.distill_rays:
-            return self._distill_rays(origin, cloud, hit)
+    def raytrace_freespace(self, src: dict, origin: np.ndarray, cloud: np.ndarray) -> None:
         ox, oy = float(origin[0]), float(origin[1])
         start = self.world_to_map(ox, oy)
         if start is None:
@@ -194,33 +179,6 @@ class ObstacleLayer:
                                      min_cells):
                 self.grid[idx] = FREE
 
-    def _distill_rays(self, origin: np.ndarray, cloud: np.ndarray, hit: np.ndarray | None
-                      ) -> None:
-        """RollingCostmap's rays: clipped in metres, rasterised in full, a hit's end kept."""
-        from distill.runtime.raytrace import bresenham
-
-        start = self.world_to_map(float(origin[0]), float(origin[1]))
-        if start is None:
-            return
-        ox, oy = self.origin_cell
-        eps = 1e-6
-        c0 = (int(np.floor(origin[0] / self.res + eps)), int(np.floor(origin[1] / self.res + eps)))
-        for i, (wx, wy) in enumerate(cloud[:, :2].astype(np.float64)):
-            dx, dy = wx - origin[0], wy - origin[1]
-            length = math.hypot(dx, dy)
-            clipped = length > self.rmax
-            if clipped:
-                dx, dy = dx * self.rmax / length, dy * self.rmax / length
-            c1 = (int(np.floor((origin[0] + dx) / self.res + eps)),
-                  int(np.floor((origin[1] + dy) / self.res + eps)))
-            cells = bresenham(c0[1], c0[0], c1[1], c1[0])
-            if (hit is None or hit[i]) and not clipped:
-                cells = cells[:-1]
-            for r, c in cells:
-                r, c = r - oy, c - ox
-                if 0 <= r < self.size_y and 0 <= c < self.size_x:
-                    self.grid[r * self.size_x + c] = FREE
-
     def mark(self, src: dict, origin: np.ndarray, cloud: np.ndarray) -> None:
         sq_max = float(src.get("obstacle_max_range", 2.5)) ** 2
         sq_min = float(src.get("obstacle_min_range", 0.0)) ** 2
@@ -236,22 +194,14 @@ class ObstacleLayer:
             self.grid[cell[1] * self.size_x + cell[0]] = LETHAL
 
     def update(self, robot: tuple[float, float, float], observations: dict) -> None:
-        """One cycle: ``observations`` maps a source name to (origin xyz, points (N, 3)[, hit
-        flags for ``distill_rays``]), all in the global frame, or to nothing this cycle (the
-        buffer keeps only the latest, as with ``observation_persistence: 0``)."""
-        obs, hits = {}, {}
-        for n, o in observations.items():
-            if n in self.sources and o is not None:
-                hit = o[2] if len(o) > 2 else None
-                z = o[1][:, 2]
-                src = self.sources[n]
-                keep = (z <= float(src.get("max_obstacle_height", 0.0))) & \
-                    (z >= float(src.get("min_obstacle_height", 0.0)))
-                obs[n] = self.buffer(src, o[0], o[1])
-                hits[n] = None if hit is None else np.asarray(hit)[keep]
+        """One cycle: ``observations`` maps a source name to (origin xyz, points (N, 3)), both
+        in the global frame, or to nothing this cycle (the buffer keeps only the latest, as
+        with ``observation_persistence: 0``, and an absent one is skipped)."""
+        obs = {n: self.buffer(self.sources[n], *o) for n, o in observations.items()
+               if n in self.sources and o is not None}
         for n, (origin, cloud) in obs.items():
             if self.sources[n].get("clearing", False):
-                self.raytrace_freespace(self.sources[n], origin, cloud, hits[n])
+                self.raytrace_freespace(self.sources[n], origin, cloud)
         for n, (origin, cloud) in obs.items():
             if self.sources[n].get("marking", True):
                 self.mark(self.sources[n], origin, cloud)

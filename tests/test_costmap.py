@@ -281,7 +281,7 @@ def test_marking_respects_obstacle_max_range():
     assert cmap.stats["points_marked"] == 2 and cmap.stats["points_beyond_range"] == 1
 
 
-def test_clearing_frees_the_ray_and_keeps_the_end_cell_of_a_hit():
+def test_clearing_frees_the_ray_and_its_end_cell_and_marking_puts_a_hit_back():
     cmap = RollingCostmap(CostmapConfig(track_unknown=True), (RX, RY))
     assert (cmap.layer == NO_INFORMATION).all()
     end = (RX + 1.2, RY + 0.7)
@@ -289,11 +289,16 @@ def test_clearing_frees_the_ray_and_keeps_the_end_cell_of_a_hit():
     r0, c0 = cmap.centre_cell
     line = bresenham(r0, c0, *cell_of(cmap, *end))
     freed = {(int(r), int(c)) for r, c in np.argwhere(cmap.layer == 0)}
-    assert freed == {(int(r), int(c)) for r, c in line[:-1]}  # all but the hit's cell
-    assert cmap.layer[tuple(line[-1])] == NO_INFORMATION
-    cmap.clear_rays((RX, RY), [end], [False])  # a no-return ray clears its end too
-    assert cmap.layer[tuple(line[-1])] == 0
-    assert cmap.stats["rays_cleared"] == 2
+    assert freed == {(int(r), int(c)) for r, c in line}   # Nav2's bresenham2D: the last too
+    cmap.update((RX, RY), [Observation((RX, RY), [end], [True])])
+    assert lethal_cells(cmap) == {tuple(int(v) for v in line[-1])}   # marked after clearing
+    # a hit beyond the marking range clears its own cell, an earlier mark there included
+    far = (RX + 2.7, RY)
+    cmap.mark([far], (RX + 1.0, RY))            # seen closer, from elsewhere
+    assert cell_of(cmap, *far) in lethal_cells(cmap)
+    cmap.update((RX, RY), [Observation((RX, RY), [far], [True])])
+    assert cell_of(cmap, *far) not in lethal_cells(cmap)
+    assert cmap.stats["rays_cleared"] == 3
 
 
 def test_a_hit_beyond_raytrace_range_is_cleared_to_the_clip_only():
@@ -311,8 +316,10 @@ def test_inf_beam_clears_to_raytrace_range_without_marking():
     cmap.mark(np.array([[RX + 2.0, RY]]), (RX, RY))
     cmap.mark(np.array([[RX + 3.2, RY]]), (RX + 3.0, RY))  # seen by another sensor
     assert len(lethal_cells(cmap)) == 2
+    # Nav2's inf_is_valid: the beam becomes a point at range_max - 1e-4 (float32)
     ob = cmap.scan_observation([np.inf], 0.0, 0.1, 0.05, 10.0, (RX, RY, 0.0))
-    assert not ob.hit.any() and ob.points_xy[0] == pytest.approx([RX + 3.0, RY])
+    want = float(np.float32(10.0) - np.float32(1e-4))
+    assert ob.points_xy[0] == pytest.approx([RX + want, RY], abs=1e-9)
     cmap.update((RX, RY), [ob])
     row = cmap.layer[100]  # robot cell (100, 100); 3.0 m ahead is column 160
     assert (row[100:161] == 0).all()
@@ -534,7 +541,7 @@ def test_observation_validation():
 def test_compact_points_give_the_same_costmap():
     rng = np.random.default_rng(7)
     origin = np.array([0.1, -0.05])
-    pts = origin + rng.uniform(-4.0, 4.0, (5000, 2))
+    pts = origin + rng.uniform(-4.0, 4.0, (20000, 2))
     pts[:50] = np.nan
     full, small = RollingCostmap(), RollingCostmap()
     kept = small.compact(origin, pts)
@@ -568,13 +575,13 @@ def test_ray_table_clears_exactly_the_rasterised_cells(monkeypatch):
         monkeypatch.undo()
         np.testing.assert_array_equal(tab.layer, ras.layer)
         assert (tab.layer == 0).any() and (tab.layer == NO_INFORMATION).any(), trial
-    # and against the loop reference, one ray at a time: a hit keeps its end cell
+    # and against the loop reference, one ray at a time, its end cell included
     cm = RollingCostmap(CostmapConfig(track_unknown=True), (RX, RY))
     end = (RX - 1.3, RY + 0.45)
     cm.clear_rays((RX, RY), [end], [True])
     line = bresenham(*cm.centre_cell, *cell_of(cm, *end))
     assert {(int(r), int(c)) for r, c in np.argwhere(cm.layer == 0)} == \
-        {(int(r), int(c)) for r, c in line[:-1]}
+        {(int(r), int(c)) for r, c in line}
 
 
 @pytest.mark.parametrize("obstacle_max_range", [2.5, 3.5])
@@ -636,3 +643,71 @@ def test_corridor_width_inflation_follows_the_measured_width():
     assert cm.corridor_width == pytest.approx(1.2, abs=0.06)
     with pytest.raises(ValueError, match="class_radii"):
         CostmapConfig(class_radii={300: 0.2})
+
+
+# --- Nav2's rules, against the transcription of its obstacle layer ---------------------------
+
+
+def _nav2_layer(cfg, cmap):
+    from nav2_obstacle_layer import ObstacleLayer
+
+    src = {"observation_sources": "s",
+           "s": {"marking": True, "clearing": True, "raytrace_max_range": cfg.raytrace_max_range,
+                 "obstacle_max_range": cfg.obstacle_max_range}}
+    layer = ObstacleLayer(cfg.width_cells, cfg.height_cells, cfg.resolution, src,
+                          cfg.footprint_radius, track_unknown=True)
+    layer.place(cmap.origin_cell)
+    return layer
+
+
+def test_rays_clear_what_nav2s_raytrace_freespace_clears():
+    rng = np.random.default_rng(3)
+    cfg = CostmapConfig(width_cells=90, height_cells=70, track_unknown=True)
+    for trial in range(6):
+        cmap = RollingCostmap(cfg, (RX, RY))
+        nav2 = _nav2_layer(cfg, cmap)
+        origin = np.array([RX, RY]) + rng.uniform(-1.5, 1.5, 2)
+        ends = origin + rng.uniform(-5.0, 5.0, (300, 2))   # clipped, leaving the window
+        cmap.clear_rays(origin, ends, np.ones(len(ends), bool))
+        nav2.raytrace_freespace(nav2.sources["s"], origin, np.c_[ends, np.zeros(len(ends))])
+        np.testing.assert_array_equal(cmap.layer, nav2.layer(), err_msg=str(trial))
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.3, 1.0, 2.5])
+def test_footprint_is_nav2s_filled_polygon(yaw):
+    cfg = CostmapConfig(track_unknown=True, footprint_radius=0.22)
+    for dx in (0.0, 0.013, 0.031):
+        cmap = RollingCostmap(cfg, (RX + dx, RY - dx))
+        nav2 = _nav2_layer(cfg, cmap)
+        cmap.robot_yaw = yaw
+        cmap.clear_footprint()
+        nav2.clear_footprint((RX + dx, RY - dx, yaw))
+        np.testing.assert_array_equal(cmap.layer, nav2.layer())
+        assert 40 < (cmap.layer == FREE_SPACE).sum() < 80
+
+
+def test_a_depth_ray_leaves_the_lidars_mark_in_separate_layers():
+    for shared in (False, True):
+        cmap = RollingCostmap(CostmapConfig(lidar_clears_depth=shared), (RX, RY))
+        wall = cell_of(cmap, RX + 1.0, RY)
+        cmap.update((RX, RY), [Observation((RX, RY), [[RX + 1.0, RY]], [True])])
+        cmap.update((RX, RY), [Observation((RX, RY), [[RX + 2.0, RY]], [False], mark=False,
+                                           sensor=SENSOR_DEPTH)])
+        assert lethal_cells(cmap) == (set() if shared else {wall})
+
+
+def test_a_kept_mark_stays_under_a_mark_of_another_class_and_any_ray():
+    glass, wall = 4, 1
+    cmap = RollingCostmap(CostmapConfig(keep_classes=[glass]), (RX, RY))
+    a = cell_of(cmap, RX + 1.0, RY)
+    cmap.mark([[RX + 1.0, RY]], (RX, RY), classes=[glass], sensor=SENSOR_DEPTH)
+    cmap.mark([[RX + 1.0, RY]], (RX, RY), classes=[wall], sensor=SENSOR_DEPTH)
+    for sensor in (SENSOR_DEPTH, SENSOR_LIDAR):
+        cmap.clear_rays((RX, RY), [[RX + 2.0, RY]], [True], sensor)
+    assert lethal_cells(cmap) == {a}
+
+
+def test_a_beam_at_range_max_is_out_of_range_as_laser_geometry_has_it():
+    cmap = RollingCostmap(CostmapConfig(), (RX, RY))
+    ob = cmap.scan_observation([10.0, 9.5, 0.05], 0.0, 0.5, 0.05, 10.0, (RX, RY, 0.0))
+    assert len(ob.points_xy) == 2 and cmap.stats["beams_out_of_range"] == 1

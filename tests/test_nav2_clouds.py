@@ -37,7 +37,11 @@ def bag(tmp_path_factory):
         "rig.width=160", "rig.height=120", "workers=0"])), progress=False)
     replay(StoreSource(store), ["L", "L+D"], LabelBackend("relative_depth"), out=tmp / "o",
            bag=True, progress=False)
-    return read_bag(tmp / "o" / "replay_bag" / "replay_bag.mcap")
+    # with the frames' labels (an oracle) glass_keep has panes to keep: the kept layer
+    replay(StoreSource(store), ["L+D"], LabelBackend("relative_depth"), out=tmp / "k",
+           bag=True, progress=False, labels="truth")
+    return (*read_bag(tmp / "o" / "replay_bag" / "replay_bag.mcap"),
+            read_bag(tmp / "k" / "replay_bag" / "replay_bag.mcap"))
 
 
 def _matrix(tr) -> np.ndarray:
@@ -80,7 +84,7 @@ def _grid(msg) -> tuple[np.ndarray, tuple[int, int], float]:
 
 
 def test_every_marking_point_lands_on_a_lethal_cell_of_its_frame(bag):
-    frames, static = bag
+    frames, static, _ = bag
     assert len(frames) == 30 and set(static) == {"camera", "laser"}
     assert frames[0]["/l_d/obstacles"].header.frame_id == "camera"
     n_points = 0
@@ -98,7 +102,7 @@ def test_every_marking_point_lands_on_a_lethal_cell_of_its_frame(bag):
     assert "/l/obstacles" in frames[0] and len(frames[0]["/l/obstacles"].data) == 0
 
 
-def _rebuild(frames, static, ns, distill_rays):
+def _rebuild(frames, static, ns):
     """Nav2's layers, as the shipped params file wires them, fed the bag; per frame the
     lethal cells only ours has and only Nav2's has."""
     p = yaml.safe_load((ROOT / "conf" / "nav2" / "local_costmap.yaml").read_text())
@@ -106,8 +110,7 @@ def _rebuild(frames, static, ns, distill_rays):
     res = p["resolution"]
     n = int(round(p["width"] / res))
     names = [k for k in p["plugins"] if k != "inflation_layer"]
-    layers = [ObstacleLayer(n, n, res, p[k], p["robot_radius"], distill_rays=distill_rays,
-                            costmap_raytrace_max_range=3.0) for k in names]
+    layers = [ObstacleLayer(n, n, res, p[k], p["robot_radius"]) for k in names]
     out = []
     for fr in frames:
         ours, origin, _ = _grid(fr[f"{ns}/costmap"])
@@ -115,11 +118,12 @@ def _rebuild(frames, static, ns, distill_rays):
         robot = (T_ob[0, 3], T_ob[1, 3], math.atan2(T_ob[1, 0], T_ob[0, 0]))
         T_oc, T_ol = T_ob @ static["camera"], T_ob @ static["laser"]
         sc = fr["/scan"]
-        pts, finite = scan_to_cloud(np.asarray(sc.ranges), sc.angle_min, sc.angle_increment,
-                                    sc.range_min, sc.range_max, inf_is_valid=True)
-        obs = {"scan": (T_ol[:3, 3], pts @ T_ol[:3, :3].T + T_ol[:3, 3], finite)}
+        pts = scan_to_cloud(np.asarray(sc.ranges), sc.angle_min, sc.angle_increment,
+                            sc.range_min, sc.range_max, inf_is_valid=True)
+        obs = {"scan": (T_ol[:3, 3], pts @ T_ol[:3, :3].T + T_ol[:3, 3])}
         if f"{ns}/clearing" in fr:
-            for src, topic in (("depth_marking", "obstacles"), ("depth_clearing", "clearing")):
+            for src, topic in (("depth_marking", "obstacles"), ("depth_clearing", "clearing"),
+                               ("kept", "kept")):
                 obs[src] = (T_oc[:3, 3], _xyz(fr[f"{ns}/{topic}"]) @ T_oc[:3, :3].T + T_oc[:3, 3])
         for layer in layers:
             layer.place(origin)
@@ -129,18 +133,15 @@ def _rebuild(frames, static, ns, distill_rays):
     return np.array(out)
 
 
-def test_nav2_layers_fed_the_bag_rebuild_the_costmap_but_for_our_ray_rules(bag):
-    frames, static = bag
-    # with our two ray rules in the transcription (docs/runtime.md, "Nav2"), LiDAR alone:
-    # cell for cell
-    assert _rebuild(frames, static, "/l", distill_rays=True)[:, :2].sum() == 0
-    # L+D: nothing of ours is missing; what Nav2's separate scan layer keeps that our depth
-    # rays cleared (the one-way clearing) is a few cells in the whole run
-    ld = _rebuild(frames, static, "/l_d", distill_rays=True)
-    assert ld[:, 0].sum() == 0 and ld[:, 1].sum() <= 5
-    # Nav2's own ray rules: the difference is those rules' cells, counted (0.06 % measured)
-    own = _rebuild(frames, static, "/l_d", distill_rays=False)
-    assert 0 < own[:, :2].sum() < 0.002 * own[:, 2].sum()
+def test_nav2_layers_fed_the_bag_rebuild_the_costmap_cell_for_cell(bag):
+    frames, static, (kept_frames, kept_static) = bag
+    for ns in ("/l", "/l_d"):
+        diff = _rebuild(frames, static, ns)
+        assert diff[:, :2].sum() == 0, (ns, diff[:, :2].tolist())
+    # the panes glass_keep holds: their own layer, which no ray clears
+    assert sum(len(_xyz(f["/l_d/kept"])) for f in kept_frames) > 0
+    diff = _rebuild(kept_frames, kept_static, "/l_d")
+    assert diff[:, :2].sum() == 0, diff[:, :2].tolist()
 
 
 def test_the_shipped_params_file_is_the_generated_one(capsys):
@@ -148,7 +149,8 @@ def test_the_shipped_params_file_is_the_generated_one(capsys):
     assert capsys.readouterr().out == (ROOT / "conf" / "nav2" / "local_costmap.yaml").read_text()
     p = nav2_params(named_config("L+D"))["local_costmap"]["local_costmap"]["ros__parameters"]
     depth = p["depth_layer"]
-    assert p["plugins"] == ["scan_layer", "depth_layer", "inflation_layer"]
+    assert p["plugins"] == ["scan_layer", "depth_layer", "kept_layer", "inflation_layer"]
+    assert p["kept_layer"]["kept"]["marking"] and not p["kept_layer"]["kept"]["clearing"]
     assert depth["depth_marking"]["marking"] and not depth["depth_marking"]["clearing"]
     assert depth["depth_clearing"]["clearing"] and not depth["depth_clearing"]["marking"]
     assert depth["depth_marking"]["topic"] == "/distill_fusion/obstacles"
@@ -159,7 +161,7 @@ def test_the_shipped_params_file_is_the_generated_one(capsys):
     assert "class-aware" in capsys.readouterr().err
 
 
-def test_observation_clouds_hold_back_pending_and_footprint_points_and_clip_rays():
+def test_observation_clouds_hold_back_pending_and_footprint_points():
     cm = RollingCostmap(CostmapConfig(), (0.0, 0.0))
     cam = np.array([0.1, 0.0, 0.3])
     # three learned points in one cell 1 m ahead (pending: persistence 3 of 5, first frame),
@@ -175,15 +177,13 @@ def test_observation_clouds_hold_back_pending_and_footprint_points_and_clip_rays
 
     cm.update((0.0, 0.0), [Observation(cam[:2], world[3:], np.ones(3, bool), True, True,
                                        sensor=SENSOR_DEPTH)])
-    out = observation_clouds(cloud, world, src, cam[:2], cam, cm, pers, clearing=True)
+    out = observation_clouds(cloud, world, src, None, cam[:2], cm, pers, clearing=True)
     assert out.marking.tolist() == [cloud[3].tolist()]     # the ToF point only
     assert out.under_footprint == 1
     rows, cols, _ = cm.world_to_cell(out.marking[:, :2].astype(np.float64))
     assert (cm.layer[rows, cols] == LETHAL).all()
-    reach = np.hypot(*(out.clearing[:, :2] - cam[:2]).T)
-    assert len(out.clearing) == 6 and reach.max() == pytest.approx(3.0, abs=1e-5)
-    assert np.allclose(out.clearing[:5], cloud[:5])      # the short rays stay as they are
-    none = observation_clouds(cloud, world, src, cam[:2], cam, cm, pers, clearing=False)
+    assert np.array_equal(out.clearing, cloud)   # every ray, as it is (the costmap clips)
+    none = observation_clouds(cloud, world, src, None, cam[:2], cm, pers, clearing=False)
     assert len(none.clearing) == 0
     T = np.eye(4)
     T[:3, :3] = [[0, 0, 1], [-1, 0, 0], [0, -1, 0]]     # optical frame: z ahead, x right

@@ -2,8 +2,8 @@
 # `python -m distill.runtime.nav2_params --config L+D`; docs/runtime.md, "Nav2").
 # scan_layer: the LiDAR as Nav2 reads it. depth_layer: the node's marking cloud
 # (~/obstacles) and clearing cloud (~/clearing), published in the depth camera's frame.
-# The depth layer's ranges and height band are wider than the costmap's on purpose: the
-# node already applied them, so Nav2 drops nothing the node kept.
+# The depth layer's marking range and height band are wider than the costmap's on purpose:
+# the node already applied them, so Nav2 drops nothing the node kept.
 local_costmap:
   local_costmap:
     ros__parameters:
@@ -21,6 +21,7 @@ local_costmap:
       plugins:
       - scan_layer
       - depth_layer
+      - kept_layer
       - inflation_layer
       scan_layer:
         plugin: nav2_costmap_2d::ObstacleLayer
@@ -52,7 +53,7 @@ local_costmap:
           marking: true
           clearing: false
           obstacle_max_range: 3.683
-          raytrace_max_range: 3.5
+          raytrace_max_range: 3.0
           min_obstacle_height: 0.04
           max_obstacle_height: 2.01
         depth_clearing:
@@ -61,7 +62,24 @@ local_costmap:
           marking: false
           clearing: true
           obstacle_max_range: 3.683
-          raytrace_max_range: 3.5
+          raytrace_max_range: 3.0
+          min_obstacle_height: 0.04
+          max_obstacle_height: 2.01
+      kept_layer:
+        plugin: nav2_costmap_2d::ObstacleLayer
+        enabled: true
+        footprint_clearing_enabled: true
+        combination_method: 1
+        min_obstacle_height: 0.04
+        max_obstacle_height: 2.01
+        observation_sources: kept
+        kept:
+          topic: /distill_fusion/kept
+          data_type: PointCloud2
+          marking: true
+          clearing: false
+          obstacle_max_range: 3.683
+          raytrace_max_range: 3.0
           min_obstacle_height: 0.04
           max_obstacle_height: 2.01
       inflation_layer:

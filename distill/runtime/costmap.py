@@ -18,7 +18,7 @@ The obstacle layer holds only 0 (free), 254 (lethal) and 255 (unknown; only with
 ``track_unknown``). Per :meth:`RollingCostmap.update`: re-centre the window, clear along every
 clearing ray (Nav2's Bresenham: :mod:`distill.runtime.raytrace`), mark every marking point
 within ``obstacle_max_range``, then free the robot footprint. Marks persist until a later ray
-passes through them.
+of their sensor passes through them.
 
 :meth:`RollingCostmap.costs` combines the layer with inflation (:mod:`distill.runtime.inflation`)
 by ``max``; an unknown (255) cell takes the inflation cost wherever that is > 0 (lethal,
@@ -26,10 +26,17 @@ inscribed or inflated), so it stays 255 only where no inflation applies. This is
 ``inflate_unknown: true``; with Nav2's default (false) unknown cells only become 253 inside the
 inscribed radius.
 
-Choices beyond Nav2's documentation: a ray is rasterised in full (range-clipped, in metres)
-and its cells outside the window dropped, instead of first moving the end point onto the window
-edge, so the cells a ray clears do not depend on where the window is; a hit's own end cell is
-never cleared, so a hit beyond ``obstacle_max_range`` leaves an earlier mark in its cell intact.
+The rays, the scan and the footprint follow ``nav2_costmap_2d``'s obstacle layer rule for
+rule, so that Nav2's own layers fed the node's clouds rebuild this layer cell for cell
+(``tests/test_nav2_clouds.py``): a ray's end is moved onto the window's edge, the ray is
+clipped in cells along its major axis and frees its last cell too (marking, after all
+clearing, marks it again); each sensor's rays clear only that sensor's marks, as Nav2's
+separate layers for the scan and for depth do (``lidar_clears_depth``); the footprint is the
+16-point polygon of ``makeFootprintFromRadius`` filled by ``convexFillCells``. Marks of
+``keep_classes`` are a layer of their own that no ray clears. Ours: points go to cells by
+``floor(x / res + 1e-6)`` (Nav2 truncates ``(x - origin) / res``; the two differ only on a
+cell's edge), and the marking distance is measured in the plane (Nav2's is 3D; the node's
+marking cloud is pre-filtered, and the Nav2 params give Nav2 a longer range).
 
 Inflation, the cost scale and the OccupancyGrid mapping live in :mod:`distill.runtime.inflation`,
 the Bresenham rays and the ray table in :mod:`distill.runtime.raytrace` (split off to keep each
@@ -74,10 +81,14 @@ from distill.runtime.raytrace import (  # noqa: F401
     _RayTable,
     bresenham,
     bresenham_rays,
+    clip_to_window,
+    clipped_steps,
 )
 
 NO_CLASS = 255        # a cell without a semantic class (class-aware inflation)
 SENSOR_LIDAR, SENSOR_DEPTH = 0, 1   # Observation.sensor: who marks and clears
+KEPT = 1 << 2        # owner bit of a mark of a kept class (keep_classes): no ray clears it
+FOOTPRINT_POINTS = 16   # Nav2's makeFootprintFromRadius: a 16-point polygon
 
 _CELL_EPS = 1e-6  # cells: a coordinate on a cell edge goes to the cell it names
 
@@ -116,8 +127,8 @@ class CostmapConfig:
     # ObstacleLayer with both observation sources; docs/runtime.md, "Who clears what")
     lidar_clears_depth: bool = False
     # class ids whose marks no ray clears (safeguards.glass_keep: a pane the glass rule placed
-    # stays when, closer in, depth looks through it); the window, a recovery's clear() or a
-    # mark of another class still replace them
+    # stays when, closer in, depth looks through it): a layer of their own (owner bit KEPT)
+    # that only the window, the footprint and a recovery's clear() empty
     keep_classes: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
@@ -335,40 +346,38 @@ class RollingCostmap:
             self._table = _ray_table(reach, self.layer.shape[1] + 2 * reach)
         return self._table
 
-    def _ray_ends(self, o: FloatArray, x: FloatArray, y: FloatArray
-                  ) -> tuple[IntArray, IntArray, BoolArray, FloatArray]:
-        """Rays from ``o`` by finite offsets ``x, y`` (m; clipped in place): each end's cell
-        relative to the origin's cell (row, col deltas within the reach), whether the ray was
-        clipped to ``raytrace_max_range``, and its squared length before clipping (as
-        :meth:`mark` computes it; inf for absurdly far points)."""
-        with np.errstate(over="ignore"):
-            d2 = x * x + y * y
-        length = np.hypot(x, y)   # no overflow: far points clip correctly
-        rmax = self.config.raytrace_max_range
-        clipped = length > rmax
-        if clipped.any():
-            f = rmax / length[clipped]
-            x[clipped] *= f
-            y[clipped] *= f
-        res, reach = self.config.resolution, self._reach
-        ocx, ocy = self._lattice(o)
-        dc = np.floor((x + o[0]) / res + _CELL_EPS).astype(np.int64) - ocx
-        dr = np.floor((y + o[1]) / res + _CELL_EPS).astype(np.int64) - ocy
-        # np.maximum / np.minimum: the same as np.clip without its Python-side dispatch
-        return (np.minimum(np.maximum(dr, -reach), reach),
-                np.minimum(np.maximum(dc, -reach), reach), clipped, d2)
+    def _ray_ends(self, o: FloatArray, ends: FloatArray
+                  ) -> tuple[IntArray, IntArray, IntArray, BoolArray]:
+        """Nav2's ray ends for rays from ``o`` to finite ``ends`` (N, 2): each end moved onto
+        the window's edge (:func:`~.raytrace.clip_to_window`), its window cell (row, col),
+        the major-axis steps the ray takes (clipped at ``ceil(raytrace_max_range /
+        resolution)`` cells, :func:`~.raytrace.clipped_steps`), and whether the end lies in
+        the window (Nav2 skips the others)."""
+        res = self.config.resolution
+        h, w = self.layer.shape
+        lo = self.origin_xy
+        x, y = clip_to_window(o, ends[:, 0], ends[:, 1], lo, (lo[0] + w * res, lo[1] + h * res))
+        rows, cols, inside = self.world_to_cell(np.stack([x, y], 1))
+        orow, ocol, _ = self.world_to_cell(o[None])
+        steps = clipped_steps(rows - orow[0], cols - ocol[0],
+                              int(max(0.0, math.ceil(self.config.raytrace_max_range / res))))
+        return rows, cols, steps, inside
 
     def clear_rays(self, origin_xy: npt.ArrayLike, end_xy: npt.ArrayLike,
                    hit: npt.ArrayLike, sensor: int = SENSOR_LIDAR) -> None:
-        """Free the cells on the rays from the sensor origin to each end point.
+        """Free the cells on the rays from the sensor origin to each end point, by Nav2's
+        rules (``ObstacleLayer::raytraceFreespace``): the end moved onto the window's edge,
+        the ray clipped at ``raytrace_max_range`` in cells along its major axis, every cell
+        up to and including the last one freed (a hit's own cell too: marking, which runs
+        after all clearing, marks it again when the hit marks). ``hit`` is checked against
+        the end points and otherwise unused here. An origin outside the window skips the
+        rays (``stats['origins_outside']``), as Nav2.
 
-        Rays are clipped to ``raytrace_max_range``. A hit's own end cell is kept (the obstacle
-        is there); a no-return ray, or a hit beyond the range clip, is cleared to its end.
-        An origin outside the window skips the rays (``stats['origins_outside']``), as Nav2.
-        Rays come from a table of every ray within the reach, built on first use (about 3 MB
-        and 20 ms at the defaults, shared by costmaps of one size); a reach too long for it
-        rasterises each frame's rays. With ``lidar_clears_depth=false`` a LiDAR ray frees
-        only cells that no depth point marked; no ray frees a cell of ``keep_classes``.
+        Each sensor clears only its own marks, as Nav2's separate obstacle layers for the
+        scan and for depth do (``lidar_clears_depth=false``); with ``true`` every ray clears
+        both. No ray clears a mark of ``keep_classes`` (:data:`KEPT`). Unclipped rays come
+        from a table of every ray within the reach, built on first use (about 3 MB and
+        20 ms at the defaults, shared by costmaps of one size); clipped ones are rasterised.
         """
         o = np.asarray(origin_xy, np.float64).reshape(2)
         ends = np.asarray(end_xy, np.float64).reshape(-1, 2)
@@ -383,48 +392,44 @@ class RollingCostmap:
             self.stats["origins_outside"] += 1
             return
         orow, ocol = int(orow[0]), int(ocol[0])
-        dr, dc, clipped, _ = self._ray_ends(o, ends[:, 0] - o[0], ends[:, 1] - o[1])
-        keep_end = hit_a & ~clipped
-        # rays that end in the same cell (and treat it alike) free the same cells: trace one
-        # of each (a depth cloud has many points per cell)
-        reach = self._reach
-        side = 2 * reach + 1
-        ids = (dr + reach) * side + dc + reach
-        first = _first_per_key(ids * 2 + keep_end)
-        ids, dr, dc, keep_end = ids[first], dr[first], dc[first], keep_end[first]
+        rows, cols, steps, ok = self._ray_ends(o, ends)
         h, w = self.layer.shape
+        # rays that end in the same cell free the same cells: trace one of each (a depth
+        # cloud has many points per cell)
+        first = _first_per_key(np.where(ok, rows * w + cols, -1))
+        first = first[ok[first]]
+        rows, cols, steps = rows[first], cols[first], steps[first]
+        dr, dc = rows - orow, cols - ocol
+        reach = self._reach
         table = self._ray_table()
-        if table is not None:
-            # each ray's cells are a slice of the table; a kept end cell is its last one
-            lens = table.length[ids] - keep_end
+        full = steps == np.maximum(np.abs(dr), np.abs(dc))
+        in_table = full & (np.abs(dr) <= reach) & (np.abs(dc) <= reach) if table is not None \
+            else np.zeros(len(rows), bool)
+        freed = np.zeros((h, w), bool)
+        if in_table.any():   # each ray's cells are a slice of the table
+            ids = (dr[in_table] + reach) * (2 * reach + 1) + dc[in_table] + reach
+            lens = table.length[ids]
             idx = np.repeat(table.start[ids] - (np.cumsum(lens) - lens), lens) \
                 + np.arange(int(lens.sum()))
             hp, wp = h + 2 * reach, w + 2 * reach
             grid = np.zeros(hp * wp, bool)
             grid[(orow + reach) * wp + ocol + reach + table.flat[idx]] = True
-            freed = grid.reshape(hp, wp)[reach:reach + h, reach:reach + w]
-        else:
-            m = len(ids)
-            ray, k, n, rows, cols = _ray_cells(np.full(m, orow), np.full(m, ocol),
-                                               orow + dr, ocol + dc)
-            sel = ((rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-                   & ~((k == n) & keep_end[ray]))
-            freed = (rows[sel], cols[sel])
-        if self.config.keep_classes:   # kept classes' marks stay whatever passes
-            if isinstance(freed, tuple):
-                stay = np.isin(self.classes[freed], self.config.keep_classes)
-                freed = (freed[0][~stay], freed[1][~stay])
-            else:
-                freed = freed & ~np.isin(self.classes, self.config.keep_classes)
-        if sensor == SENSOR_LIDAR and not self.config.lidar_clears_depth:
-            depth = (self.owner[freed] & (1 << SENSOR_DEPTH)) > 0
-            self.owner[freed] = np.where(depth, np.uint8(1 << SENSOR_DEPTH), np.uint8(0))
-            self.layer[freed] = np.where(depth, self.layer[freed], np.uint8(FREE_SPACE))
-            self.classes[freed] = np.where(depth, self.classes[freed], np.uint8(NO_CLASS))
-        else:
-            self.layer[freed] = FREE_SPACE
-            self.classes[freed] = NO_CLASS
-            self.owner[freed] = 0
+            freed |= grid.reshape(hp, wp)[reach:reach + h, reach:reach + w]
+        rest = ~in_table
+        if rest.any():   # the first steps + 1 cells of each line (all in the window)
+            m = int(rest.sum())
+            ray, k, _, rr, cc = _ray_cells(np.full(m, orow), np.full(m, ocol), rows[rest],
+                                           cols[rest])
+            sel = k <= steps[rest][ray]
+            freed[rr[sel], cc[sel]] = True
+        bits = (1 << SENSOR_LIDAR) | (1 << SENSOR_DEPTH) if self.config.lidar_clears_depth \
+            else 1 << sensor
+        self.owner[freed] &= np.uint8(~bits & 0xFF)
+        gone = freed & (self.owner == 0)
+        self.layer[gone] = FREE_SPACE
+        self.classes[gone] = NO_CLASS
+        if sensor == SENSOR_DEPTH:   # a LiDAR mark left where depth's was cleared: no class
+            self.classes[freed & (self.owner == 1 << SENSOR_LIDAR)] = NO_CLASS
         self.stats["rays_cleared"] += int(ends.shape[0])
 
     def mark(self, points_xy: npt.ArrayLike, origin_xy: npt.ArrayLike,
@@ -453,6 +458,9 @@ class RollingCostmap:
             k = rest[0][near][inside]
             order = np.argsort(self._class_radius(k), kind="stable")  # largest radius last
             self.classes[r[order], c[order]] = k[order]
+            if self.config.keep_classes:   # kept until the window, the footprint or clear()
+                kept = np.isin(k, self.config.keep_classes)
+                self.owner[r[kept], c[kept]] |= np.uint8(KEPT)
 
     def _class_radius(self, k: npt.NDArray[np.uint8]) -> FloatArray:
         radii = self.config.class_radii or {}
@@ -468,21 +476,50 @@ class RollingCostmap:
         self.classes[:] = NO_CLASS
         self.owner[:] = 0
 
+    def footprint_cells(self) -> tuple[IntArray, IntArray]:
+        """(rows, cols) Nav2's footprint clearing frees: the robot's circle as
+        ``makeFootprintFromRadius`` gives it (16 points, rotated by the robot's yaw), filled
+        by ``Costmap2D::convexFillCells`` (the outline's Bresenham lines, then per column
+        the span its walk takes). None (empty) when a corner is outside the window, as
+        Nav2's ``setConvexPolygonCost`` then fills nothing."""
+        rad = self.config.footprint_radius
+        a = np.arange(FOOTPRINT_POINTS) * 2 * math.pi / FOOTPRINT_POINTS
+        fx, fy = np.cos(a) * rad, np.sin(a) * rad
+        c, s = math.cos(self.robot_yaw), math.sin(self.robot_yaw)
+        x, y = self.robot_xy
+        rows, cols, inside = self.world_to_cell(np.stack([x + fx * c - fy * s,
+                                                          y + fx * s + fy * c], 1))
+        empty = np.zeros(0, np.int64)
+        if not inside.all():
+            return empty, empty
+        nxt = np.roll(np.arange(FOOTPRINT_POINTS), -1)
+        _, _, _, rr, cc = _ray_cells(rows, cols, rows[nxt], cols[nxt])
+        order = np.argsort(cc, kind="stable")   # its bubble sort by x is stable
+        px, py = cc[order].tolist(), rr[order].tolist()
+        fill_r, fill_c, i = [], [], 0
+        for col in range(px[0], px[-1] + 1):
+            if i >= len(px) - 1:
+                break
+            lo, hi = (py[i], py[i + 1]) if py[i] < py[i + 1] else (py[i + 1], py[i])
+            i += 2
+            while i < len(px) and px[i] == col:
+                if py[i] < lo:
+                    lo = py[i]
+                elif py[i] > hi:
+                    hi = py[i]
+                i += 1
+            fill_r += range(lo, hi + 1)
+            fill_c += [col] * (hi - lo + 1)
+        return (np.concatenate([rr, np.asarray(fill_r, np.int64)]),
+                np.concatenate([cc, np.asarray(fill_c, np.int64)]))
+
     def clear_footprint(self) -> None:
-        """Free every cell whose centre is within ``footprint_radius`` of the robot."""
-        res, rad = self.config.resolution, self.config.footprint_radius
-        rr, rc = self.centre_cell
-        span = int(math.ceil(rad / res)) + 1
-        h, w = self.layer.shape
-        r = np.arange(max(0, rr - span), min(h, rr + span + 1))
-        c = np.arange(max(0, rc - span), min(w, rc + span + 1))
-        cy = (self.origin_cell[1] + r + 0.5) * res - self.robot_xy[1]
-        cx = (self.origin_cell[0] + c + 0.5) * res - self.robot_xy[0]
-        inside = cy[:, None] ** 2 + cx[None, :] ** 2 <= rad * rad
-        if r.size and c.size:
-            self.layer[r[0]:r[-1] + 1, c[0]:c[-1] + 1][inside] = FREE_SPACE
-            self.classes[r[0]:r[-1] + 1, c[0]:c[-1] + 1][inside] = NO_CLASS
-            self.owner[r[0]:r[-1] + 1, c[0]:c[-1] + 1][inside] = 0
+        """Free the cells under the robot's footprint (:meth:`footprint_cells`), every
+        sensor's marks and the kept ones: Nav2's ``footprint_clearing_enabled``."""
+        r, c = self.footprint_cells()
+        self.layer[r, c] = FREE_SPACE
+        self.classes[r, c] = NO_CLASS
+        self.owner[r, c] = 0
 
     def measure_corridor_width(self, steps_per_cell: int = 2) -> float | None:
         """The free width across the robot (m): the distances to the first lethal cell on
@@ -530,34 +567,35 @@ class RollingCostmap:
                 ) -> FloatArray | tuple[FloatArray, npt.NDArray[np.uint8]]:
         """Obstacle points (all hits) reduced to those that decide the update.
 
-        Keeps one point per clearing-ray end cell (and clip flag, and class): one that
-        :meth:`mark` marks (closer than ``obstacle_max_range``) wherever the cell has one.
-        The cell is marked iff any of its points is, and every point of a cell clears the same
-        ray; a point that is both marked and clipped (only when ``obstacle_max_range`` exceeds
-        ``raytrace_max_range``) is always kept. The costmap after :meth:`update` is the same
-        as with every point, and a depth cloud of tens of thousands of points becomes a few
-        hundred. Points are taken relative to this window (call :meth:`update_origin` first).
+        Keeps one point per clearing-ray end cell (and class): one that :meth:`mark` marks
+        (closer than ``obstacle_max_range``) wherever the cell has one. A ray depends only on
+        its origin's cell and its end cell (after the move onto the window's edge), and a
+        point in the window marks its own cell, which is that end cell; so the cell is marked
+        iff any of its points is, and every point of a cell clears the same ray. The costmap
+        after :meth:`update` is the same as with every point, and a depth cloud of tens of
+        thousands of points becomes a few hundred. Points whose end falls outside the window
+        (Nav2 skips them) are left out. Points are taken relative to this window (call
+        :meth:`update_origin` first).
         """
         o = np.asarray(origin_xy, np.float64).reshape(2)
         p = np.asarray(points_xy, np.float64).reshape(-1, 2)
         cls = None if classes is None else np.asarray(classes, np.uint8).reshape(-1)
-        x, y = p[:, 0] - o[0], p[:, 1] - o[1]
-        fin = np.isfinite(x) & np.isfinite(y)
+        fin = np.isfinite(p).all(1)
         if not fin.all():
-            p, x, y = p[fin], x[fin], y[fin]
+            p = p[fin]
             cls = None if cls is None else cls[fin]
         if len(p) == 0 or not (np.isfinite(o).all() and np.abs(o).max() < 1e9):
             return p if cls is None else (p, cls)
-        dr, dc, clipped, d2 = self._ray_ends(o, x, y)
-        near = d2 < self.config.obstacle_max_range ** 2
-        reach = self._reach
-        key = (((dr + reach) * (2 * reach + 1) + dc + reach) << 1) | clipped
+        rows, cols, _, ok = self._ray_ends(o, p)
+        d = p - o
+        with np.errstate(over="ignore"):
+            near = d[:, 0] ** 2 + d[:, 1] ** 2 < self.config.obstacle_max_range ** 2
+        marks = near & self.world_to_cell(p)[2]   # in range and in the window: marks its cell
+        key = rows * self.layer.shape[1] + cols
         if cls is not None:
             key = (key << 8) | cls
-        keep = _first_per_key((key << 1) | ~near)   # a marking point first in its group
-        both = clipped & near
-        if both.any():
-            keep = np.union1d(keep, np.flatnonzero(both))
+        keep = _first_per_key(np.where(ok, (key << 1) | ~marks, -1))  # a marking point first
+        keep = keep[ok[keep]]
         return p[keep] if cls is None else (p[keep], cls[keep])
 
     def update(self, robot_xy: npt.ArrayLike, observations: list[Observation],
@@ -591,28 +629,28 @@ class RollingCostmap:
     def scan_observation(self, ranges: npt.ArrayLike, angle_min: float, angle_increment: float,
                          range_min: float, range_max: float,
                          sensor_pose_xyyaw: tuple[float, float, float]) -> Observation:
-        """A sensor_msgs/LaserScan as a world-frame :class:`Observation` (REP-117).
-
-        +inf (no return) -> a no-hit clearing ray of ``raytrace_max_range`` (Nav2
-        ``inf_is_valid``), never marked; NaN and -inf are ignored and counted in
-        ``stats['dropped_nonfinite']``; finite ranges outside [range_min, range_max] are
-        ignored and counted in ``stats['beams_out_of_range']``.
+        """A sensor_msgs/LaserScan as a world-frame :class:`Observation` (REP-117), as Nav2's
+        obstacle layer takes it with ``inf_is_valid: true``: +inf (no return) becomes
+        ``range_max - 1e-4`` (``laserScanValidInfCallback``, in float32), then laser_geometry
+        keeps the ranges in ``[range_min, range_max)``. Every kept beam clears its ray and
+        marks where it is closer than ``obstacle_max_range`` (a no-return beam too, on a
+        LiDAR whose range_max is that short, as in Nav2). NaN and -inf are ignored and
+        counted in ``stats['dropped_nonfinite']``; finite ranges outside ``[range_min,
+        range_max)`` in ``stats['beams_out_of_range']``.
         """
-        r = np.asarray(ranges, np.float64).reshape(-1)
+        r = np.asarray(ranges, np.float32).reshape(-1)
         sx, sy, yaw = (float(v) for v in sensor_pose_xyyaw)
         angles = yaw + angle_min + angle_increment * np.arange(r.size)
-        no_return = np.isposinf(r)
-        bad = np.isnan(r) | np.isneginf(r)
         finite = np.isfinite(r)
-        out_of_range = finite & ((r < range_min) | (r > range_max))
-        hit = finite & ~out_of_range
+        bad = np.isnan(r) | np.isneginf(r)
+        r = np.where(np.isposinf(r), np.float32(range_max) - np.float32(1e-4), r)
+        r64 = r.astype(np.float64)
+        use = (r64 < float(np.float32(range_max))) & (r64 >= float(np.float32(range_min)))
         self.stats["dropped_nonfinite"] += int(bad.sum())
-        self.stats["beams_out_of_range"] += int(out_of_range.sum())
-        use = hit | no_return
-        dist = np.where(no_return, self.config.raytrace_max_range, r)[use]
-        a = angles[use]
+        self.stats["beams_out_of_range"] += int((finite & ~use).sum())
+        dist, a = r64[use], angles[use]
         pts = np.stack([sx + dist * np.cos(a), sy + dist * np.sin(a)], axis=1)
-        return Observation(np.array([sx, sy]), pts, hit[use])
+        return Observation(np.array([sx, sy]), pts, np.ones(len(pts), bool))
 
     # -- output --------------------------------------------------------------------------------
 

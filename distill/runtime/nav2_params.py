@@ -7,12 +7,15 @@ keeps, built by Nav2 from what the robot publishes:
   ``inf_is_valid``), with the costmap's ``obstacle_max_range`` and ``raytrace_max_range``;
 * ``depth_layer``: an ``ObstacleLayer`` on the node's two clouds
   (:mod:`distill.runtime.observation_clouds`): ``~/obstacles`` marks (``marking: true,
-  clearing: false``), ``~/clearing`` clears (``marking: false, clearing: true``). The node
-  already applied the marking range and clipped the rays, so this layer's
-  ``obstacle_max_range`` and ``raytrace_max_range`` are set a little longer than the
-  costmap's, and its height band a centimetre wider than the cloud's: Nav2 then drops
-  nothing the node kept. The layer is apart from the scan's, as the costmap keeps depth
-  marks from LiDAR clearing (``costmap.lidar_clears_depth: false``, the default);
+  clearing: false``), ``~/clearing`` clears (``marking: false, clearing: true``) with the
+  costmap's ``raytrace_max_range``, as the costmap clips its rays by Nav2's rules. The node
+  already applied the marking range (in the plane; Nav2's test is 3D from the camera), so
+  this layer's ``obstacle_max_range`` is set longer than the costmap's and its height band a
+  centimetre wider than the cloud's: Nav2 then drops nothing the node kept. The layer is
+  apart from the scan's, as each sensor clears only its own marks in the costmap
+  (``costmap.lidar_clears_depth: false``, the default);
+* ``kept_layer`` (with ``safeguards.glass_keep``): an ``ObstacleLayer`` on ``~/kept``,
+  marking only, so no ray clears the panes' marks, as in the costmap;
 * ``inflation_layer``: Nav2's ``InflationLayer`` with the costmap's radius and scale.
 
 Run ``python -m distill.runtime.nav2_params --config L+D > nav2_local_costmap.yaml`` (the
@@ -31,7 +34,7 @@ import yaml
 
 NODE = "distill_fusion"   # the node's name: ~/obstacles is /distill_fusion/obstacles
 HEIGHT_SLACK = 0.01       # m: the depth layer's height band is this much wider than the cloud's
-RANGE_SLACK = 0.5         # m: the depth layer's ranges are this much longer than the costmap's
+RANGE_SLACK = 0.5         # m: the depth layer's marking range is this much longer (3D vs plane)
 
 
 def nav2_params(cfg: Any, scan_topic: str = "/scan", node: str = NODE) -> dict[str, Any]:
@@ -74,7 +77,7 @@ def nav2_params(cfg: Any, scan_topic: str = "/scan", node: str = NODE) -> dict[s
                              "clears; the params file has the depth layer apart (false)")
         lo, hi = float(cloud.z_min) - HEIGHT_SLACK, float(cloud.z_max) + HEIGHT_SLACK
         band = {"min_obstacle_height": lo, "max_obstacle_height": hi}
-        reach = float(cm.raytrace_max_range) + RANGE_SLACK
+        reach = float(cm.raytrace_max_range)
         # the marking test is in 3D from the camera: longer than any point the node marked
         mark_reach = math.hypot(float(cm.obstacle_max_range), hi - lo) + RANGE_SLACK
         plugins.append("depth_layer")
@@ -90,6 +93,16 @@ def nav2_params(cfg: Any, scan_topic: str = "/scan", node: str = NODE) -> dict[s
                                "marking": False, "clearing": True,
                                "obstacle_max_range": round(mark_reach, 3),
                                "raytrace_max_range": reach, **band}}
+        if cfg.use_learned and cfg.safeguards.glass_keep:
+            plugins.append("kept_layer")
+            p["kept_layer"] = {
+                "plugin": "nav2_costmap_2d::ObstacleLayer", "enabled": True,
+                "footprint_clearing_enabled": True, "combination_method": 1, **band,
+                "observation_sources": "kept",
+                "kept": {"topic": f"/{node}/kept", "data_type": "PointCloud2",
+                         "marking": True, "clearing": False,
+                         "obstacle_max_range": round(mark_reach, 3),
+                         "raytrace_max_range": reach, **band}}
     plugins.append("inflation_layer")
     p["inflation_layer"] = {"plugin": "nav2_costmap_2d::InflationLayer",
                             "inflation_radius": float(max(cm.inflation_radius,
@@ -104,8 +117,8 @@ HEADER = """\
 # `python -m distill.runtime.nav2_params --config {config}`; docs/runtime.md, "Nav2").
 # scan_layer: the LiDAR as Nav2 reads it. depth_layer: the node's marking cloud
 # (~/obstacles) and clearing cloud (~/clearing), published in the depth camera's frame.
-# The depth layer's ranges and height band are wider than the costmap's on purpose: the
-# node already applied them, so Nav2 drops nothing the node kept.
+# The depth layer's marking range and height band are wider than the costmap's on purpose:
+# the node already applied them, so Nav2 drops nothing the node kept.
 """
 
 

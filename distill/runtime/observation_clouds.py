@@ -10,11 +10,13 @@ say what this frame's update of :class:`~distill.runtime.costmap.RollingCostmap`
   costmap frees after marking, as Nav2's footprint clearing does). Every one of them lands
   on a lethal cell of the same frame's costmap. A learned point still waiting for
   persistence is not in it: it only clears.
-* **clearing**: the end of every depth ray that cleared, clipped to ``raytrace_max_range``
-  in the plane as the costmap clips it (the point moved back along its ray, z scaled
-  alike), so a Nav2 layer given a slightly longer ``raytrace_max_range``
-  (:mod:`distill.runtime.nav2_params`) traces the same cells. Empty without
-  ``depth_clearing``.
+* **clearing**: every depth point whose ray cleared, as it is: the costmap clips rays by
+  Nav2's rules (onto the window's edge, ``raytrace_max_range`` in cells), so a Nav2 layer
+  with the same ``raytrace_max_range`` (:mod:`distill.runtime.nav2_params`) traces the same
+  cells from it. Empty without ``depth_clearing``.
+* **kept**: the marking points of a class no ray clears (``costmap.keep_classes``: the
+  panes of ``safeguards.glass_keep``), for a Nav2 layer of their own that marks and never
+  clears, as the costmap keeps them.
 
 Both are in the base frame here; the node and the bag sink publish them in the depth
 camera's frame (:func:`in_camera_frame`), whose origin is the rays' origin, so Nav2's
@@ -24,7 +26,7 @@ Imports numpy only (onboard runtime).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -36,19 +38,22 @@ from distill.runtime.safeguards import MarkPersistence
 @dataclass
 class ObservationClouds:
     marking: np.ndarray      # (N, 3) float32, base frame: points that marked this update
-    clearing: np.ndarray     # (M, 3) float32, base frame: clipped ends of the clearing rays
+    clearing: np.ndarray     # (M, 3) float32, base frame: the points whose rays cleared
     under_footprint: int     # marking points left out: their cell is under the footprint
+    kept: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+                             # (K, 3) the marking points of keep_classes
 
 
 def observation_clouds(cloud: np.ndarray, world: np.ndarray, source: np.ndarray | None,
-                       origin_xy: np.ndarray, cam_xyz: np.ndarray, costmap: RollingCostmap,
-                       persistence: MarkPersistence | None, clearing: bool
-                       ) -> ObservationClouds:
-    """The marking and clearing clouds of one update, called after
+                       classes: np.ndarray | None, origin_xy: np.ndarray,
+                       costmap: RollingCostmap, persistence: MarkPersistence | None,
+                       clearing: bool) -> ObservationClouds:
+    """The marking, clearing and kept clouds of one update, called after
     :meth:`RollingCostmap.update`. ``cloud`` (N, 3) base-frame depth points, ``world`` (N, 2)
-    the same in the world, ``source`` their SOURCE_* codes, ``origin_xy`` the camera in the
-    world, ``cam_xyz`` the camera in the base frame, ``persistence`` the pipeline's (already
-    updated for this frame), ``clearing`` whether depth rays clear (``depth_clearing``)."""
+    the same in the world, ``source`` their SOURCE_* codes, ``classes`` their class ids (or
+    None), ``origin_xy`` the camera (the rays' origin) in the world, ``persistence`` the
+    pipeline's (already updated for this frame), ``clearing`` whether depth rays clear
+    (``depth_clearing``)."""
     cloud = np.asarray(cloud, np.float32).reshape(-1, 3)
     world = np.asarray(world, np.float64).reshape(-1, 2)
     finite = np.isfinite(world).all(1) & np.isfinite(cloud).all(1)
@@ -66,15 +71,11 @@ def observation_clouds(cloud: np.ndarray, world: np.ndarray, source: np.ndarray 
     lethal[marked] = costmap.layer[rows[marked], cols[marked]] == LETHAL
     under = marked & ~lethal   # marked, then freed by the footprint clearing
     marking = cloud[marked & lethal]
-    if not clearing:
-        return ObservationClouds(marking, np.zeros((0, 3), np.float32), int(under.sum()))
-    ends = cloud[finite].astype(np.float64)
-    cam = np.asarray(cam_xyz, np.float64).reshape(1, 3)
-    off = ends - cam
-    length = np.hypot(off[:, 0], off[:, 1])
-    clip = length > cfg.raytrace_max_range
-    off[clip] *= (cfg.raytrace_max_range / length[clip])[:, None]
-    return ObservationClouds(marking, (cam + off).astype(np.float32), int(under.sum()))
+    ends = cloud[finite] if clearing else np.zeros((0, 3), np.float32)
+    kept = np.zeros((0, 3), np.float32)
+    if cfg.keep_classes and classes is not None:
+        kept = cloud[marked & lethal & np.isin(np.asarray(classes), cfg.keep_classes)]
+    return ObservationClouds(marking, ends, int(under.sum()), kept)
 
 
 def in_camera_frame(points_base: np.ndarray, T_base_camera: np.ndarray) -> np.ndarray:

@@ -260,9 +260,11 @@ class StepResult:
                                             # speed (1: no doubt, or no supervisor)
     doubt: dict[str, Any] = field(default_factory=dict)   # the supervisor's evidence
     # what Nav2's observation sources get (base frame; :mod:`.observation_clouds`): the depth
-    # points that marked this update, and the clipped ends of the depth rays that cleared
+    # points that marked this update, the points whose rays cleared, and the marking points
+    # of a kept class (glass_keep)
     marking_cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
     clearing_cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    kept_cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
 
     @property
     def learned_fraction(self) -> float:
@@ -489,8 +491,8 @@ class FusionPipeline:
         costs = self.costmap.costs()
         clouds = None
         if want_depth:
-            clouds = observation_clouds(cloud, world, cloud_src, origin, cam, self.costmap,
-                                        self.persistence, cfg.depth_clearing)
+            clouds = observation_clouds(cloud, world, cloud_src, cloud_cls, origin,
+                                        self.costmap, self.persistence, cfg.depth_clearing)
             self.counts["cloud_under_footprint"] = \
                 self.counts.get("cloud_under_footprint", 0) + clouds.under_footprint
         t["costmap"] = (time.perf_counter() - t0) * 1e3
@@ -500,7 +502,8 @@ class FusionPipeline:
                           tuple(self.costmap.origin_xy), t, coverage,
                           {**self.counts, **self.costmap.stats}, cloud_pix, stride,
                           pending_cells, limit, doubt,
-                          *(() if clouds is None else (clouds.marking, clouds.clearing)))
+                          *(() if clouds is None else (clouds.marking, clouds.clearing,
+                                                       clouds.kept)))
 
     def _evidence(self, learned: np.ndarray, tof: np.ndarray, tof_valid: np.ndarray,
                   source: np.ndarray, uncertain: np.ndarray | None,

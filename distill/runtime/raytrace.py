@@ -162,3 +162,41 @@ _RAY_TABLE_MAX_CELLS = 8_000_000   # 32 MB of int32: a reach up to ~125 cells (6
 @functools.lru_cache(maxsize=4)
 def _ray_table(reach: int, stride: int) -> _RayTable:
     return _RayTable(reach, stride)
+
+
+# ---------------------------------------------------------------------------------------------
+# Nav2's ray ends: the end point moved onto the window's edge, the length clipped in cells
+
+
+def clip_to_window(o: np.ndarray, x: np.ndarray, y: np.ndarray, lo: tuple[float, float],
+                   hi: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """End points (x, y) of rays from ``o`` moved onto the window [lo, hi) along their rays,
+    as ``ObstacleLayer::raytraceFreespace`` does before tracing: the four tests in its order,
+    the far edges pulled in by 1 mm."""
+    x, y = x.astype(np.float64), y.astype(np.float64)
+    a, b = x - o[0], y - o[1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        m = x < lo[0]
+        t = (lo[0] - o[0]) / a
+        x, y = np.where(m, lo[0], x), np.where(m, o[1] + b * t, y)
+        m = y < lo[1]
+        t = (lo[1] - o[1]) / b
+        x, y = np.where(m, o[0] + a * t, x), np.where(m, lo[1], y)
+        m = x > hi[0]
+        t = (hi[0] - o[0]) / a
+        x, y = np.where(m, hi[0] - 0.001, x), np.where(m, o[1] + b * t, y)
+        m = y > hi[1]
+        t = (hi[1] - o[1]) / b
+        x, y = np.where(m, o[0] + a * t, x), np.where(m, hi[1] - 0.001, y)
+    return x, y
+
+
+def clipped_steps(dr: IntArray, dc: IntArray, max_cells: int) -> IntArray:
+    """Major-axis steps a ray of cell deltas (dr, dc) takes: ``Costmap2D::raytraceLine``'s
+    ``min(int(scale * |d_major|), |d_major|)`` with ``scale = min(1, max_cells / |d|)``; the
+    ray's cells are the first steps + 1 of its Bresenham line."""
+    major = np.maximum(np.abs(dr), np.abs(dc))
+    dist = np.hypot(dr, dc)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(dist == 0.0, 1.0, np.minimum(1.0, max_cells / dist))
+    return np.minimum(np.floor(scale * major).astype(np.int64), major)

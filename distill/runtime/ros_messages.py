@@ -240,7 +240,8 @@ class RosMessages:
 class BagSink:
     """An mcap (or sqlite3) ROS 2 bag of the runtime's outputs, one topic set per
     configuration: ``/<ns>/fused_depth``, ``/<ns>/obstacles`` (the marking cloud),
-    ``/<ns>/clearing`` (the clearing cloud), ``/<ns>/costmap``, where ``<ns>`` is the
+    ``/<ns>/clearing`` (the clearing cloud), ``/<ns>/kept`` (the marks no ray clears),
+    ``/<ns>/costmap``, where ``<ns>`` is the
     configuration's name in lower case with ``+`` as ``_`` (``/l_d/...``). The clouds are in
     the depth camera's frame (``camera``; :mod:`distill.runtime.observation_clouds`).
 
@@ -294,7 +295,7 @@ class BagSink:
         if result.fused is not None:
             self._write(f"{ns}/fused_depth", self.msgs.depth_image(result.fused, t, cam), t)
         for topic, pts in (("obstacles", result.marking_cloud),
-                           ("clearing", result.clearing_cloud)):
+                           ("clearing", result.clearing_cloud), ("kept", result.kept_cloud)):
             self._write(f"{ns}/{topic}", self.msgs.cloud(
                 in_camera_frame(pts, self.T_base_camera), t, cam), t)
         self._write(f"{ns}/costmap", self.msgs.occupancy_grid(result.costmap,

@@ -6,8 +6,9 @@ Subscribes to an RGB image, a depth image (16UC1 millimetres or 32FC1 metres), a
 confidence image, the depth camera's CameraInfo and a LaserScan; the robot pose comes from
 TF (``odom_frame`` -> ``base_frame``), the camera and LiDAR mountings from TF at the first
 frame. Publishes what Nav2's obstacle layer reads (:mod:`.observation_clouds`): the marking
-cloud on ``~/obstacles`` (the depth points that marked the costmap this frame) and the
-clearing cloud on ``~/clearing`` (the clipped ends of the rays that cleared), both
+cloud on ``~/obstacles`` (the depth points that marked the costmap this frame), the
+clearing cloud on ``~/clearing`` (the points whose rays cleared) and ``~/kept`` (the
+marking points of a class no ray clears, ``glass_keep``'s panes), all
 PointCloud2 in the depth camera's frame, whose origin is the rays' origin (wire them with
 ``conf/nav2/local_costmap.yaml``, :mod:`.nav2_params`); and the costmap (OccupancyGrid,
 odom frame), and with ``speed_limit_topic`` the safety supervisor's limit
@@ -41,6 +42,7 @@ PARAMS = {
     "camera_info_topic": "/camera/depth/camera_info", "scan_topic": "/scan",
     "base_frame": "base_link", "odom_frame": "odom", "depth_scale": 0.001,
     "sync_slop": 0.02, "cloud_topic": "~/obstacles", "clearing_topic": "~/clearing",
+    "kept_topic": "~/kept",
     "costmap_topic": "~/costmap",
     # the paper's stacks P2 / P3: a detector YAML labels the class-aware configurations,
     # a segmenter YAML refines its boxes when the trigger (trigger.*) fires
@@ -164,6 +166,7 @@ def build_node():
             self.sync.registerCallback(self._frame)
             self.pub_cloud = self.create_publisher(PointCloud2, p["cloud_topic"], 2)
             self.pub_clear = self.create_publisher(PointCloud2, p["clearing_topic"], 2)
+            self.pub_kept = self.create_publisher(PointCloud2, p["kept_topic"], 2)
             self.pub_grid = self.create_publisher(OccupancyGrid, p["costmap_topic"], 2)
             self.pub_speed = None
             if p["speed_limit_topic"]:
@@ -240,6 +243,7 @@ def build_node():
         def _publish(self, res, stamp, camera_frame) -> None:
             self.pub_cloud.publish(self._cloud(res.marking_cloud, stamp, camera_frame))
             self.pub_clear.publish(self._cloud(res.clearing_cloud, stamp, camera_frame))
+            self.pub_kept.publish(self._cloud(res.kept_cloud, stamp, camera_frame))
             g = self.grid_fields(res.costmap, res.costmap_origin,
                                  self.pipe.cfg.costmap.resolution)
             grid = self.OccupancyGrid()
