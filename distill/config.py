@@ -10,13 +10,10 @@ from typing import Any, TypeVar
 
 from omegaconf import DictConfig, OmegaConf
 
-from distill.core.errors import InputError
+from distill.core.errors import ConfigError, InputError  # noqa: F401  (ConfigError: re-exported)
 
 T = TypeVar("T")
 
-
-class ConfigError(InputError):
-    """A config section holds an unknown key or a value of the wrong kind."""
 
 
 def conf_dir() -> Path:

@@ -57,7 +57,7 @@ def test_the_518_processor_gives_transformers_size_for_a_vga_quarter_frame(tmp_p
                                           resample=3)
     proc.save_pretrained(str(tmp_path))
     rgb = np.random.default_rng(1).integers(0, 256, (1, 240, 320, 3), dtype=np.uint8)
-    from distill.teachers.hf_teacher import _from_preprocessor
+    from distill.core.network_input import from_preprocessor as _from_preprocessor
 
     spec = _from_preprocessor(tmp_path, TeacherInput(), True)
     assert spec.network_size(240, 320) == (392, 518)
@@ -70,7 +70,7 @@ def test_the_518_processor_gives_transformers_size_for_a_vga_quarter_frame(tmp_p
 def test_processors_and_settings_it_cannot_follow_are_named(tmp_path):
     (tmp_path / "preprocessor_config.json").write_text(
         '{"image_processor_type": "ZoeDepthImageProcessor"}')
-    from distill.teachers.hf_teacher import _from_preprocessor
+    from distill.core.network_input import from_preprocessor as _from_preprocessor
 
     with pytest.raises(ConfigError, match="ZoeDepthImageProcessor"):
         _from_preprocessor(tmp_path, TeacherInput(), True)
@@ -79,3 +79,57 @@ def test_processors_and_settings_it_cannot_follow_are_named(tmp_path):
         _from_preprocessor(tmp_path, TeacherInput(), True)
     with pytest.raises(ConfigError, match="area"):
         TeacherInput(interpolation="area", backend="transformers")
+
+
+def _dynamic_channel_mean_onnx(path, h="h", w="w"):
+    """An ONNX model with dynamic height and width, (1, 3, H, W) -> (1, H, W): the mean of
+    the channels (a stand-in for a depth network whose export keeps its sizes open; fixed
+    with integer ``h``, ``w``)."""
+    import onnx
+    from onnx import TensorProto, helper
+
+    node = helper.make_node("ReduceMean", ["pixel_values", "axes"], ["predicted_depth"],
+                            keepdims=0)
+    axes = helper.make_tensor("axes", TensorProto.INT64, [1], [1])
+    graph = helper.make_graph(
+        [node], "mean", [helper.make_tensor_value_info("pixel_values", TensorProto.FLOAT,
+                                                       [1, 3, h, w])],
+        [helper.make_tensor_value_info("predicted_depth", TensorProto.FLOAT, [1, h, w])],
+        [axes])
+    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)]), path)
+
+
+def test_the_runtime_runs_a_dynamic_export_with_the_processor_read_whole(tmp_path):
+    from distill.core.errors import InputError
+    from distill.runtime.backend import OnnxBackend
+
+    # DA-V2's processor at a small size; a model YAML of three lines points at it
+    proc = transformers.DPTImageProcessor(size={"height": 56, "width": 56},
+                                          keep_aspect_ratio=True, ensure_multiple_of=14,
+                                          resample=3)
+    proc.save_pretrained(str(tmp_path))
+    _dynamic_channel_mean_onnx(tmp_path / "da.onnx")
+    (tmp_path / "da.yaml").write_text("model: da.onnx\ninput: {preprocessor: .}\n"
+                                      "output: {kind: relative_disparity}\n")
+    backend = OnnxBackend(tmp_path / "da.yaml")
+    rng = np.random.default_rng(4)
+    for h, w in ((48, 64), (60, 44)):
+        rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+        pixel_values = proc(images=[rgb], return_tensors="pt")["pixel_values"]
+        np.testing.assert_allclose(backend.spec.input.prepare(rgb), pixel_values.numpy(),
+                                   rtol=0, atol=1e-6)
+        depth = pixel_values.mean(1)   # what the model computes, in transformers' hands
+        out = transformers.modeling_outputs.DepthEstimatorOutput(predicted_depth=depth)
+        theirs = proc.post_process_depth_estimation(out, target_sizes=[(h, w)])[0]
+        ours = backend.infer(rgb).depth
+        assert ours.shape == (h, w)
+        np.testing.assert_allclose(ours, theirs["predicted_depth"].numpy(), rtol=1e-5,
+                                   atol=1e-5)
+    # keys it does not know, and a fixed-size export the preprocessing does not fit
+    (tmp_path / "bad.yaml").write_text("model: da.onnx\ninput: {keep_aspect: true}\n")
+    with pytest.raises(InputError, match="unknown keys"):
+        OnnxBackend(tmp_path / "bad.yaml")
+    _dynamic_channel_mean_onnx(tmp_path / "fixed.onnx", 56, 56)
+    (tmp_path / "fixed.yaml").write_text("model: fixed.onnx\ninput: {preprocessor: .}\n")
+    with pytest.raises(InputError, match="takes only 56x56"):
+        OnnxBackend(tmp_path / "fixed.yaml").infer(rgb)

@@ -20,3 +20,7 @@ class InputError(DistillError, ValueError):
     """Bad input: the message names the file or field and what was expected."""
 
     exit_code = 2
+
+
+class ConfigError(InputError):
+    """A config section holds an unknown key or a value of the wrong kind."""

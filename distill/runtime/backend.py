@@ -4,7 +4,12 @@
   configures itself from an export bundle's ``manifest.json`` (input size, mean/std, output
   names, depth kind), or, for a foreign model such as a Depth Anything ONNX export, from a
   small YAML: ``{model: da3.onnx, input: {size: [H, W], mean: [...], std: [...]},
-  output: {name: null, kind: relative_disparity}}``.
+  output: {name: null, kind: relative_disparity}}``. The ``input`` section takes the
+  teachers' keys too (``keep_aspect_ratio``, ``multiple_of``, ``short_side``,
+  ``rescale_factor``, ``interpolation``, ``backend``; :class:`~distill.core.network_input.
+  NetworkInput`), or ``preprocessor: preprocessor_config.json`` to read a transformers
+  processor whole: the input size then follows each frame, as the model's own pipeline
+  sizes it, for an export with dynamic height and width.
 - :class:`TorchBackend`: a training checkpoint (needs torch; optional import).
 - :class:`TensorRTBackend`: a serialised engine (needs tensorrt; optional import).
 - ``None``: no network (LiDAR / sensor-only configurations).
@@ -17,7 +22,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +31,7 @@ import numpy as np
 import yaml
 
 from distill.core.errors import InputError
+from distill.core.network_input import NetworkInput, from_preprocessor, output_to_frame, preprocess
 from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
 
 KINDS = ("metric_depth", "relative_depth", "relative_disparity")
@@ -42,15 +48,31 @@ class Inference:
 
 
 @dataclass
+class ModelInput(NetworkInput):
+    """The model YAML's ``input`` section (its errors name ``input.*``)."""
+
+    where = "input"
+
+
+# the model YAML's input keys beyond size, mean and std: the teachers' preprocessing
+NETWORK_KEYS = ("short_side", "multiple_of", "interpolation", "keep_aspect_ratio",
+                "rescale_factor", "backend", "preprocessor")
+
+
+@dataclass
 class InputSpec:
     size: tuple[int, int]
     mean: tuple[float, ...] = IMAGENET_MEAN
     std: tuple[float, ...] = IMAGENET_STD
+    network: NetworkInput | None = None   # an upstream model's own preprocessing (the YAML's
+                                          # NETWORK_KEYS): sizes follow the frame
 
     def prepare(self, rgb: np.ndarray) -> np.ndarray:
         """(H, W, 3) uint8 RGB -> (1, 3, h, w) float32 normalised."""
         if rgb.ndim != 3 or rgb.shape[2] != 3:
             raise InputError(f"rgb must be (H, W, 3), got {rgb.shape}")
+        if self.network is not None:
+            return preprocess(np.ascontiguousarray(rgb, np.uint8)[None], self.network)
         h, w = self.size
         x = rgb if rgb.shape[:2] == (h, w) else cv2.resize(rgb, (w, h),
                                                            interpolation=cv2.INTER_AREA)
@@ -115,21 +137,52 @@ def read_spec(path: str | Path) -> ModelSpec:
             if key not in y:
                 raise InputError(f"{p}: missing '{key}' (model file and input size)")
         inp = y["input"]
-        if "size" not in inp:
-            raise InputError(f"{p}: input.size [H, W] is required")
+        if not isinstance(inp, dict):
+            raise InputError(f"{p}: input must be a mapping (size, mean, std, ...)")
+        known = {f.name for f in fields(ModelInput)} | {"preprocessor"}
+        if set(inp) - known:
+            raise InputError(f"{p}: input has unknown keys {sorted(set(inp) - known)}; "
+                             f"expected some of {sorted(known)}")
+        network = _network_input(p, inp) if any(k in inp for k in NETWORK_KEYS) else None
+        if "size" not in inp and network is None:
+            raise InputError(f"{p}: input.size [H, W] is required (or the preprocessing's "
+                             f"keys: {', '.join(NETWORK_KEYS)})")
         out = y.get("output") or {}
         kind = out.get("kind", "relative_disparity")
         if kind not in KINDS:
             raise InputError(f"{p}: output.kind must be one of {KINDS}, got {kind!r}")
         model = (p.parent / y["model"]) if not Path(y["model"]).is_absolute() else \
             Path(y["model"])
-        return ModelSpec(model, InputSpec(tuple(inp["size"]),
-                                          tuple(inp.get("mean", IMAGENET_MEAN)),
-                                          tuple(inp.get("std", IMAGENET_STD))),
-                         out.get("name"), out.get("seg_name"), kind, str(p), y)
+        if network is not None:
+            spec_in = InputSpec((0, 0), tuple(network.mean), tuple(network.std), network)
+        else:
+            spec_in = InputSpec(tuple(inp["size"]), tuple(inp.get("mean", IMAGENET_MEAN)),
+                                tuple(inp.get("std", IMAGENET_STD)))
+        return ModelSpec(model, spec_in, out.get("name"), out.get("seg_name"), kind, str(p), y)
     if p.suffix == ".onnx":
         return ModelSpec(p, InputSpec((0, 0)), None, None, "metric_depth", str(p))
     raise InputError(f"{p}: expected an export bundle folder, a model YAML or an .onnx file")
+
+
+def _network_input(path: Path, inp: dict[str, Any]) -> NetworkInput:
+    """The model YAML's ``input`` with the teachers' keys as a :class:`ModelInput`;
+    ``preprocessor`` (a transformers ``preprocessor_config.json``, or the folder holding
+    it, relative to the YAML) fills what the section leaves unset."""
+    keys = dict(inp)
+    pre = keys.pop("preprocessor", None)
+    try:
+        spec = ModelInput(**keys)
+    except TypeError as e:
+        raise InputError(f"{path}: input: {e}") from None
+    except InputError as e:
+        raise InputError(f"{path}: {e}") from None
+    if pre is not None:
+        where = Path(pre) if Path(pre).is_absolute() else path.parent / pre
+        try:
+            spec = from_preprocessor(where, spec, "mean" not in keys and "std" not in keys)
+        except InputError as e:
+            raise InputError(f"{path}: input.preprocessor: {e}") from None
+    return spec
 
 
 def ort_session(model: Path, providers: list[str] | None = None, threads: int | None = None):
@@ -161,10 +214,14 @@ class OnnxBackend:
         self.session = ort_session(self.spec.model, providers, threads)
         inp = self.session.get_inputs()[0]
         self.input_name = inp.name
-        if self.spec.input.size == (0, 0):
-            if not all(isinstance(d, int) for d in inp.shape[2:4]):
-                raise InputError(f"{self.spec.model}: dynamic input size; give it in a YAML")
-            self.spec.input.size = tuple(int(d) for d in inp.shape[2:4])
+        fixed = all(isinstance(d, int) for d in inp.shape[2:4])
+        self.fixed_size = tuple(int(d) for d in inp.shape[2:4]) if fixed else None
+        if self.spec.input.size == (0, 0) and self.spec.input.network is None:
+            if not fixed:
+                raise InputError(f"{self.spec.model}: dynamic input size; give it in a YAML "
+                                 f"(input.size, or the model's own preprocessing: "
+                                 f"input.keep_aspect_ratio / multiple_of / preprocessor)")
+            self.spec.input.size = self.fixed_size
         names = [o.name for o in self.session.get_outputs()]
         self.depth_name = self.spec.depth_output or ("depth" if "depth" in names else names[0])
         self.seg_name = self.spec.seg_output if self.spec.seg_output in names else None
@@ -173,10 +230,21 @@ class OnnxBackend:
     def infer(self, rgb: np.ndarray) -> Inference:
         t0 = time.perf_counter()
         wanted = [self.depth_name] + [n for n in (self.seg_name, self.log_b_name) if n]
-        out = dict(zip(wanted, self.session.run(
-            wanted, {self.input_name: self.spec.input.prepare(rgb)}), strict=True))
+        x = self.spec.input.prepare(rgb)
+        if self.fixed_size is not None and tuple(x.shape[-2:]) != self.fixed_size:
+            raise InputError(f"{self.spec.source}: the preprocessing gives a "
+                             f"{x.shape[-2]}x{x.shape[-1]} input for a {rgb.shape[0]}x"
+                             f"{rgb.shape[1]} frame, and {self.spec.model} takes only "
+                             f"{self.fixed_size[0]}x{self.fixed_size[1]} (export it with "
+                             f"dynamic height and width, or set input.size)")
+        out = dict(zip(wanted, self.session.run(wanted, {self.input_name: x}), strict=True))
         d = out[self.depth_name]
         depth = np.asarray(d, np.float32).reshape(d.shape[-2:])
+        net = self.spec.input.network
+        if net is not None and net.backend == "transformers":
+            # transformers' post_process_depth_estimation: bicubic back to the frame
+            depth = output_to_frame(depth[None], rgb.shape[0], rgb.shape[1], net,
+                                    self.spec.source)[0]
         labels = np.asarray(out[self.seg_name])[0].argmax(0).astype(np.uint8) \
             if self.seg_name else None
         log_b = None if self.log_b_name is None else \

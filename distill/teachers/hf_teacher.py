@@ -14,66 +14,14 @@ with the fields to set by hand instead.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from distill.config import ConfigError
+from distill.core.network_input import from_preprocessor as read_preprocessor
 from distill.data.framestore import Frame
 from distill.teachers.base import TeacherInput, check_kind, output_to_frame, preprocess
-
-# preprocessor_config.json's ``resample`` (PIL's ids) -> teacher.input.interpolation
-_RESAMPLE = {0: "nearest", 2: "linear", 3: "cubic"}
-_PROCESSORS = ("DPTImageProcessor", "DPTImageProcessorFast", "DPTImageProcessorPil")
-
-
-def _from_preprocessor(folder: Path, spec: TeacherInput, set_norm: bool) -> TeacherInput:
-    f = folder / "preprocessor_config.json"
-    if not f.is_file():
-        return spec
-    try:
-        pc = json.loads(f.read_text())
-    except json.JSONDecodeError as e:
-        raise ConfigError(f"{f}: not valid JSON ({e})") from e
-    kind = pc.get("image_processor_type")
-    if kind is not None and kind not in _PROCESSORS:
-        raise ConfigError(f"{f}: image_processor_type {kind!r} is not one this loader reads "
-                          f"({', '.join(_PROCESSORS)}); set teacher.input (size, "
-                          f"keep_aspect_ratio, multiple_of, mean, std) by hand and "
-                          f"teacher.from_preprocessor=false")
-    if pc.get("do_pad"):
-        raise ConfigError(f"{f}: do_pad=true (padding to size_divisor) is not supported; set "
-                          f"teacher.input by hand and teacher.from_preprocessor=false")
-    if set_norm:
-        if pc.get("do_normalize", True) is False:
-            spec.mean, spec.std = [0.0, 0.0, 0.0], [1.0, 1.0, 1.0]
-        elif pc.get("image_mean") and pc.get("image_std"):
-            spec.mean, spec.std = list(pc["image_mean"]), list(pc["image_std"])
-    size = pc.get("size") or {}
-    if isinstance(size, int):
-        size = {"height": size, "width": size}
-    if spec.size is None and spec.short_side is None and pc.get("do_resize", True):
-        if "height" in size and "width" in size:
-            spec.size = [int(size["height"]), int(size["width"])]
-        elif "shortest_edge" in size:
-            spec.short_side = int(size["shortest_edge"])
-    if spec.multiple_of == 1 and pc.get("ensure_multiple_of"):
-        spec.multiple_of = int(pc["ensure_multiple_of"])
-    if spec.keep_aspect_ratio is None:
-        spec.keep_aspect_ratio = bool(pc.get("keep_aspect_ratio", False))
-    if spec.rescale_factor is None:
-        spec.rescale_factor = float(pc.get("rescale_factor", 1 / 255)) \
-            if pc.get("do_rescale", True) else 1.0
-    if "resample" in pc:
-        if int(pc["resample"]) not in _RESAMPLE:
-            raise ConfigError(f"{f}: resample {pc['resample']} (PIL's id) has no equivalent "
-                              f"here; one of {_RESAMPLE} (nearest, bilinear, bicubic)")
-        spec.interpolation = _RESAMPLE[int(pc["resample"])]
-    if spec.backend is None:
-        spec.backend = "transformers"
-    spec.__post_init__()
-    return spec
 
 
 class HFTeacher:
@@ -93,7 +41,7 @@ class HFTeacher:
                               f"(no config.json)")
         self.kind = check_kind(kind, "teacher.kind")
         spec = spec or TeacherInput()
-        self.spec = _from_preprocessor(self.path, spec, from_preprocessor) \
+        self.spec = read_preprocessor(self.path, spec, from_preprocessor) \
             if from_preprocessor else spec
         try:
             self.model = AutoModelForDepthEstimation.from_pretrained(
