@@ -94,8 +94,11 @@ def naive_clear(cm: RollingCostmap, o: Observation) -> None:
         cm.layer[rows[sel], cols[sel]] = 0
 
 
-def naive_step(frame: RuntimeFrame, pred: np.ndarray, cm: RollingCostmap) -> None:
-    """The same steps written plainly: the baseline of the speed ratio."""
+def naive_step(frame: RuntimeFrame, pred: np.ndarray, cm: RollingCostmap,
+               cm_lidar: RollingCostmap) -> np.ndarray:
+    """The same steps written plainly: the baseline of the speed ratio. Two plain layers,
+    depth in ``cm`` and the scan in ``cm_lidar``, each cleared by its own rays (Nav2's two
+    obstacle layers), combined by max and inflated; returns the costs."""
     # the same working grid as the pipeline: every k-th pixel
     k = auto_stride(frame.K, cm.config.resolution, cm.config.obstacle_max_range)
     tof = frame.tof[::k, ::k]
@@ -124,13 +127,18 @@ def naive_step(frame: RuntimeFrame, pred: np.ndarray, cm: RollingCostmap) -> Non
     scan = cm.scan_observation(frame.scan, L.angle_min, L.angle_increment, L.range_min,
                                L.range_max, (x + c * Tl[0, 3] - sn * Tl[1, 3],
                                              y + sn * Tl[0, 3] + c * Tl[1, 3], yaw))
-    cm.update_origin(x, y)
-    for o in (Observation(origin, world, np.ones(len(world), bool)), scan):
-        naive_clear(cm, o)
-    cm.mark(world, origin)
-    cm.mark(scan.points_xy[scan.hit], scan.origin_xy)
-    cm.clear_footprint()
-    cm.costs()
+    for layer, o in ((cm, Observation(origin, world, np.ones(len(world), bool))),
+                     (cm_lidar, scan)):
+        layer.update_origin(x, y)
+        layer.robot_yaw = yaw
+        naive_clear(layer, o)
+        layer.mark(o.points_xy[o.hit], o.origin_xy)
+        layer.clear_footprint()
+    g = cm.config
+    lethal = (cm.layer == LETHAL) | (cm_lidar.layer == LETHAL)
+    return np.maximum(np.where(lethal, np.uint8(LETHAL), np.uint8(0)),
+                      inflation_costs(lethal, g.resolution, g.inscribed_radius,
+                                      g.inflation_radius, g.cost_scaling_factor))
 
 
 def speed(frames: list[tuple[RuntimeFrame, np.ndarray, np.ndarray]]) -> None:
@@ -144,6 +152,7 @@ def speed(frames: list[tuple[RuntimeFrame, np.ndarray, np.ndarray]]) -> None:
     bare = FusionPipeline(replace(cfg, safeguards=SafeguardConfig.off()), rep)
     full = FusionPipeline(replace(cfg, full_resolution=True), rep)
     cm = RollingCostmap(pipe.cfg.costmap, frames[0][0].pose[:2])
+    cm_lidar = RollingCostmap(pipe.cfg.costmap, frames[0][0].pose[:2])
 
     def timed(step) -> list[float]:
         """One loop per variant (as one pipeline runs on the robot): interleaving them
@@ -164,7 +173,7 @@ def speed(frames: list[tuple[RuntimeFrame, np.ndarray, np.ndarray]]) -> None:
         stages.append(last["res"].timings_ms)
 
     fast = timed(step_default)
-    slow = timed(lambda frame, pred: naive_step(frame, pred, cm))
+    slow = timed(lambda frame, pred: last.update(naive=naive_step(frame, pred, cm, cm_lidar)))
     unguarded = timed(lambda frame, pred: last.update(bare=bare.step(frame)))
     with_image = timed(lambda frame, pred: full.step(frame))
     res = last["res"]
@@ -184,7 +193,8 @@ def speed(frames: list[tuple[RuntimeFrame, np.ndarray, np.ndarray]]) -> None:
     # without them, cell for cell (the default's glass rule and filters change the cells on
     # purpose)
     bare_costs = last["bare"].costmap
-    same = bare_costs.shape == cm.costs().shape and bool(np.array_equal(bare_costs, cm.costs()))
+    plain = last["naive"]
+    same = bare_costs.shape == plain.shape and bool(np.array_equal(bare_costs, plain))
     print(f"  costmaps: pipeline without the safeguards and straightforward identical: {same} "
           f"({(bare_costs == LETHAL).sum()} lethal cells); the default "
           f"{(res.costmap == LETHAL).sum()}")

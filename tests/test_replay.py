@@ -84,9 +84,9 @@ def test_the_bag_opens_with_rosbags_and_holds_the_costmaps(glass, tmp_path):
     assert res["frames"] == 4
     with AnyReader([tmp_path / "replay_bag"]) as reader:
         topics = {c.topic: c for c in reader.connections}
-        assert set(topics) == {"/l/obstacles", "/l/clearing", "/l/costmap", "/l_d/fused_depth",
-                               "/l_d/obstacles", "/l_d/clearing", "/l_d/costmap", "/tf",
-                               "/tf_static", "/scan"}
+        assert set(topics) == {"/l/obstacles", "/l/clearing", "/l/kept", "/l/costmap",
+                               "/l_d/fused_depth", "/l_d/obstacles", "/l_d/clearing",
+                               "/l_d/kept", "/l_d/costmap", "/tf", "/tf_static", "/scan"}
         assert topics["/l_d/costmap"].msgtype == "nav_msgs/msg/OccupancyGrid"
         grids = [reader.deserialize(raw, c.msgtype)
                  for c, _, raw in reader.messages(connections=[topics["/l_d/costmap"]])]

@@ -282,11 +282,12 @@ class RollingCostmap:
 
     def _lattice(self, v: FloatArray) -> IntArray:
         """World coordinates -> world lattice indices (non-finite -> a far-away index)."""
-        q = np.clip(np.asarray(v, np.float64) / self.config.resolution + _CELL_EPS,
-                    -1e15, 1e15)   # +-inf -> +-1e15
-        nan = np.isnan(q)
-        if nan.any():
-            q[nan] = -1e15
+        q = np.asarray(v, np.float64) / self.config.resolution
+        q += _CELL_EPS
+        if np.abs(q).max(initial=0.0) < 1e15:   # finite and not absurd: the common case
+            return np.floor(q, out=q).astype(np.int64)
+        q = np.clip(q, -1e15, 1e15)   # +-inf -> +-1e15
+        q[np.isnan(q)] = -1e15
         return np.floor(q).astype(np.int64)
 
     def _origin_for(self, x: float, y: float) -> tuple[int, int]:
@@ -334,8 +335,9 @@ class RollingCostmap:
 
     @property
     def _reach(self) -> int:
-        """Cells a clipped ray can span from its origin's cell, rounding included."""
-        return int(math.ceil(self.config.raytrace_max_range / self.config.resolution)) + 2
+        """The ray table's reach: every end cell in the window (a clipped ray's end may be
+        anywhere in it, and its cells are the first steps of the line to that end)."""
+        return max(self.layer.shape)
 
     def _ray_table(self) -> _RayTable | None:
         """The precomputed rays for this window (None when the reach makes them too big)."""
@@ -346,22 +348,24 @@ class RollingCostmap:
             self._table = _ray_table(reach, self.layer.shape[1] + 2 * reach)
         return self._table
 
-    def _ray_ends(self, o: FloatArray, ends: FloatArray
-                  ) -> tuple[IntArray, IntArray, IntArray, BoolArray]:
-        """Nav2's ray ends for rays from ``o`` to finite ``ends`` (N, 2): each end moved onto
-        the window's edge (:func:`~.raytrace.clip_to_window`), its window cell (row, col),
-        the major-axis steps the ray takes (clipped at ``ceil(raytrace_max_range /
-        resolution)`` cells, :func:`~.raytrace.clipped_steps`), and whether the end lies in
-        the window (Nav2 skips the others)."""
-        res = self.config.resolution
-        h, w = self.layer.shape
-        lo = self.origin_xy
-        x, y = clip_to_window(o, ends[:, 0], ends[:, 1], lo, (lo[0] + w * res, lo[1] + h * res))
-        rows, cols, inside = self.world_to_cell(np.stack([x, y], 1))
-        orow, ocol, _ = self.world_to_cell(o[None])
-        steps = clipped_steps(rows - orow[0], cols - ocol[0],
-                              int(max(0.0, math.ceil(self.config.raytrace_max_range / res))))
-        return rows, cols, steps, inside
+    def _end_cells(self, o: FloatArray, ends: FloatArray
+                   ) -> tuple[IntArray, IntArray, BoolArray, BoolArray]:
+        """Nav2's ray end cells for rays from ``o`` to finite ``ends`` (N, 2): each end's
+        window cell (row, col) after the move onto the window's edge
+        (:func:`~.raytrace.clip_to_window`; an end in the window stays in its cell), whether
+        that cell lies in the window (Nav2 skips the others), and whether the point itself
+        does."""
+        rows, cols, inside = self.world_to_cell(ends)
+        ok = inside.copy()
+        out = ~inside
+        if out.any():
+            res = self.config.resolution
+            h, w = self.layer.shape
+            lo = self.origin_xy
+            x, y = clip_to_window(o, ends[out, 0], ends[out, 1], lo,
+                                  (lo[0] + w * res, lo[1] + h * res))
+            rows[out], cols[out], ok[out] = self.world_to_cell(np.stack([x, y], 1))
+        return rows, cols, ok, inside
 
     def clear_rays(self, origin_xy: npt.ArrayLike, end_xy: npt.ArrayLike,
                    hit: npt.ArrayLike, sensor: int = SENSOR_LIDAR) -> None:
@@ -375,9 +379,10 @@ class RollingCostmap:
 
         Each sensor clears only its own marks, as Nav2's separate obstacle layers for the
         scan and for depth do (``lidar_clears_depth=false``); with ``true`` every ray clears
-        both. No ray clears a mark of ``keep_classes`` (:data:`KEPT`). Unclipped rays come
-        from a table of every ray within the reach, built on first use (about 3 MB and
-        20 ms at the defaults, shared by costmaps of one size); clipped ones are rasterised.
+        both. No ray clears a mark of ``keep_classes`` (:data:`KEPT`). Rays come from a
+        table of every ray within the window, built on first use (19 MB and about 0.2 s at
+        the defaults, shared by costmaps of one size); a window too big for it rasterises
+        each frame's rays.
         """
         o = np.asarray(origin_xy, np.float64).reshape(2)
         ends = np.asarray(end_xy, np.float64).reshape(-1, 2)
@@ -392,35 +397,33 @@ class RollingCostmap:
             self.stats["origins_outside"] += 1
             return
         orow, ocol = int(orow[0]), int(ocol[0])
-        rows, cols, steps, ok = self._ray_ends(o, ends)
+        rows, cols, ok, _ = self._end_cells(o, ends)
         h, w = self.layer.shape
         # rays that end in the same cell free the same cells: trace one of each (a depth
         # cloud has many points per cell)
         first = _first_per_key(np.where(ok, rows * w + cols, -1))
         first = first[ok[first]]
-        rows, cols, steps = rows[first], cols[first], steps[first]
+        rows, cols = rows[first], cols[first]
         dr, dc = rows - orow, cols - ocol
+        # Costmap2D::raytraceLine's clip: the major-axis steps within the cell distance
+        steps = clipped_steps(dr, dc, int(max(0.0, math.ceil(
+            self.config.raytrace_max_range / self.config.resolution))))
         reach = self._reach
         table = self._ray_table()
-        full = steps == np.maximum(np.abs(dr), np.abs(dc))
-        in_table = full & (np.abs(dr) <= reach) & (np.abs(dc) <= reach) if table is not None \
-            else np.zeros(len(rows), bool)
         freed = np.zeros((h, w), bool)
-        if in_table.any():   # each ray's cells are a slice of the table
-            ids = (dr[in_table] + reach) * (2 * reach + 1) + dc[in_table] + reach
-            lens = table.length[ids]
+        if table is not None:   # each ray's cells: the first steps + 1 of its table row
+            ids = (dr + reach) * (2 * reach + 1) + dc + reach
+            lens = steps + 1
             idx = np.repeat(table.start[ids] - (np.cumsum(lens) - lens), lens) \
                 + np.arange(int(lens.sum()))
             hp, wp = h + 2 * reach, w + 2 * reach
             grid = np.zeros(hp * wp, bool)
             grid[(orow + reach) * wp + ocol + reach + table.flat[idx]] = True
             freed |= grid.reshape(hp, wp)[reach:reach + h, reach:reach + w]
-        rest = ~in_table
-        if rest.any():   # the first steps + 1 cells of each line (all in the window)
-            m = int(rest.sum())
-            ray, k, _, rr, cc = _ray_cells(np.full(m, orow), np.full(m, ocol), rows[rest],
-                                           cols[rest])
-            sel = k <= steps[rest][ray]
+        elif len(rows):   # a window too big for the table: rasterised
+            m = len(rows)
+            ray, k, _, rr, cc = _ray_cells(np.full(m, orow), np.full(m, ocol), rows, cols)
+            sel = k <= steps[ray]
             freed[rr[sel], cc[sel]] = True
         bits = (1 << SENSOR_LIDAR) | (1 << SENSOR_DEPTH) if self.config.lidar_clears_depth \
             else 1 << sensor
@@ -586,11 +589,11 @@ class RollingCostmap:
             cls = None if cls is None else cls[fin]
         if len(p) == 0 or not (np.isfinite(o).all() and np.abs(o).max() < 1e9):
             return p if cls is None else (p, cls)
-        rows, cols, _, ok = self._ray_ends(o, p)
+        rows, cols, ok, inside = self._end_cells(o, p)
         d = p - o
         with np.errstate(over="ignore"):
             near = d[:, 0] ** 2 + d[:, 1] ** 2 < self.config.obstacle_max_range ** 2
-        marks = near & self.world_to_cell(p)[2]   # in range and in the window: marks its cell
+        marks = near & inside   # in range and in the window: marks its own cell
         key = rows * self.layer.shape[1] + cols
         if cls is not None:
             key = (key << 8) | cls
