@@ -39,21 +39,25 @@ cell's edge), and the marking distance is measured in the plane (Nav2's is 3D; t
 marking cloud is pre-filtered, and the Nav2 params give Nav2 a longer range).
 
 Inflation, the cost scale and the OccupancyGrid mapping live in :mod:`distill.runtime.inflation`,
-the Bresenham rays and the ray table in :mod:`distill.runtime.raytrace` (split off to keep each
-module readable in one sitting); every name they define is re-exported here, so imports from
-this module keep working. Imports numpy only (OpenCV through the inflation; onboard runtime).
+the Bresenham rays and the ray table in :mod:`distill.runtime.raytrace`, the parameters in
+:mod:`distill.runtime.costmap_config` and the footprint in :mod:`distill.runtime.footprint`
+(split off to keep each module readable in one sitting); the names the first three define
+are re-exported here, so imports from this module keep working. Imports numpy only (OpenCV
+through the inflation; onboard runtime).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from distill.core.errors import InputError
+from distill.runtime.costmap_config import CostmapConfig  # noqa: F401  (re-exported)
+from distill.runtime.footprint import footprint_cells
 
 # the inflation and ray-tracing modules' names, re-exported: they were defined here
 from distill.runtime.inflation import (  # noqa: F401
@@ -88,91 +92,12 @@ from distill.runtime.raytrace import (  # noqa: F401
 NO_CLASS = 255        # a cell without a semantic class (class-aware inflation)
 SENSOR_LIDAR, SENSOR_DEPTH = 0, 1   # Observation.sensor: who marks and clears
 KEPT = 1 << 2        # owner bit of a mark of a kept class (keep_classes): no ray clears it
-FOOTPRINT_POINTS = 16   # Nav2's makeFootprintFromRadius: a 16-point polygon
 
 _CELL_EPS = 1e-6  # cells: a coordinate on a cell edge goes to the cell it names
 
 BoolArray = npt.NDArray[np.bool_]
 IntArray = npt.NDArray[np.int64]
 FloatArray = npt.NDArray[np.float64]
-
-
-@dataclass
-class CostmapConfig:
-    """Local costmap parameters (Nav2 names and defaults where Nav2 has them)."""
-
-    width_cells: int = 120
-    height_cells: int = 120
-    resolution: float = 0.05  # metres per cell
-    obstacle_max_range: float = 2.5  # marks only points closer than this to the sensor
-    raytrace_max_range: float = 3.0  # clearing rays are clipped to this length
-    inflation_radius: float = 0.55
-    cost_scaling_factor: float = 10.0
-    inscribed_radius: float = 0.2
-    footprint_radius: float = 0.2  # circle freed around the robot after marking
-    track_unknown: bool = False  # new cells start 255 (True) or 0 free (False, Nav2 default)
-    # class-aware inflation (our own layer; Nav2 has none): class id -> inflation radius (m)
-    # for cells marked with that class; cells without a class use inflation_radius
-    class_radii: dict[int, float] | None = None
-    # corridor-width inflation: the radius follows the free width measured across the robot
-    # (radius = corridor_fraction * width / 2, within [corridor_min, corridor_max])
-    corridor_inflation: bool = False
-    corridor_fraction: float = 0.3
-    corridor_min: float = 0.05
-    corridor_max: float = 0.5
-    # False (the default): a LiDAR ray clears only the LiDAR's own marks (Nav2's separate
-    # obstacle layer for the scan and voxel layer for the depth camera), so a pane the scan
-    # passes through, a box under the scan plane or a board above it stays marked by depth
-    # until a depth ray passes through it; True: one layer that every sensor clears (one
-    # ObstacleLayer with both observation sources; docs/runtime.md, "Who clears what")
-    lidar_clears_depth: bool = False
-    # class ids whose marks no ray clears (safeguards.glass_keep: a pane the glass rule placed
-    # stays when, closer in, depth looks through it): a layer of their own (owner bit KEPT)
-    # that only the window, the footprint and a recovery's clear() empty
-    keep_classes: tuple[int, ...] | None = None
-
-    def __post_init__(self) -> None:
-        for name in ("width_cells", "height_cells"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
-                raise InputError(f"{name} must be a positive integer, got {v!r}")
-        for f in fields(self):
-            if f.name in ("width_cells", "height_cells", "track_unknown", "class_radii",
-                          "corridor_inflation", "lidar_clears_depth", "keep_classes"):
-                continue
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, int | float | np.number) \
-                    or not math.isfinite(v) or v < 0:
-                raise InputError(f"{f.name} must be a finite number >= 0, got {v!r}")
-        for name in ("resolution", "obstacle_max_range", "raytrace_max_range"):
-            if getattr(self, name) <= 0:
-                raise InputError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        if self.keep_classes is not None:
-            kept = tuple(int(v) for v in self.keep_classes)
-            if any(not 0 <= v < 255 for v in kept):
-                raise InputError(f"keep_classes: class ids 0..254, got {self.keep_classes}")
-            self.keep_classes = kept
-        if self.inflation_radius < self.inscribed_radius:
-            raise InputError(f"inflation_radius ({self.inflation_radius}) must be >= "
-                             f"inscribed_radius ({self.inscribed_radius})")
-        if not isinstance(self.track_unknown, bool | np.bool_):
-            raise InputError(f"track_unknown must be a bool, got {self.track_unknown!r}")
-        if not isinstance(self.lidar_clears_depth, bool | np.bool_):
-            raise InputError(f"lidar_clears_depth must be a bool, got "
-                             f"{self.lidar_clears_depth!r}")
-        if not isinstance(self.corridor_inflation, bool | np.bool_):
-            raise InputError(f"corridor_inflation must be a bool, got "
-                             f"{self.corridor_inflation!r}")
-        if self.class_radii is not None:
-            radii = dict(self.class_radii)
-            bad = {k: v for k, v in radii.items()
-                   if not (0 <= int(k) < 255) or not (math.isfinite(float(v)) and v >= 0)}
-            if bad:
-                raise InputError(f"class_radii: class ids 0..254 to radii >= 0 m, got {bad}")
-            self.class_radii = {int(k): float(v) for k, v in radii.items()}
-        if not self.corridor_min <= self.corridor_max:
-            raise InputError(f"corridor_min ({self.corridor_min}) must be <= corridor_max "
-                             f"({self.corridor_max})")
 
 
 def shift_window(arr: np.ndarray, dx: int, dy: int, fill: Any) -> np.ndarray:
@@ -480,41 +405,10 @@ class RollingCostmap:
         self.owner[:] = 0
 
     def footprint_cells(self) -> tuple[IntArray, IntArray]:
-        """(rows, cols) Nav2's footprint clearing frees: the robot's circle as
-        ``makeFootprintFromRadius`` gives it (16 points, rotated by the robot's yaw), filled
-        by ``Costmap2D::convexFillCells`` (the outline's Bresenham lines, then per column
-        the span its walk takes). None (empty) when a corner is outside the window, as
-        Nav2's ``setConvexPolygonCost`` then fills nothing."""
-        rad = self.config.footprint_radius
-        a = np.arange(FOOTPRINT_POINTS) * 2 * math.pi / FOOTPRINT_POINTS
-        fx, fy = np.cos(a) * rad, np.sin(a) * rad
-        c, s = math.cos(self.robot_yaw), math.sin(self.robot_yaw)
-        x, y = self.robot_xy
-        rows, cols, inside = self.world_to_cell(np.stack([x + fx * c - fy * s,
-                                                          y + fx * s + fy * c], 1))
-        empty = np.zeros(0, np.int64)
-        if not inside.all():
-            return empty, empty
-        nxt = np.roll(np.arange(FOOTPRINT_POINTS), -1)
-        _, _, _, rr, cc = _ray_cells(rows, cols, rows[nxt], cols[nxt])
-        order = np.argsort(cc, kind="stable")   # its bubble sort by x is stable
-        px, py = cc[order].tolist(), rr[order].tolist()
-        fill_r, fill_c, i = [], [], 0
-        for col in range(px[0], px[-1] + 1):
-            if i >= len(px) - 1:
-                break
-            lo, hi = (py[i], py[i + 1]) if py[i] < py[i + 1] else (py[i + 1], py[i])
-            i += 2
-            while i < len(px) and px[i] == col:
-                if py[i] < lo:
-                    lo = py[i]
-                elif py[i] > hi:
-                    hi = py[i]
-                i += 1
-            fill_r += range(lo, hi + 1)
-            fill_c += [col] * (hi - lo + 1)
-        return (np.concatenate([rr, np.asarray(fill_r, np.int64)]),
-                np.concatenate([cc, np.asarray(fill_c, np.int64)]))
+        """(rows, cols) Nav2's footprint clearing frees around the robot
+        (:func:`~distill.runtime.footprint.footprint_cells`)."""
+        return footprint_cells(self.robot_xy, self.robot_yaw, self.config.footprint_radius,
+                               self.world_to_cell)
 
     def clear_footprint(self) -> None:
         """Free the cells under the robot's footprint (:meth:`footprint_cells`), every
