@@ -57,7 +57,7 @@ def test_the_518_processor_gives_transformers_size_for_a_vga_quarter_frame(tmp_p
                                           resample=3)
     proc.save_pretrained(str(tmp_path))
     rgb = np.random.default_rng(1).integers(0, 256, (1, 240, 320, 3), dtype=np.uint8)
-    from distill.core.network_input import from_preprocessor as _from_preprocessor
+    from distill.runtime.network_input import from_preprocessor as _from_preprocessor
 
     spec = _from_preprocessor(tmp_path, TeacherInput(), True)
     assert spec.network_size(240, 320) == (392, 518)
@@ -70,7 +70,7 @@ def test_the_518_processor_gives_transformers_size_for_a_vga_quarter_frame(tmp_p
 def test_processors_and_settings_it_cannot_follow_are_named(tmp_path):
     (tmp_path / "preprocessor_config.json").write_text(
         '{"image_processor_type": "ZoeDepthImageProcessor"}')
-    from distill.core.network_input import from_preprocessor as _from_preprocessor
+    from distill.runtime.network_input import from_preprocessor as _from_preprocessor
 
     with pytest.raises(ConfigError, match="ZoeDepthImageProcessor"):
         _from_preprocessor(tmp_path, TeacherInput(), True)

@@ -6,7 +6,7 @@
   small YAML: ``{model: da3.onnx, input: {size: [H, W], mean: [...], std: [...]},
   output: {name: null, kind: relative_disparity}}``. The ``input`` section takes the
   teachers' keys too (``keep_aspect_ratio``, ``multiple_of``, ``short_side``,
-  ``rescale_factor``, ``interpolation``, ``backend``; :class:`~distill.core.network_input.
+  ``rescale_factor``, ``interpolation``, ``backend``; :class:`~distill.runtime.network_input.
   NetworkInput`), or ``preprocessor: preprocessor_config.json`` to read a transformers
   processor whole: the input size then follows each frame, as the model's own pipeline
   sizes it, for an export with dynamic height and width.
@@ -31,8 +31,13 @@ import numpy as np
 import yaml
 
 from distill.core.errors import InputError
-from distill.core.network_input import NetworkInput, from_preprocessor, output_to_frame, preprocess
 from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
+from distill.runtime.network_input import (
+    NetworkInput,
+    from_preprocessor,
+    output_to_frame,
+    preprocess,
+)
 
 KINDS = ("metric_depth", "relative_depth", "relative_disparity")
 

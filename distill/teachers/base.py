@@ -16,16 +16,16 @@ from typing import Protocol
 import numpy as np
 
 from distill.core.errors import ConfigError
-from distill.core.network_input import (  # noqa: F401  (re-exported)
+from distill.data.framestore import TEACHER_KINDS, Frame
+from distill.runtime.network_input import (  # noqa: F401  (re-exported)
     BACKENDS,
     NetworkInput,
     output_to_frame,
     preprocess,
     to_frame_size,
 )
-from distill.data.framestore import TEACHER_KINDS, Frame
 
-# the network input and output rules live in distill.core.network_input (the runtime uses
+# the network input and output rules live in distill.runtime.network_input (the runtime uses
 # them too); re-exported here under the teachers' names
 TeacherInput = NetworkInput
 

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from distill.config import ConfigError
-from distill.core.network_input import from_preprocessor as read_preprocessor
 from distill.data.framestore import Frame
+from distill.runtime.network_input import from_preprocessor as read_preprocessor
 from distill.teachers.base import TeacherInput, check_kind, output_to_frame, preprocess
 
 

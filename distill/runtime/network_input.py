@@ -4,7 +4,8 @@ transformers' torchvision image processor, and a transformers ``preprocessor_con
 read whole (:func:`from_preprocessor`).
 
 Shared by the teachers (``teacher.input``) and the runtime's model YAML (``input``), so an
-upstream model sees what its own pipeline feeds it wherever it runs. Imports NumPy and
+upstream model sees what its own pipeline feeds it wherever it runs. In the runtime, which
+the teachers may import (the runtime stands on core alone). Imports NumPy and
 OpenCV (torch and torchvision only for ``backend=transformers``): the onboard runtime can
 use it.
 """
