@@ -80,29 +80,25 @@ def nav2_params(cfg: Any, scan_topic: str = "/scan", node: str = NODE) -> dict[s
         reach = float(cm.raytrace_max_range)
         # the marking test is in 3D from the camera: longer than any point the node marked
         mark_reach = math.hypot(float(cm.obstacle_max_range), hi - lo) + RANGE_SLACK
+        def source(topic: str, marking: bool) -> dict[str, Any]:
+            """One PointCloud2 observation source on the node's ``topic``."""
+            return {"topic": f"/{node}/{topic}", "data_type": "PointCloud2",
+                    "marking": marking, "clearing": not marking,
+                    "obstacle_max_range": round(mark_reach, 3),
+                    "raytrace_max_range": reach, **band}
+
+        def layer(sources: dict[str, dict[str, Any]]) -> dict[str, Any]:
+            """An ObstacleLayer over the depth cloud's height band with these sources."""
+            return {"plugin": "nav2_costmap_2d::ObstacleLayer", "enabled": True,
+                    "footprint_clearing_enabled": True, "combination_method": 1, **band,
+                    "observation_sources": " ".join(sources), **sources}
+
         plugins.append("depth_layer")
-        p["depth_layer"] = {
-            "plugin": "nav2_costmap_2d::ObstacleLayer", "enabled": True,
-            "footprint_clearing_enabled": True, "combination_method": 1, **band,
-            "observation_sources": "depth_marking depth_clearing",
-            "depth_marking": {"topic": f"/{node}/obstacles", "data_type": "PointCloud2",
-                              "marking": True, "clearing": False,
-                              "obstacle_max_range": round(mark_reach, 3),
-                              "raytrace_max_range": reach, **band},
-            "depth_clearing": {"topic": f"/{node}/clearing", "data_type": "PointCloud2",
-                               "marking": False, "clearing": True,
-                               "obstacle_max_range": round(mark_reach, 3),
-                               "raytrace_max_range": reach, **band}}
+        p["depth_layer"] = layer({"depth_marking": source("obstacles", True),
+                                  "depth_clearing": source("clearing", False)})
         if cfg.use_learned and cfg.safeguards.glass_keep:
-            plugins.append("kept_layer")
-            p["kept_layer"] = {
-                "plugin": "nav2_costmap_2d::ObstacleLayer", "enabled": True,
-                "footprint_clearing_enabled": True, "combination_method": 1, **band,
-                "observation_sources": "kept",
-                "kept": {"topic": f"/{node}/kept", "data_type": "PointCloud2",
-                         "marking": True, "clearing": False,
-                         "obstacle_max_range": round(mark_reach, 3),
-                         "raytrace_max_range": reach, **band}}
+            plugins.append("kept_layer")   # marks only: no ray clears the panes' marks
+            p["kept_layer"] = layer({"kept": source("kept", True)})
     plugins.append("inflation_layer")
     p["inflation_layer"] = {"plugin": "nav2_costmap_2d::InflationLayer",
                             "inflation_radius": float(max(cm.inflation_radius,
