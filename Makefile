@@ -14,7 +14,7 @@ help:
 	@echo "make lint       ruff"
 	@echo "make bench      speed measurements (benchmarks/, ratios measured in one run)"
 	@echo "make runtime    the robot's install in .venv-runtime: the runtime alone (no torch, timm, tensorboard, matplotlib, Hydra)"
-	@echo "make upstream   .venv-upstream: ultralytics and segment-anything in their own environment, for the conformance tests (make test builds it)"
+	@echo "make upstream   .venv-upstream: ultralytics, segment-anything and sam2 in their own environment, for the conformance tests (make test builds it)"
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -49,6 +49,9 @@ upstream: $(UPSTREAM_VENV)/.installed
 $(UPSTREAM_VENV)/.installed:
 	$(PYTHON) -m venv $(UPSTREAM_VENV)
 	$(UPSTREAM_VENV)/bin/python -m pip install --quiet $(UPSTREAM_DEPS)
+	# sam2 builds against the torch already there (its build asks for torch, which an
+	# isolated build would fetch again) and without its optional CUDA extension
+	SAM2_BUILD_CUDA=0 $(UPSTREAM_VENV)/bin/python -m pip install --quiet --no-build-isolation sam2
 	touch $@
 
 # the end-to-end demo: a short recording of the hazard route (docs/sim.md), the V3..V9

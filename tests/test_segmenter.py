@@ -242,3 +242,35 @@ def test_an_unknown_resize_is_named(tmp_path):
     y.write_text(yaml.safe_dump(spec))
     with pytest.raises(InputError, match="resize 'pad'"):
         OnnxSegmenter(y)
+
+
+def test_low_resolution_masks_come_back_through_the_resize_that_made_the_input():
+    from distill.runtime.backend import InputSpec
+    from distill.runtime.segmenter import SegmenterSpec, mask_to_frame
+
+    # a 16 x 16 mask of a 32 x 32 input; a 48 x 64 frame fills its top 24 x 32 (SAM's pad)
+    logits = np.full((16, 16), -4.0, np.float32)
+    logits[6:, :] = 4.0                    # the frame's lower half, and all of the padding
+    sam = SegmenterSpec(None, None, InputSpec((S, S)), "test", "longest_side")
+    m = mask_to_frame(logits, H, W, sam)
+    assert m.shape == (H, W) and m[H // 2 + 1:].all() and not m[:H // 2 - 1].any()
+    # SAM 2 stretches, so the same logits cover the frame from 6 / 16 of its height down
+    m2 = mask_to_frame(logits, H, W, SegmenterSpec(None, None, InputSpec((S, S)), "t", "sam2"))
+    assert m2[19:].all() and not m2[:17].any()
+    # a mask already at the frame's size is only thresholded
+    assert (mask_to_frame(np.where(m, 1.0, -1.0), H, W, sam) == m).all()
+
+
+def test_sam2s_resize_is_the_float_image_stretched_bilinearly():
+    from distill.runtime.backend import InputSpec
+    from distill.runtime.segmenter import SegmenterSpec, prepare
+
+    rgb = np.zeros((H, W, 3), np.uint8)
+    rgb[:, W // 2:] = 255
+    x, scale = prepare(rgb, SegmenterSpec(None, None, InputSpec((96, 96), (0.0,) * 3,
+                                                                 (1.0,) * 3), "t", "sam2"))
+    np.testing.assert_allclose(scale, [96 / W, 96 / H])
+    # the edge between the halves is interpolated in floats: 42.5 / 255 where a uint8 resize
+    # would round to a whole step
+    row = x[0, 0, 10]
+    assert row[0] == 0 and row[-1] == 1 and np.isclose(row[47] * 255, 42.5)

@@ -1,25 +1,40 @@
 """A promptable ONNX segmenter (SAM-style) that refines detector boxes into masks, run only
 when an event asks for it (the paper's stack P3, "semantics triggered, not always on").
 
-Two ONNX models, as segment-anything's exporter writes them: an image encoder
-(``image`` (1, 3, S, S) -> ``image_embeddings``) and a prompt decoder taking the
-embeddings, ``point_coords`` (1, K, 2), ``point_labels`` (1, K), ``mask_input``
-(1, 1, 4e, 4e), ``has_mask_input`` (1,) and ``orig_im_size`` (2,), returning ``masks``
-(1, 1, H, W) logits (> 0: inside) and ``iou_predictions``. A box is the prompt pair
-(x0, y0) label 2 and (x1, y1) label 3. A YAML says where they are::
+Two ONNX models, as segment-anything's exporter writes them (SAM) or as SAM 2's exporters
+share them (sam2 ships none of its own):
+
+- an image encoder: ``image`` (1, 3, S, S) -> ``image_embeddings`` (SAM), or ->
+  ``high_res_feats_0``, ``high_res_feats_1``, ``image_embed`` (SAM 2);
+- a prompt decoder taking the encoder's outputs by name, ``point_coords`` (1, K, 2),
+  ``point_labels`` (1, K), ``mask_input`` (1, 1, 4e, 4e), ``has_mask_input`` (1,) and, where
+  it has one, ``orig_im_size`` (2,); returning ``masks`` (1, M, h, w) logits (> 0: inside)
+  and ``iou_predictions`` (1, M). Of M masks the one with the best predicted IoU is kept, as
+  the predictors' users keep it; masks not at the frame's size come back by bilinear
+  resampling of the logits, through the padded square where the input was padded.
+
+A box is the prompt pair (x0, y0) label 2 and (x1, y1) label 3. A YAML says where they are::
 
     encoder: sam_vit_b_encoder.onnx
     decoder: sam_vit_b_decoder.onnx
     input: {size: [1024, 1024]}     # ImageNet mean/std unless given
-    resize: longest_side            # as segment-anything: the long side to 1024, the rest
-                                    # padded; stretch (the default without the key): both
+    resize: longest_side            # SAM; sam2 for SAM 2; stretch (the default): both
+                                    # sides to the input size
 
 ``resize: longest_side`` follows segment-anything's ``ResizeLongestSide`` and its
 ``SamOnnxModel``: the long side scaled to the input size (each side ``int(side * s +
 0.5)``), normalised, zero-padded at the bottom and right to the square; the box corners
 scaled by the same factors (``apply_coords``); ``orig_im_size`` the frame's (h, w), from
-which the decoder itself crops the padding and resizes the masks back. ``stretch`` resizes
-both sides to the input size and scales the boxes the same way.
+which the decoder itself crops the padding and resizes the masks back.
+
+``resize: sam2`` follows sam2's ``SAM2Transforms``: the image as floats in [0, 1] resized
+bilinearly to the square on both sides (no padding), normalised; the box corners divided by
+the frame's width and height and times the input size (``transform_boxes``); the masks'
+logits resized bilinearly to the frame (``postprocess_masks``). A frame larger than the
+input is reduced by area averaging, where torchvision's ``Resize`` antialiases.
+
+``stretch`` resizes both sides of the uint8 image to the input size by area averaging and
+scales the boxes the same way.
 
 :class:`~distill.runtime.trigger.EventTrigger` decides when to run it, and
 :class:`MaskCache` carries the masks of the last refinement forward by the detector's boxes
@@ -40,11 +55,11 @@ from distill.core.normalize import IMAGENET_MEAN, IMAGENET_STD
 from distill.runtime.backend import InputSpec, ort_session, read_yaml
 from distill.runtime.detector import Detections, box_iou
 
-DECODER_INPUTS = ("image_embeddings", "point_coords", "point_labels", "mask_input",
-                  "has_mask_input", "orig_im_size")
+# what a prompt decoder takes besides the encoder's outputs (and, optionally, orig_im_size)
+PROMPT_INPUTS = ("point_coords", "point_labels", "mask_input", "has_mask_input")
+DECODER_INPUTS = ("image_embeddings", *PROMPT_INPUTS, "orig_im_size")   # SAM's, in full
 
-
-RESIZES = ("stretch", "longest_side")
+RESIZES = ("stretch", "longest_side", "sam2")
 
 
 @dataclass
@@ -67,16 +82,38 @@ def prepare(rgb: np.ndarray, spec: SegmenterSpec) -> tuple[np.ndarray, np.ndarra
     its pixels (for the prompts)."""
     h, w = rgb.shape[:2]
     sh, sw = spec.input.size
-    if spec.resize != "longest_side":
+    mean, std = np.asarray(spec.input.mean, np.float32), np.asarray(spec.input.std, np.float32)
+    if spec.resize == "stretch":
         return spec.input.prepare(rgb), np.array([sw / w, sh / h], np.float32)
+    if spec.resize == "sam2":   # ToTensor, then Resize on the floats, then Normalize
+        x = rgb.astype(np.float32) / 255.0
+        if (h, w) != (sh, sw):
+            x = cv2.resize(x, (sw, sh), interpolation=cv2.INTER_LINEAR
+                           if sh >= h and sw >= w else cv2.INTER_AREA)
+        x = (x - mean) / std
+        return np.ascontiguousarray(x.transpose(2, 0, 1)[None]), \
+            np.array([sw / w, sh / h], np.float32)
     nh, nw = longest_side_shape(h, w, max(sh, sw))
     x = rgb if (nh, nw) == (h, w) else cv2.resize(
         rgb, (nw, nh), interpolation=cv2.INTER_AREA if nh < h else cv2.INTER_LINEAR)
-    x = (x.astype(np.float32) / 255.0 - np.asarray(spec.input.mean, np.float32)) / \
-        np.asarray(spec.input.std, np.float32)
+    x = (x.astype(np.float32) / 255.0 - mean) / std
     out = np.zeros((1, 3, sh, sw), np.float32)     # padded after normalising, as SAM does
     out[0, :, :nh, :nw] = x.transpose(2, 0, 1)
     return out, np.array([nw / w, nh / h], np.float32)
+
+
+def mask_to_frame(logits: np.ndarray, h: int, w: int, spec: SegmenterSpec) -> np.ndarray:
+    """An (h', w') mask's logits -> the (h, w) frame's bool mask: resized bilinearly (SAM 2's
+    ``postprocess_masks``); where the input was padded (``longest_side``), first to the
+    padded square and cropped to the image in it, as SAM's ``postprocess_masks`` does."""
+    logits = np.asarray(logits, np.float32)
+    if logits.shape == (h, w):
+        return logits > 0
+    if spec.resize == "longest_side":
+        sh, sw = spec.input.size
+        nh, nw = longest_side_shape(h, w, max(sh, sw))
+        logits = cv2.resize(logits, (sw, sh), interpolation=cv2.INTER_LINEAR)[:nh, :nw]
+    return cv2.resize(logits, (w, h), interpolation=cv2.INTER_LINEAR) > 0
 
 
 def read_segmenter_spec(path: str | Path) -> SegmenterSpec:
@@ -105,7 +142,8 @@ def read_segmenter_spec(path: str | Path) -> SegmenterSpec:
 
 class OnnxSegmenter:
     """``masks(rgb, boxes) -> list of (H, W) bool``: one image encoding, one prompt decoding
-    per box. ``calls`` counts the refinements (for the trigger's cost)."""
+    per box. ``calls`` counts the refinements (for the trigger's cost); ``last_scores`` holds
+    the kept masks' predicted IoUs of the last call."""
 
     name = "onnx-segmenter"
 
@@ -115,34 +153,48 @@ class OnnxSegmenter:
         self.encoder = ort_session(self.spec.encoder, providers, threads)
         self.decoder = ort_session(self.spec.decoder, providers, threads)
         names = [i.name for i in self.decoder.get_inputs()]
-        missing = [n for n in DECODER_INPUTS if n not in names]
-        if missing:
-            raise InputError(f"{self.spec.source}: decoder {self.spec.decoder.name} lacks "
-                             f"the inputs {missing} (a SAM prompt decoder takes "
-                             f"{list(DECODER_INPUTS)})")
+        features = [o.name for o in self.encoder.get_outputs()]
+        # SAM's encoder output may carry another name; its decoder takes image_embeddings
+        self.feature_names = (["image_embeddings"] if len(features) == 1
+                              and "image_embeddings" in names else features)
+        known = set(PROMPT_INPUTS) | {"orig_im_size"} | set(self.feature_names)
+        missing = [n for n in PROMPT_INPUTS if n not in names]
+        if missing or not set(self.feature_names) & set(names) or set(names) - known:
+            raise InputError(
+                f"{self.spec.source}: decoder {self.spec.decoder.name} takes {names}; "
+                f"it lacks the inputs {missing or sorted(set(names) - known)} (a prompt "
+                f"decoder takes the encoder's outputs {features} by name, "
+                f"{list(PROMPT_INPUTS)}, and optionally orig_im_size)")
+        self.orig_im_size = "orig_im_size" in names
         shape = self.decoder.get_inputs()[names.index("mask_input")].shape
-        self.mask_side = int(shape[-1]) if isinstance(shape[-1], int) else 256
+        self.mask_side = int(shape[-1]) if isinstance(shape[-1], int) else None
         self.calls = 0
         self.seconds = 0.0
+        self.last_scores: list[float] = []
 
     def masks(self, rgb: np.ndarray, boxes: np.ndarray) -> list[np.ndarray]:
         t0 = time.perf_counter()
         h, w = rgb.shape[:2]
         image, scale = prepare(rgb, self.spec)
-        (emb,) = self.encoder.run(None, {self.encoder.get_inputs()[0].name: image})
-        out = []
+        feats = dict(zip(self.feature_names,
+                         self.encoder.run(None, {self.encoder.get_inputs()[0].name: image}),
+                         strict=True))
+        # a mask prompt is 4x the image embedding, the coarsest of the encoder's maps
+        side = self.mask_side or 4 * min(f.shape[-1] for f in feats.values())
+        out, scores = [], []
         for box in np.asarray(boxes, np.float32).reshape(-1, 4):
-            coords = (box.reshape(2, 2) * scale)[None].astype(np.float32)
-            feed = {"image_embeddings": emb, "point_coords": coords,
+            feed = {**feats, "point_coords": (box.reshape(2, 2) * scale)[None],
                     "point_labels": np.array([[2, 3]], np.float32),
-                    "mask_input": np.zeros((1, 1, self.mask_side, self.mask_side), np.float32),
-                    "has_mask_input": np.zeros(1, np.float32),
-                    "orig_im_size": np.array([h, w], np.float32)}
-            masks = self.decoder.run(["masks"], feed)[0]
-            m = np.asarray(masks)[0, 0] > 0
-            if m.shape != (h, w):
-                m = cv2.resize(m.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
-            out.append(m)
+                    "mask_input": np.zeros((1, 1, side, side), np.float32),
+                    "has_mask_input": np.zeros(1, np.float32)}
+            if self.orig_im_size:
+                feed["orig_im_size"] = np.array([h, w], np.float32)
+            masks, iou = self.decoder.run(["masks", "iou_predictions"], feed)
+            iou = np.asarray(iou, np.float32).reshape(-1)
+            best = int(np.argmax(iou)) if masks.shape[1] > 1 else 0
+            out.append(mask_to_frame(masks[0, best], h, w, self.spec))
+            scores.append(float(iou[best]))
+        self.last_scores = scores
         self.calls += 1
         self.seconds += time.perf_counter() - t0
         return out
