@@ -1,20 +1,20 @@
 """Run in the upstream environment (.venv-upstream): a reduced SAM built from
 segment-anything's own modules with random weights (a 256-pixel ViT encoder of one block, a
-small prompt decoder), its encoder exported as ``image`` -> ``image_embeddings`` and its
-decoder as segment-anything's ``scripts/export_onnx_model.py`` exports it (``SamOnnxModel``
-with ``orig_im_size``), and the masks segment-anything's own ``SamPredictor`` gives for a
-box on one frame.
+small prompt decoder), exported by ``benchmarks/export_sam.py``: its encoder as ``image`` ->
+``image_embeddings`` and its decoder as segment-anything's ``scripts/export_onnx_model.py``
+exports it (``SamOnnxModel`` with ``orig_im_size``), and the masks segment-anything's own
+``SamPredictor`` gives for a box on one frame.
 
     python tests/upstream/sam_reference.py OUT
 
-OUT gets ``encoder.onnx``, ``decoder.onnx``, ``frame.npy`` (RGB, 96 x 128), ``box.npy``
-and ``reference.npy`` (the predictor's mask with the best predicted IoU, bool). No network.
+OUT gets ``encoder.onnx``, ``decoder.onnx``, ``sam.yaml``, ``frame.npy`` (RGB, 96 x 128),
+``box.npy`` and ``reference.npy`` (the predictor's mask with the best predicted IoU, bool).
+No network.
 """
 
 from __future__ import annotations
 
 import sys
-import warnings
 from functools import partial
 from pathlib import Path
 
@@ -28,7 +28,9 @@ from segment_anything.modeling import (
     TwoWayTransformer,
 )
 from segment_anything.predictor import SamPredictor
-from segment_anything.utils.onnx import SamOnnxModel
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+from export_sam import export  # noqa: E402
 
 IMG, PATCH, DIM = 256, 16, 32
 
@@ -75,24 +77,7 @@ def main(out: Path) -> None:
     pred.set_image(rgb)
     masks, scores, _ = pred.predict(box=box, multimask_output=True)
     np.save(out / "reference.npy", masks[int(np.argmax(scores))])
-    warnings.filterwarnings("ignore")
-    with torch.no_grad():
-        torch.onnx.export(sam.image_encoder, (torch.zeros(1, 3, IMG, IMG),),
-                          str(out / "encoder.onnx"), input_names=["image"],
-                          output_names=["image_embeddings"], opset_version=17, dynamo=False)
-        onnx_model = SamOnnxModel(sam, return_single_mask=True)
-        emb = IMG // PATCH
-        dummy = {"image_embeddings": torch.randn(1, DIM, emb, emb),
-                 "point_coords": torch.randint(0, IMG, (1, 5, 2), dtype=torch.float),
-                 "point_labels": torch.randint(0, 4, (1, 5), dtype=torch.float),
-                 "mask_input": torch.randn(1, 1, 4 * emb, 4 * emb),
-                 "has_mask_input": torch.tensor([1], dtype=torch.float),
-                 "orig_im_size": torch.tensor([96, 128], dtype=torch.float)}
-        torch.onnx.export(onnx_model, tuple(dummy.values()), str(out / "decoder.onnx"),
-                          input_names=list(dummy), opset_version=17, do_constant_folding=True,
-                          output_names=["masks", "iou_predictions", "low_res_masks"],
-                          dynamic_axes={"point_coords": {1: "num_points"},
-                                        "point_labels": {1: "num_points"}}, dynamo=False)
+    export(sam, out)
 
 
 if __name__ == "__main__":
