@@ -53,10 +53,38 @@ def compose(config_name: str, overrides: list[str] | tuple[str, ...] = ()) -> Di
         with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
             cfg = hydra_compose(config_name=config_name, overrides=list(overrides))
     except (HydraException, OmegaConfBaseException) as e:
+        retry = _mapping_overrides(e, config_name, list(overrides))
+        if retry is not None:
+            return compose(config_name, retry)
         raise ConfigError(_explain(e, config_name, list(overrides))) from None
     finally:
         GlobalHydra.instance().clear()
     return cfg
+
+
+def _mapping_overrides(e: Exception, config_name: str, overrides: list[str]
+                       ) -> list[str] | None:
+    """``key={a: 1}`` on a mapping of the config (``metrics.regions={floor: [0.3, 2.5]}``)
+    adds keys, which Hydra refuses without ``++``: the overrides with ``++key=...``, or None
+    where the key is not a mapping of the config."""
+    import re
+
+    from omegaconf import OmegaConf
+
+    bad = re.search(r"Could not override '([^']+)'", str(e))
+    if not bad:
+        return None
+    key = bad.group(1)
+    mine = [o for o in overrides if o.split("=", 1)[0] == key and "=" in o]
+    if not mine or not mine[0].split("=", 1)[1].lstrip().startswith("{"):
+        return None
+    try:
+        base = compose(config_name, [o for o in overrides if o not in mine])
+    except ConfigError:
+        return None
+    if not isinstance(OmegaConf.select(base, key), DictConfig):
+        return None
+    return [f"++{o}" if o in mine else o for o in overrides]
 
 
 def _closest(word: str, choices: list[str], prefix: str = "") -> str:

@@ -37,7 +37,7 @@ from distill.eval.predictors import (
 from distill.train.trainer import train
 
 STABLE_KEYS = {"source", "data", "frames", "bad_frames_skipped", "truth", "depth", "bands",
-               "regions", "seg", "worst", "config"}
+               "regions", "seg", "worst", "config", "run"}
 
 
 # --------------------------------------------------------------------------- helpers
@@ -607,3 +607,12 @@ def test_skipped_bad_frames_are_counted_and_shown(tmp_path, capsys, workers):
     m = json.loads((out / "metrics.json").read_text())
     assert m["bad_frames_skipped"] == 1
     assert "1 bad frames skipped" in capsys.readouterr().out
+
+
+def test_regions_are_given_as_a_mapping_on_the_command_line():
+    """The documented ``metrics.regions={floor: [...]}`` adds keys to an empty mapping,
+    which Hydra alone refuses without ``++``."""
+    cfg = compose("eval", ["metrics.regions={floor:[0.3,2.5],tof_holes:[0.3,2.5]}"])
+    assert dict(cfg.metrics.regions) == {"floor": [0.3, 2.5], "tof_holes": [0.3, 2.5]}
+    with pytest.raises(ConfigError, match="unknown key metrics.regionz"):
+        compose("eval", ["metrics.regionz={floor:[0.3,2.5]}"])
