@@ -5,7 +5,7 @@ type: hf
 path: ???                # folder with config.json and the weights
 kind: relative_disparity
 name: null
-device: cpu
+device: cpu              # cpu | cuda (under torchrun: each rank on its own GPU) | cuda:N
 from_preprocessor: true  # fill unset input fields from preprocessor_config.json
 input:
   size: null

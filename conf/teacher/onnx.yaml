@@ -5,6 +5,9 @@ path: ???                # the .onnx file
 kind: relative_disparity # metric_depth | relative_depth | relative_disparity (DA V2: disparity)
 output: null             # output name; null = the first
 name: null               # recorded in dataset.yaml; null = the file's stem
+device: cpu              # cpu | cuda (onnxruntime-gpu; under torchrun each rank its own GPU)
+threads: null            # ONNX Runtime's threads on the CPU; null = all cores (give 1 to each
+                         # of N processes sharing N cores)
 input:                   # distill/teachers/base.py: TeacherInput (a fixed-size export sets size)
   size: null
   short_side: 518        # Depth Anything: 518-pixel short side, multiples of 14

@@ -113,17 +113,25 @@ class DepthMetrics:
         g = g.reshape(-1, *g.shape[-2:])
         extra = None if mask is None else _np(mask).reshape(g.shape).astype(bool)
         for i in range(len(g)):
-            m = self.valid_mask(g[i])
-            if extra is not None:
-                m &= extra[i]
-            pi = align(p[i], g[i], m & (p[i] > 0), self.alignment)
-            r = image_depth_metrics(pi, g[i], m)
-            if r is None:
-                self.skipped += 1
-                continue
-            self.images += 1
-            for k, v in r.items():
-                self.sums[k] += v
+            self.add(self.row(p[i], g[i], None if extra is None else extra[i]))
+
+    def row(self, pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None
+            ) -> dict[str, float] | None:
+        """One (H, W) image's metrics (None: no valid truth pixel), without adding them: a
+        pass split over processes gathers the rows and adds them in frame order, so its sums
+        are the one-process sums to the last bit."""
+        m = self.valid_mask(gt)
+        if mask is not None:
+            m &= mask
+        return image_depth_metrics(align(pred, gt, m & (pred > 0), self.alignment), gt, m)
+
+    def add(self, row: dict[str, float] | None) -> None:
+        if row is None:
+            self.skipped += 1
+            return
+        self.images += 1
+        for k, v in row.items():
+            self.sums[k] += v
 
     def compute(self) -> dict[str, float | int | None]:
         out: dict[str, float | int | None] = {

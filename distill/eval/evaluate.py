@@ -18,13 +18,18 @@ absolute error of the frames with the largest RMSE).
      "bands": {"0.3-1.0": {... the same keys ...}},
      "regions": {"floor": {... the same keys ...}, "tof_holes": {...}},
      "seg": {"miou", "iou": {class: value}, "pixel_acc"} | null,
-     "worst": [{"id", "rmse", "abs_rel"}], "config": {...}}
+     "worst": [{"id", "rmse", "abs_rel"}], "config": {...},
+     "run": {"processes", "seconds", "frames_per_s"}}
+
+Under ``torchrun --nproc_per_node N -m distill eval ...`` each rank evaluates every N-th
+batch and rank 0 writes the outputs; everything but ``run`` equals one process's, exactly.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,7 +38,6 @@ import cv2
 import numpy as np
 import torch
 from torch.utils.data import ConcatDataset, DataLoader, Dataset
-from tqdm import tqdm
 
 from distill.config import ConfigError, to_dataclass
 from distill.core.classes import FLOOR
@@ -43,12 +47,21 @@ from distill.core.metrics import (
     DepthMetrics,
     SegMetrics,
     align,
-    image_depth_metrics,
 )
 from distill.data.colorize import colorize_depth
 from distill.data.dataset import DatasetConfig, FrameDataset, denormalize_image
 from distill.data.hybrid import HybridConfig, tof_valid_mask
+from distill.data.shard import Shard, ShareProgress, resolve_shard
 from distill.eval.predictors import Prediction, Predictor
+from distill.train.distributed import (
+    DistInfo,
+    all_reduce_sum,
+    barrier,
+    cleanup,
+    gather_objects,
+    rank_device,
+    setup,
+)
 
 TRUTHS = ("auto", "gt", "tof")
 # pixel subsets where the costmap is decided: the floor (its true label; a floor point that
@@ -227,28 +240,31 @@ def _keep_worst(worst: list[dict[str, Any]], new: dict[str, Any], k: int
 
 def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = None,
              hybrid: HybridConfig | None = None, batch_size: int = 8, num_workers: int = 0,
-             progress: bool = True) -> dict[str, Any]:
+             progress: bool = True, shard: Shard | None = None, info: DistInfo | None = None,
+             progress_dir: Path | None = None) -> dict[str, Any]:
     """Run ``predictor`` over ``dataset`` and return the ``metrics.json`` dict (without the
-    ``source``/``data`` fields, which :func:`write_outputs`'s callers add)."""
+    ``source``/``data`` fields, which :func:`write_outputs`'s callers add).
+
+    Under ``torchrun`` (``info``) each rank predicts its ``shard`` of the batches; every
+    frame's metrics come back to all ranks and are added in frame order, so the result is
+    the one-process result exactly (``progress_dir`` holds the ranks' progress counts)."""
     cfg = cfg or EvalConfig()
     hyb = hybrid or HybridConfig()
+    shard, info = shard or Shard(), info or DistInfo()
     n = len(dataset) if cfg.max_frames is None else min(len(dataset), cfg.max_frames)
-    subset = torch.utils.data.Subset(dataset, range(n))
-    loader = DataLoader(subset, batch_size=batch_size, shuffle=False, num_workers=num_workers)
-    whole = DepthMetrics(cfg.min_depth, cfg.max_depth, cfg.alignment)
-    bands = {band_name(b): DepthMetrics(cfg.min_depth, cfg.max_depth, cfg.alignment,
-                                        band=tuple(b)) for b in cfg.bands}
-    regions = {name: DepthMetrics(cfg.min_depth, cfg.max_depth, cfg.alignment, band=tuple(b))
-               for name, b in cfg.regions.items()}
+    mine = shard.batches(list(range(n)), batch_size)
+    loader = DataLoader(torch.utils.data.Subset(dataset, range(n)), batch_sampler=mine,
+                        num_workers=num_workers)
+    whole, bands, regions = _depth_metrics(cfg)
     seg = SegMetrics()
     seg_seen = False
-    truth_counts = {"gt": 0, "tof": 0, "none": 0}
-    per_frame: list[dict[str, Any]] = []
+    rows: list[tuple[int, str, str, Any, dict, dict]] = []   # per frame, see _add_rows
     worst: list[dict[str, Any]] = []
     crop = None
     bad_frames = 0   # items replaced because their frame was bad (dataset.on_error=skip)
-    for batch in tqdm(loader, desc=f"eval {getattr(predictor, 'name', '')}", unit="batch",
-                      disable=not progress):
+    bar = ShareProgress(progress_dir or Path("."), shard, info, sum(len(b) for b in mine),
+                        f"eval {getattr(predictor, 'name', '')}", progress)
+    for positions, batch in zip(mine, loader, strict=True):
         if "n_skipped" in batch:   # summed from the batches: exact with loader workers too
             bad_frames += int(torch.as_tensor(batch["n_skipped"]).sum())
         pred: Prediction = predictor.predict(batch)
@@ -261,26 +277,21 @@ def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = No
             crop = eigen_mask(*hw)
         for i in range(depth.shape[0]):
             truth, src = _truth(batch, i, cfg, hyb)
-            truth_counts[src] += 1
-            mask = crop if crop is not None else None
-            p = depth[i, 0]
-            whole.update(p, truth, mask)
-            for m in bands.values():
-                m.update(p, truth, mask)
-            for name, m in regions.items():
-                where = region_mask(batch, i, name, hyb)
-                m.update(p, truth, where if mask is None else where & mask)
-            # the frame's own numbers, for the worst-frame picture
-            valid = whole.valid_mask(truth) & (mask if mask is not None else True)
-            p_al = align(p, truth, valid & (p > 0), cfg.alignment)
-            r = image_depth_metrics(p_al, truth, valid)
-            if r is not None:
-                fid = str(batch["id"][i])
-                per_frame.append({"id": fid, "rmse": r["rmse"], "abs_rel": r["abs_rel"]})
-                if cfg.worst_k > 0:
-                    worst = _keep_worst(worst, {
-                        "id": fid, "rmse": r["rmse"], "rgb": denormalize_image(batch["image"][i]),
-                        "truth": np.where(valid, truth, 0.0), "pred": p_al.copy()}, cfg.worst_k)
+            p, fid = depth[i, 0], str(batch["id"][i])
+            r = whole.row(p, truth, crop)
+            rows.append((positions[i], fid, src, r,
+                         {k: m.row(p, truth, crop) for k, m in bands.items()},
+                         {name: m.row(p, truth, region_mask(batch, i, name, hyb)
+                                       if crop is None else
+                                       region_mask(batch, i, name, hyb) & crop)
+                          for name, m in regions.items()}))
+            if r is not None and cfg.worst_k > 0:   # the frame's picture, if among the worst
+                valid = whole.valid_mask(truth) & (crop if crop is not None else True)
+                worst = _keep_worst(worst, {
+                    "id": fid, "position": positions[i], "rmse": r["rmse"],
+                    "rgb": denormalize_image(batch["image"][i]),
+                    "truth": np.where(valid, truth, 0.0),
+                    "pred": align(p, truth, valid & (p > 0), cfg.alignment)}, cfg.worst_k)
         if pred.seg is not None:
             labels = batch["seg"]
             if bool((labels != 255).any()):
@@ -291,6 +302,22 @@ def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = No
                     s = torch.nn.functional.interpolate(s[:, None].float(), size=hw,
                                                         mode="nearest")[:, 0].long()
                 seg.update(s, labels)
+        bar.update(len(positions))
+    bar.wait()
+    barrier(info)
+    bar.close()
+    if info.enabled:   # every rank's frames, to every rank
+        rows = [r for part in gather_objects(rows, info) for r in part]
+        candidates = sorted((w for part in gather_objects(worst, info) for w in part),
+                            key=lambda w: w["position"])
+        worst = []
+        for w in candidates:   # the worst-frame rule again, over the ranks' worst, in order
+            worst = _keep_worst(worst, w, cfg.worst_k)
+        seg.load_state(all_reduce_sum(seg.state(), info))
+        seen, bad = all_reduce_sum(np.array([float(seg_seen), bad_frames]), info)
+        seg_seen, bad_frames = seen > 0, int(round(bad))
+    truth_counts, per_frame = _add_rows(sorted(rows, key=lambda r: r[0]), whole, bands,
+                                        regions)
     per_frame.sort(key=lambda r: -r["rmse"])
     result = {
         "frames": n,
@@ -305,6 +332,35 @@ def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = No
     }
     result["_worst_images"] = worst
     return result
+
+
+def _depth_metrics(cfg: EvalConfig) -> tuple[DepthMetrics, dict[str, DepthMetrics],
+                                             dict[str, DepthMetrics]]:
+    """The whole image's, the range bands' and the regions' metrics, empty."""
+    whole = DepthMetrics(cfg.min_depth, cfg.max_depth, cfg.alignment)
+    bands = {band_name(b): DepthMetrics(cfg.min_depth, cfg.max_depth, cfg.alignment,
+                                        band=tuple(b)) for b in cfg.bands}
+    regions = {name: DepthMetrics(cfg.min_depth, cfg.max_depth, cfg.alignment, band=tuple(b))
+               for name, b in cfg.regions.items()}
+    return whole, bands, regions
+
+
+def _add_rows(rows: list[tuple], whole: DepthMetrics, bands: dict[str, DepthMetrics],
+              regions: dict[str, DepthMetrics]) -> tuple[dict[str, int], list[dict]]:
+    """Add the frames' rows (position, id, truth source, whole-image row, band rows, region
+    rows), in the order given; returns the truth sources' counts and the per-frame RMSEs."""
+    truth_counts = {"gt": 0, "tof": 0, "none": 0}
+    per_frame = []
+    for _, fid, src, r, band_rows, region_rows in rows:
+        truth_counts[src] += 1
+        whole.add(r)
+        for k, m in bands.items():
+            m.add(band_rows[k])
+        for k, m in regions.items():
+            m.add(region_rows[k])
+        if r is not None:
+            per_frame.append({"id": fid, "rmse": r["rmse"], "abs_rel": r["abs_rel"]})
+    return truth_counts, per_frame
 
 
 def _fmt(v: Any, pct: bool = False) -> str:
@@ -377,29 +433,49 @@ def _slug(predictor: Predictor) -> str:
 
 
 def run(cfg: Any) -> int:
-    """``distill eval``: one source on one split; prints the table and where it went."""
+    """``distill eval``: one source on one split; prints the table and where it went. Under
+    ``torchrun`` each rank evaluates its share and rank 0 writes the one result."""
     from distill.eval.predictors import build_predictor
 
     ecfg = to_dataclass(EvalConfig, cfg.metrics, "metrics")
-    predictor = build_predictor(cfg.get("checkpoint"), cfg.get("bundle"), cfg.get("predictions"),
-                                bool(cfg.get("teacher_labels")), str(cfg.get("device", "cpu")),
-                                str(cfg.get("weights", "auto")))
-    data_cfg = dict(cfg.dataset)
-    if cfg.get("data"):
-        data_cfg["path"] = str(cfg.data)
-    dataset, paths = eval_dataset(data_cfg, cfg.get("split"), predictor.input_size)
-    hyb = to_dataclass(HybridConfig, data_cfg.get("hybrid"), "dataset.hybrid")
-    result = evaluate(predictor, dataset, ecfg, hyb, int(cfg.batch_size), int(cfg.num_workers),
-                      progress=bool(cfg.get("progress", True)))
+    device = str(cfg.get("device", "cpu"))
+    info = setup("cuda" if device.startswith("cuda") else "cpu")
+    try:
+        shard = resolve_shard(None, info.rank, info.world_size)
+        predictor = build_predictor(cfg.get("checkpoint"), cfg.get("bundle"),
+                                    cfg.get("predictions"), bool(cfg.get("teacher_labels")),
+                                    rank_device(device, info.local_rank if info.enabled
+                                                else None),
+                                    str(cfg.get("weights", "auto")))
+        data_cfg = dict(cfg.dataset)
+        if cfg.get("data"):
+            data_cfg["path"] = str(cfg.data)
+        dataset, paths = eval_dataset(data_cfg, cfg.get("split"), predictor.input_size)
+        hyb = to_dataclass(HybridConfig, data_cfg.get("hybrid"), "dataset.hybrid")
+        # named after what it holds: the source, the data and the split
+        data_name = "+".join(Path(p).name for p in paths) or "data"
+        out = Path(str(cfg.out)) if cfg.get("out") else \
+            Path("runs") / "eval" / _slug(predictor) / f"{data_name}_{cfg.get('split')}"
+        out.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        result = evaluate(predictor, dataset, ecfg, hyb, int(cfg.batch_size),
+                          int(cfg.num_workers), bool(cfg.get("progress", True)), shard, info,
+                          out)
+        seconds = time.perf_counter() - t0
+    finally:
+        cleanup(info)
+    if not info.main:
+        return 0
     result = {"source": predictor.describe(),
-              "data": {"paths": paths, "split": cfg.get("split")}, **result}
-    # named after what it holds: the source, the data and the split
-    data_name = "+".join(Path(p).name for p in paths) or "data"
-    out = Path(str(cfg.out)) if cfg.get("out") else \
-        Path("runs") / "eval" / _slug(predictor) / f"{data_name}_{cfg.get('split')}"
+              "data": {"paths": paths, "split": cfg.get("split")}, **result,
+              "run": {"processes": info.world_size, "seconds": seconds,
+                      "frames_per_s": result["frames"] / seconds if seconds > 0 else None}}
     title = f"{predictor.name} on {', '.join(Path(p).name for p in paths)} ({cfg.get('split')})"
     write_outputs(result, out, title)
     print(markdown(result, title))
+    rate = result["run"]["frames_per_s"]
+    print(f"{result['frames']} frames in {seconds:.1f} s ({rate:.2f} frames/s"
+          f"{f', {info.world_size} processes' if info.enabled else ''})")
     print(f"wrote {out / 'metrics.json'}, {out / 'metrics.md'}, {out / 'tb'}"
           + (f", {out / 'worst_frames.png'}" if (out / "worst_frames.png").exists() else ""))
     return 0

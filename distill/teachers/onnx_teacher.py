@@ -1,10 +1,11 @@
 """A depth teacher exported to ONNX (the common way Depth Anything models are deployed),
 run with ONNX Runtime; the first input takes (B, 3, h, w) float32, the first output (or
-``output``) is the raw depth."""
+``output``) is the raw depth. ``threads`` caps ONNX Runtime's threads (all cores unset)."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -17,8 +18,8 @@ class OnnxTeacher:
     needs: tuple[str, ...] = ()
 
     def __init__(self, path: str | Path, kind: str, spec: TeacherInput | None = None,
-                 output: str | None = None, providers: list[str] | None = None,
-                 name: str | None = None):
+                 output: str | None = None, providers: list[Any] | None = None,
+                 name: str | None = None, threads: int | None = None):
         import onnxruntime as ort
 
         self.path = Path(path)
@@ -26,8 +27,11 @@ class OnnxTeacher:
             raise ConfigError(f"teacher.path={self.path}: ONNX file is missing")
         self.kind = check_kind(kind, "teacher.kind")
         self.spec = spec or TeacherInput()
+        opts = ort.SessionOptions()
+        if threads:   # several processes on one machine share its cores
+            opts.intra_op_num_threads = int(threads)
         try:
-            self.session = ort.InferenceSession(str(self.path), providers=providers or [
+            self.session = ort.InferenceSession(str(self.path), opts, providers=providers or [
                 "CPUExecutionProvider"])
         except Exception as e:  # noqa: BLE001 - onnxruntime raises its own types
             raise ConfigError(f"{self.path}: ONNX Runtime cannot load it ({e})") from e

@@ -44,6 +44,13 @@ def setup(device_kind: str) -> DistInfo:
     return info
 
 
+def rank_device(device: str, local_rank: int | None) -> str:
+    """A device for this process: plain ``cuda`` becomes ``cuda:<local rank>`` under
+    torchrun (``local_rank`` not None), so each rank works on its own GPU; anything else
+    stays as given."""
+    return f"cuda:{local_rank}" if device == "cuda" and local_rank is not None else device
+
+
 def cleanup(info: DistInfo) -> None:
     if info.enabled and dist.is_initialized():
         dist.destroy_process_group()
@@ -69,6 +76,15 @@ def broadcast_object(obj: Any, info: DistInfo) -> Any:
     box = [obj]
     torch.distributed.broadcast_object_list(box, src=0)
     return box[0]
+
+
+def gather_objects(obj: Any, info: DistInfo) -> list[Any]:
+    """Every rank's ``obj`` (picklable), in rank order, on every rank."""
+    if not info.enabled:
+        return [obj]
+    out: list[Any] = [None] * info.world_size
+    torch.distributed.all_gather_object(out, obj)
+    return out
 
 
 def broadcast_buffers(model: torch.nn.Module, info: DistInfo) -> None:
