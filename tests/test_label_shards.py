@@ -149,3 +149,33 @@ def test_two_ranks_under_torchrun_write_the_bytes_of_one_process(tmp_path):
     assert _labels(two) == _labels(one) and len(_labels(two)) == N
     assert FrameStore(two).meta.teacher_name == "simulated_relative_depth"
     assert not list(two.glob(".progress-*")) and not (two / "label.json").exists()
+
+
+def test_torchrun_resumes_what_a_killed_group_left_and_relabels_nothing(tmp_path):
+    """The store as a killed group leaves it (the marker, no teacher in dataset.yaml, some
+    batches of each rank on disk): two ranks again label only the missing frames, and the
+    result is one process's, byte for byte."""
+    one = _store(tmp_path / "one")
+    label(one, SimTeacher(), batch_size=2, progress=False)
+    two = _store(tmp_path / "two")
+    label(two, SimTeacher(), batch_size=2, progress=False, shard=Shard(0, 2, "shard"))
+    label(two, SimTeacher(), batch_size=2, progress=False, shard=Shard(1, 2, "shard"))
+    for i in (3, 9, 10):            # rank 1's second batch (half) and rank 0's last one
+        (two / "seq" / "teacher" / f"{i:06d}.npy").unlink()
+    meta = FrameStore(two).meta
+    write_meta(two, type(meta)(**{**meta.__dict__, "modalities": meta.modalities[:-1],
+                                  "teacher_kind": None, "teacher_name": None}))
+    (two / "label.json").write_text(json.dumps({"kind": "relative_depth",
+                                                "name": "simulated_relative_depth"}))
+    before = {p.name: p.stat().st_mtime_ns for p in (two / "seq" / "teacher").glob("*.npy")}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
+           "--master_addr", "127.0.0.1", "--master_port", str(_free_port()),
+           "-m", "distill", "label", f"store={two}", "batch_size=2", "progress=false"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "3 frames labelled, 8 kept (of 11) over 2 ranks" in r.stdout
+    after = {p.name: p.stat().st_mtime_ns for p in (two / "seq" / "teacher").glob("*.npy")}
+    assert {k: after[k] for k in before} == before        # nothing labelled twice
+    assert _labels(two) == _labels(one)                  # nothing missing, the same bytes
+    assert FrameStore(two).meta.teacher_name == "simulated_relative_depth"
