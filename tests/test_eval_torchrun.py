@@ -1,6 +1,6 @@
 """`distill eval` under torchrun: two ranks, each evaluating every other batch, give the
 one-process metrics.json exactly (depth, the near-range bands, the regions, mIoU, the worst
-frames), and one progress bar."""
+frames), the same worst_frames.png, and one progress bar."""
 
 from __future__ import annotations
 
@@ -67,3 +67,5 @@ def test_two_ranks_give_the_one_process_metrics_exactly(tmp_path):
     assert a["depth"]["images"] == N and set(a["bands"]) == {"0.3-1.0", "1.0-3.0"}
     assert a["seg"] is not None and a["regions"]["tof_holes"]["images"] > 0
     assert b == a      # every number, to the last bit
+    # the same worst frames, pictured from the same predictions
+    assert (two / "worst_frames.png").read_bytes() == (one / "worst_frames.png").read_bytes()

@@ -179,3 +179,19 @@ def test_torchrun_resumes_what_a_killed_group_left_and_relabels_nothing(tmp_path
     assert {k: after[k] for k in before} == before        # nothing labelled twice
     assert _labels(two) == _labels(one)                  # nothing missing, the same bytes
     assert FrameStore(two).meta.teacher_name == "simulated_relative_depth"
+
+
+def test_each_rank_takes_its_own_gpu_and_a_missing_cuda_provider_is_named():
+    from distill.teachers.label import onnx_providers
+    from distill.train.distributed import rank_device
+
+    assert rank_device("cuda", 3) == "cuda:3" and rank_device("cuda", None) == "cuda"
+    assert rank_device("cuda:0", 3) == "cuda:0" and rank_device("cpu", 1) == "cpu"
+    assert onnx_providers("cpu") == ["CPUExecutionProvider"]
+    import onnxruntime as ort
+
+    if "CUDAExecutionProvider" in ort.get_available_providers():
+        assert onnx_providers("cuda:1")[0] == ("CUDAExecutionProvider", {"device_id": 1})
+    else:
+        with pytest.raises(ConfigError, match="no CUDA provider.*onnxruntime-gpu"):
+            onnx_providers("cuda:1")

@@ -27,6 +27,7 @@ batch and rank 0 writes the outputs; everything but ``run`` equals one process's
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import time
@@ -267,12 +268,7 @@ def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = No
     for positions, batch in zip(mine, loader, strict=True):
         if "n_skipped" in batch:   # summed from the batches: exact with loader workers too
             bad_frames += int(torch.as_tensor(batch["n_skipped"]).sum())
-        pred: Prediction = predictor.predict(batch)
-        depth = np.asarray(pred.depth, np.float32)
-        hw = tuple(batch["image"].shape[-2:])
-        if depth.shape[-2:] != hw:
-            depth = np.stack([cv2.resize(d[0], (hw[1], hw[0]), interpolation=cv2.INTER_LINEAR)
-                              for d in depth])[:, None]
+        pred, depth, hw = _predict(predictor, batch)
         if cfg.eigen_crop and crop is None:
             crop = eigen_mask(*hw)
         for i in range(depth.shape[0]):
@@ -285,13 +281,10 @@ def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = No
                                        if crop is None else
                                        region_mask(batch, i, name, hyb) & crop)
                           for name, m in regions.items()}))
-            if r is not None and cfg.worst_k > 0:   # the frame's picture, if among the worst
-                valid = whole.valid_mask(truth) & (crop if crop is not None else True)
-                worst = _keep_worst(worst, {
-                    "id": fid, "position": positions[i], "rmse": r["rmse"],
-                    "rgb": denormalize_image(batch["image"][i]),
-                    "truth": np.where(valid, truth, 0.0),
-                    "pred": align(p, truth, valid & (p > 0), cfg.alignment)}, cfg.worst_k)
+            if r is not None and cfg.worst_k > 0 and not info.enabled:
+                worst = _keep_worst(worst, {"id": fid, "rmse": r["rmse"],   # if among them
+                                            **_picture(batch, i, p, truth, whole, crop, cfg)},
+                                    cfg.worst_k)
         if pred.seg is not None:
             labels = batch["seg"]
             if bool((labels != 255).any()):
@@ -307,12 +300,9 @@ def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = No
     barrier(info)
     bar.close()
     if info.enabled:   # every rank's frames, to every rank
-        rows = [r for part in gather_objects(rows, info) for r in part]
-        candidates = sorted((w for part in gather_objects(worst, info) for w in part),
-                            key=lambda w: w["position"])
-        worst = []
-        for w in candidates:   # the worst-frame rule again, over the ranks' worst, in order
-            worst = _keep_worst(worst, w, cfg.worst_k)
+        rows = sorted((r for part in gather_objects(rows, info) for r in part),
+                      key=lambda r: r[0])
+        worst = _worst_over_ranks(rows, predictor, dataset, mine, cfg, hyb, whole, info)
         seg.load_state(all_reduce_sum(seg.state(), info))
         seen, bad = all_reduce_sum(np.array([float(seg_seen), bad_frames]), info)
         seg_seen, bad_frames = seen > 0, int(round(bad))
@@ -332,6 +322,57 @@ def evaluate(predictor: Predictor, dataset: Dataset, cfg: EvalConfig | None = No
     }
     result["_worst_images"] = worst
     return result
+
+
+def _predict(predictor: Predictor, batch: dict[str, Any]
+             ) -> tuple[Prediction, np.ndarray, tuple[int, int]]:
+    """The batch's prediction, its depth (B, 1, H, W) at the images' size, and that size."""
+    pred: Prediction = predictor.predict(batch)
+    depth = np.asarray(pred.depth, np.float32)
+    hw = tuple(batch["image"].shape[-2:])
+    if depth.shape[-2:] != hw:
+        depth = np.stack([cv2.resize(d[0], (hw[1], hw[0]), interpolation=cv2.INTER_LINEAR)
+                          for d in depth])[:, None]
+    return pred, depth, hw
+
+
+def _picture(batch: dict[str, Any], i: int, p: np.ndarray, truth: np.ndarray,
+             whole: DepthMetrics, crop: np.ndarray | None, cfg: EvalConfig
+             ) -> dict[str, np.ndarray]:
+    """Item i's row of worst_frames.png: RGB, the truth where valid, the aligned prediction."""
+    valid = whole.valid_mask(truth) & (crop if crop is not None else True)
+    return {"rgb": denormalize_image(batch["image"][i]), "truth": np.where(valid, truth, 0.0),
+            "pred": align(p, truth, valid & (p > 0), cfg.alignment)}
+
+
+def _worst_over_ranks(rows: list[tuple], predictor: Predictor, dataset: Dataset,
+                      mine: list[list[int]], cfg: EvalConfig, hyb: HybridConfig,
+                      whole: DepthMetrics, info: DistInfo) -> list[dict[str, Any]]:
+    """The worst frames as one process picks them (the rule over every frame's RMSE, in
+    frame order), their pictures made by the ranks that hold them: each predicts again the
+    batches of its share that hold one, on a copy of the predictor, so its counts stay
+    those of the pass."""
+    worst: list[dict[str, Any]] = []
+    for pos, fid, _, r, *_ in rows:
+        if r is not None and cfg.worst_k > 0:
+            worst = _keep_worst(worst, {"id": fid, "position": pos, "rmse": r["rmse"]},
+                                cfg.worst_k)
+    wanted = {w["position"] for w in worst}
+    batches = [b for b in mine if wanted & set(b)]
+    probe = copy.copy(predictor)
+    pictures: dict[int, dict[str, np.ndarray]] = {}
+    if batches:
+        for positions, batch in zip(batches, DataLoader(dataset, batch_sampler=batches),
+                                    strict=True):
+            _, depth, hw = _predict(probe, batch)
+            crop = eigen_mask(*hw) if cfg.eigen_crop else None
+            for i, pos in enumerate(positions):
+                if pos in wanted:
+                    truth, _ = _truth(batch, i, cfg, hyb)
+                    pictures[pos] = _picture(batch, i, depth[i, 0], truth, whole, crop, cfg)
+    for part in gather_objects(pictures, info):
+        pictures.update(part)
+    return [{**w, **pictures[w["position"]]} for w in worst]
 
 
 def _depth_metrics(cfg: EvalConfig) -> tuple[DepthMetrics, dict[str, DepthMetrics],
