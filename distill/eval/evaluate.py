@@ -42,6 +42,15 @@ from torch.utils.data import ConcatDataset, DataLoader, Dataset
 
 from distill.config import ConfigError, to_dataclass
 from distill.core.classes import FLOOR
+from distill.core.distributed import (
+    DistInfo,
+    all_reduce_sum,
+    barrier,
+    cleanup,
+    gather_objects,
+    rank_device,
+    setup,
+)
 from distill.core.metrics import (
     ALIGNMENTS,
     DEPTH_KEYS,
@@ -54,15 +63,6 @@ from distill.data.dataset import DatasetConfig, FrameDataset, denormalize_image
 from distill.data.hybrid import HybridConfig, tof_valid_mask
 from distill.data.shard import Shard, ShareProgress, resolve_shard
 from distill.eval.predictors import Prediction, Predictor
-from distill.train.distributed import (
-    DistInfo,
-    all_reduce_sum,
-    barrier,
-    cleanup,
-    gather_objects,
-    rank_device,
-    setup,
-)
 
 TRUTHS = ("auto", "gt", "tof")
 # pixel subsets where the costmap is decided: the floor (its true label; a floor point that

@@ -22,10 +22,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from distill.config import ConfigError, to_dataclass
-from distill.data.framestore import FrameStore, write_meta
-from distill.data.shard import Shard, ShareProgress, resolve_shard
-from distill.teachers.base import Teacher, TeacherInput
-from distill.train.distributed import (
+from distill.core.distributed import (
     DistInfo,
     all_reduce_sum,
     barrier,
@@ -33,6 +30,9 @@ from distill.train.distributed import (
     rank_device,
     setup,
 )
+from distill.data.framestore import FrameStore, write_meta
+from distill.data.shard import Shard, ShareProgress, resolve_shard
+from distill.teachers.base import Teacher, TeacherInput
 
 FLOAT16_MAX = float(np.finfo(np.float16).max)
 

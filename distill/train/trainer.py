@@ -37,13 +37,7 @@ from tqdm import tqdm
 
 from distill import __version__
 from distill.config import ConfigError, to_dataclass
-from distill.core.errors import DistillError
-from distill.core.metrics import DepthMetrics, SegMetrics
-from distill.data.dataset import LoaderConfig, build_dataset
-from distill.losses.objective import DistillObjective, LossConfig
-from distill.models import checkpoint as ckpt
-from distill.models.student import StudentConfig, build_student, freeze_encoder, param_groups
-from distill.train.distributed import (
+from distill.core.distributed import (
     DistInfo,
     all_agree,
     all_reduce_sum,
@@ -55,6 +49,12 @@ from distill.train.distributed import (
     mean_over_ranks,
     setup,
 )
+from distill.core.errors import DistillError
+from distill.core.metrics import DepthMetrics, SegMetrics
+from distill.data.dataset import LoaderConfig, build_dataset
+from distill.losses.objective import DistillObjective, LossConfig
+from distill.models import checkpoint as ckpt
+from distill.models.student import StudentConfig, build_student, freeze_encoder, param_groups
 from distill.train.loading import (
     ResumableSampler,
     ShardSampler,

@@ -1,4 +1,5 @@
-"""Distributed training under ``torchrun``: process group set-up and metric reduction.
+"""Work under ``torchrun``: process group set-up, reductions and gathers across ranks, for
+training (DDP), labelling (``distill label``) and evaluation (``distill eval``).
 
 Without ``WORLD_SIZE`` > 1 in the environment everything runs in one process and these
 helpers are no-ops, so the same trainer code serves both.
