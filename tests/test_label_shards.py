@@ -182,7 +182,7 @@ def test_torchrun_resumes_what_a_killed_group_left_and_relabels_nothing(tmp_path
 
 
 def test_each_rank_takes_its_own_gpu_and_a_missing_cuda_provider_is_named():
-    from distill.core.distributed import rank_device
+    from distill.data.distributed import rank_device
     from distill.teachers.label import onnx_providers
 
     assert rank_device("cuda", 3) == "cuda:3" and rank_device("cuda", None) == "cuda"

@@ -82,7 +82,7 @@ class ShareProgress:
 
     def __init__(self, folder: Path, shard: Shard, info: Any, total: int, desc: str,
                  enabled: bool = True):
-        from distill.core.distributed import all_reduce_sum
+        from distill.data.distributed import all_reduce_sum
 
         self.folder, self.info, self.done = Path(folder), info, 0
         self.group = shard.launcher == "torchrun" and info.enabled

@@ -42,15 +42,6 @@ from torch.utils.data import ConcatDataset, DataLoader, Dataset
 
 from distill.config import ConfigError, to_dataclass
 from distill.core.classes import FLOOR
-from distill.core.distributed import (
-    DistInfo,
-    all_reduce_sum,
-    barrier,
-    cleanup,
-    gather_objects,
-    rank_device,
-    setup,
-)
 from distill.core.metrics import (
     ALIGNMENTS,
     DEPTH_KEYS,
@@ -60,6 +51,15 @@ from distill.core.metrics import (
 )
 from distill.data.colorize import colorize_depth
 from distill.data.dataset import DatasetConfig, FrameDataset, denormalize_image
+from distill.data.distributed import (
+    DistInfo,
+    all_reduce_sum,
+    barrier,
+    cleanup,
+    gather_objects,
+    rank_device,
+    setup,
+)
 from distill.data.hybrid import HybridConfig, tof_valid_mask
 from distill.data.shard import Shard, ShareProgress, resolve_shard
 from distill.eval.predictors import Prediction, Predictor

@@ -22,7 +22,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from distill.config import ConfigError, to_dataclass
-from distill.core.distributed import (
+from distill.data.distributed import (
     DistInfo,
     all_reduce_sum,
     barrier,

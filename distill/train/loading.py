@@ -12,8 +12,8 @@ from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DistributedSampler, Sampler
 
 from distill.config import ConfigError
-from distill.core.distributed import DistInfo, barrier
 from distill.data.dataset import FrameDataset, MixedDataset, build_dataset
+from distill.data.distributed import DistInfo, barrier
 
 log = logging.getLogger(__name__)
 

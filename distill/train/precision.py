@@ -6,6 +6,7 @@ slower than fp32 (benchmarks/bench_train.py, docs/training.md)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -45,3 +46,16 @@ def resolve_precision(name: str, device: torch.device) -> torch.dtype | None:
     if name == "fp16" and device.type == "cpu":
         raise ConfigError("trainer.precision=fp16 needs CUDA; use bf16 on the CPU")
     return table[name]
+
+
+def to_device(batch: dict[str, Any], device: torch.device, channels_last: bool
+              ) -> dict[str, Any]:
+    """A batch's tensors on ``device``, the image channels-last on request."""
+    out = {}
+    for k, v in batch.items():
+        if torch.is_tensor(v):
+            v = v.to(device, non_blocking=True)
+            if k == "image" and channels_last:
+                v = v.contiguous(memory_format=torch.channels_last)
+        out[k] = v
+    return out

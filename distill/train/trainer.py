@@ -37,7 +37,9 @@ from tqdm import tqdm
 
 from distill import __version__
 from distill.config import ConfigError, to_dataclass
-from distill.core.distributed import (
+from distill.core.errors import DistillError
+from distill.data.dataset import LoaderConfig, build_dataset
+from distill.data.distributed import (
     DistInfo,
     all_agree,
     all_reduce_sum,
@@ -46,15 +48,12 @@ from distill.core.distributed import (
     broadcast_object,
     cleanup,
     ddp_weight_difference,
-    mean_over_ranks,
     setup,
 )
-from distill.core.errors import DistillError
-from distill.core.metrics import DepthMetrics, SegMetrics
-from distill.data.dataset import LoaderConfig, build_dataset
 from distill.losses.objective import DistillObjective, LossConfig
 from distill.models import checkpoint as ckpt
 from distill.models.student import StudentConfig, build_student, freeze_encoder, param_groups
+from distill.train.encoder_plan import EncoderPlan, encoder_plan
 from distill.train.loading import (
     ResumableSampler,
     ShardSampler,
@@ -62,9 +61,12 @@ from distill.train.loading import (
     val_dataset,
     worker_options,
 )
-from distill.train.precision import resolve_device, resolve_precision
+from distill.train.precision import resolve_device, resolve_precision, to_device
+from distill.train.resume import TrainState, restore
 from distill.train.schedule import warmup_cosine
 from distill.train.signals import StopSignals, TrainingInterrupted
+from distill.train.step_log import StepLog
+from distill.train.validation import image_grid, validate
 
 log = logging.getLogger(__name__)
 
@@ -102,18 +104,6 @@ class TrainerConfig:
     keep_top_k: int = 3
     max_nonfinite_in_row: int = 10
     progress: bool = True
-
-
-@dataclass
-class TrainState:
-    """Counters saved in every checkpoint."""
-
-    step: int = 0  # batches consumed (optimizer steps + skipped non-finite steps)
-    skipped_nonfinite: int = 0
-    nonfinite_in_row: int = 0
-    best: float | None = None
-    top_k: list[tuple[float, str]] = field(default_factory=list)
-    last_val_step: int = -1  # validation runs at most once per step (also across a resume)
 
 
 @dataclass
@@ -160,17 +150,6 @@ def _seed_all(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def _to(batch: dict[str, Any], device: torch.device, channels_last: bool) -> dict[str, Any]:
-    out = {}
-    for k, v in batch.items():
-        if torch.is_tensor(v):
-            v = v.to(device, non_blocking=True)
-            if k == "image" and channels_last:
-                v = v.contiguous(memory_format=torch.channels_last)
-        out[k] = v
-    return out
-
-
 def _code_version() -> str:
     try:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
@@ -180,98 +159,6 @@ def _code_version() -> str:
     except (OSError, subprocess.SubprocessError):
         pass
     return __version__
-
-
-@dataclass
-class EncoderPlan:
-    """How the encoder is trained: frozen epochs and its lr multiplier, and why."""
-
-    init: str            # pretrained | random
-    source: str | None   # where its weights come from (model.pretrained / init_from)
-    freeze_epochs: int
-    lr_mult: float
-
-    def __str__(self) -> str:
-        if self.init == "random":
-            return (f"encoder: random init -> trained from step 0 at lr x{self.lr_mult:g} "
-                    f"(freezing and trainer.encoder_lr_mult apply to an encoder with weights: "
-                    f"model.pretrained, init_from, or trainer.encoder_init=pretrained)")
-        return (f"encoder: weights from {self.source} -> frozen for {self.freeze_epochs} "
-                f"epoch(s), then lr x{self.lr_mult:g}")
-
-
-def encoder_plan(cfg: DictConfig, tc: TrainerConfig) -> EncoderPlan:
-    """The paper freezes a *pretrained* encoder for its first epochs so the new decoders can
-    settle, and trains it at 0.1x the decoder lr. A randomly initialised encoder gains
-    nothing from either: it is trained from the first step at the decoders' lr.
-
-    ``trainer.encoder_init``: ``auto`` decides from ``model.pretrained`` and ``init_from``
-    (weights from somewhere -> pretrained); ``pretrained`` / ``random`` force the rule."""
-    if tc.encoder_init not in ("auto", "pretrained", "random"):
-        raise ConfigError(f"trainer.encoder_init: expected auto, pretrained or random, got "
-                          f"{tc.encoder_init!r}")
-    source = None
-    if cfg.model.get("pretrained"):
-        source = f"model.pretrained={cfg.model.pretrained}"
-    elif cfg.get("init_from"):
-        source = f"init_from={cfg.init_from}"
-    pretrained = source is not None if tc.encoder_init == "auto" else \
-        tc.encoder_init == "pretrained"
-    if not pretrained:
-        return EncoderPlan("random", source, 0, 1.0)
-    return EncoderPlan("pretrained", source or "trainer.encoder_init=pretrained",
-                       int(tc.freeze_encoder_epochs), float(tc.encoder_lr_mult))
-
-
-# --------------------------------------------------------------------------- validation
-
-
-@torch.no_grad()
-def validate(model: torch.nn.Module, loader: DataLoader, device: torch.device,
-             dtype: torch.dtype | None, info: DistInfo, channels_last: bool,
-             sample: list | None = None) -> dict[str, Any]:
-    """Depth metrics against truth (or the hybrid target where a store has no truth) and
-    mIoU, summed over ranks. ``sample``, a list, receives the first (batch, outputs)."""
-    was_training = model.training
-    model.eval()
-    depth, seg = DepthMetrics(), SegMetrics()
-    for batch in loader:
-        b = _to(batch, device, channels_last)
-        with torch.autocast(device.type, dtype=dtype or torch.float32, enabled=dtype is not None):
-            out = model(b["image"])
-        if sample is not None and not sample:
-            sample.append((batch, out))
-        pred = out.depth.float()
-        has_gt = b["has_gt"].view(-1, 1, 1, 1).bool()
-        ref = torch.where(has_gt, b["gt"], b["target"] * b["target_mask"])
-        depth.update(pred, ref)
-        seg.update(out.seg_logits.float(), b["seg"])
-    depth.load_state(all_reduce_sum(depth.state(), info))
-    seg.load_state(all_reduce_sum(seg.state(), info))
-    model.train(was_training)
-    d, s = depth.compute(), seg.compute()
-    out = {f"val/{k}": v for k, v in d.items()}
-    out["val/miou"] = s["miou"]
-    out.update({f"val/iou/{k}": v for k, v in s["iou"].items()})
-    return out
-
-
-def image_grid(batch: dict[str, Any], out, n: int = 4) -> np.ndarray:
-    """(3, H, 4W * rows) uint8: RGB | target (ToF blue-ish, teacher by colour map) | prediction
-    | segmentation, for the first ``n`` images."""
-    from distill.data.colorize import colorize_depth, colorize_labels, colorize_source
-    from distill.data.dataset import denormalize_image
-
-    rows = []
-    for i in range(min(n, batch["image"].shape[0])):
-        rgb = denormalize_image(batch["image"][i])
-        tgt = colorize_depth(batch["target"][i, 0].cpu().numpy())
-        src = colorize_source(batch["source"][i, 0].cpu().numpy())
-        target = (0.7 * tgt + 0.3 * src).astype(np.uint8)
-        pred = colorize_depth(out.depth[i, 0].detach().float().cpu().numpy())
-        seg = colorize_labels(out.seg_logits[i].argmax(0).cpu().numpy().astype(np.uint8))
-        rows.append(np.concatenate([rgb, target, pred, seg], 1))
-    return np.concatenate(rows, 0).transpose(2, 0, 1)
 
 
 # --------------------------------------------------------------------------- the loop
@@ -307,8 +194,9 @@ def train(cfg: DictConfig, hooks: Hooks | None = None) -> dict[str, Any]:
 @dataclass
 class TrainingRun:
     """One run's parts, made by :func:`_build`: the data and its loaders, the model, the
-    objective and the optimisation, the counters, and the logs. :func:`_restore` loads a
-    checkpoint into it and :func:`_loop` trains it."""
+    objective and the optimisation, the counters, and the logs.
+    :func:`~distill.train.resume.restore` loads a checkpoint into it and :func:`_loop`
+    trains it."""
 
     cfg: DictConfig
     tc: TrainerConfig
@@ -393,7 +281,7 @@ class TrainingRun:
 def _train(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
            ck_dir: Path, hooks: Hooks, stop: StopSignals | None = None) -> dict[str, Any]:
     run = _build(cfg, tc, device, dtype, info, run_dir, ck_dir)
-    _restore(run)
+    restore(run)
     done = _finished(run)
     if done is not None:
         return done
@@ -490,65 +378,6 @@ def _build(cfg, tc: TrainerConfig, device, dtype, info: DistInfo, run_dir: Path,
         report={"resumed_from": None, "init_from": None, "encoder": asdict(plan)})
 
 
-def _resume_path(run: TrainingRun) -> Path | None:
-    """The checkpoint ``resume`` names (rank 0 decides, so all ranks agree without a shared
-    disk): ``auto`` is last.pt when it exists, ``never`` refuses a folder with checkpoints."""
-    resume, ck_dir = str(run.cfg.get("resume", "auto")), run.ck_dir
-    path = None
-    if resume == "auto":
-        path = ck_dir / "last.pt" if (ck_dir / "last.pt").is_file() else None
-    elif resume in ("never", "none", ""):
-        if run.info.main and any(ck_dir.glob("*.pt")):
-            raise ConfigError(f"resume={resume}: {ck_dir} holds checkpoints of an earlier run; "
-                              f"use resume=auto, or another experiment/phase (or delete them)")
-    else:
-        path = Path(resume)
-    return broadcast_object(path, run.info)
-
-
-def _restore(run: TrainingRun) -> None:
-    """Resume every state from a checkpoint (``resume``), or load weights only
-    (``init_from``), into a built run."""
-    path = _resume_path(run)
-    if path is None:
-        if run.cfg.get("init_from"):
-            init = ckpt.resolve(str(run.cfg.init_from), run.cfg.runs_root,
-                                str(run.cfg.experiment), "init_from")
-            missing, unexpected = ckpt.load_weights(run.student, ckpt.load(init), init)
-            run.report["init_from"] = {"path": str(init), "missing": missing,
-                                       "unexpected": unexpected}
-            if run.info.main:
-                log.info(f"init_from {init}: {len(missing)} missing, {len(unexpected)} unexpected "
-                      f"keys" + (f" (missing: {missing[:5]})" if missing else ""))
-        return
-    s = ckpt.load(path)
-    saved = s.get("layout", {})
-    if saved and saved != run.layout:
-        raise ConfigError(f"{path}: saved with {saved}, this run has {run.layout}; a resume "
-                          f"must keep the batch size, process count and data set (use "
-                          f"init_from= to start a new run from these weights)")
-    missing, unexpected = ckpt.load_weights(run.student, s, path)
-    if missing or unexpected:
-        raise ckpt.CheckpointError(f"{path}: does not match this model exactly (missing "
-                                   f"{missing[:3]}, unexpected {unexpected[:3]})")
-    run.objective.load_state_dict(s["objective"])
-    run.optimizer.load_state_dict(s["optimizer"])
-    run.scheduler.load_state_dict(s["scheduler"])
-    if s["scaler"]:  # an empty state: saved with the scaler off (CPU, bf16, fp32)
-        run.scaler.load_state_dict(s["scaler"])
-    if run.ema is not None and s.get("ema") is not None:
-        run.ema.load_state_dict(s["ema"])
-    st = s["state"]
-    run.state = TrainState(int(st["step"]), int(st["skipped_nonfinite"]),
-                           int(st["nonfinite_in_row"]), st["best"],
-                           [(float(a), str(b)) for a, b in st["top_k"]],
-                           int(st.get("last_val_step", -1)))
-    ckpt.set_rng_state(s["rng"])
-    run.report["resumed_from"] = str(path)
-    if run.info.main and run.state.step < run.total:
-        log.info(f"resuming from {path} at step {run.state.step} of {run.total}")
-
-
 def _open_logs(run: TrainingRun) -> None:
     """Rank 0: the run folder, its config.yaml and the TensorBoard writer."""
     if not run.info.main:
@@ -611,51 +440,6 @@ def _optimise(run: TrainingRun, forward: Any, b: dict[str, Any]) -> tuple[Any, A
     return out, loss, grad_norm
 
 
-class _StepLog:
-    """The running loss terms, the progress bar's postfix and the TensorBoard scalars."""
-
-    def __init__(self, run: TrainingRun):
-        self.run = run
-        self.running: dict[str, float] = {}
-        self.t_last, self.n_last = time.perf_counter(), 0
-        self.bad_frames = 0   # items replaced because their frame was bad (on_error=skip)
-
-    def __call__(self, bar: Any, batch: dict[str, Any], out: Any, loss: Any,
-                 grad_norm: float) -> dict[str, float]:
-        run, tc, step, tb = self.run, self.run.tc, self.run.state.step, self.run.tb
-        self.n_last += batch["image"].shape[0] * run.info.world_size
-        if "n_skipped" in batch:   # from the batches: exact with loader workers too
-            self.bad_frames += int(torch.as_tensor(batch["n_skipped"]).sum())
-        terms = loss.scalars()
-        log_now = step % tc.log_every_steps == 0 or step == 1
-        if run.info.enabled and log_now:
-            terms = mean_over_ranks(terms, run.info)
-        for k, v in terms.items():
-            if math.isfinite(v):
-                self.running[k] = v if k not in self.running else 0.9 * self.running[k] + 0.1 * v
-        bar.update(1)
-        bar.set_postfix({k: f"{self.running[k]:.3f}" for k in ("total", "berhu", "ce")
-                         if k in self.running})
-        if tb is None:
-            return terms
-        for k in ("kendall_depth_weight", "kendall_seg_weight", "log_var_depth", "log_var_seg"):
-            if k in terms:   # the Kendall weights every step
-                tb.add_scalar(f"train/{k}", terms[k], step)
-        if log_now:
-            now = time.perf_counter()
-            for k, v in terms.items():
-                if not k.startswith(("kendall_", "log_var_")):
-                    tb.add_scalar(f"train/{k}", v, step)
-            for g in run.optimizer.param_groups:
-                tb.add_scalar(f"train/lr/{g.get('name', 'group')}", g["lr"], step)
-            tb.add_scalar("train/grad_norm", grad_norm, step)
-            tb.add_scalar("train/samples_per_s", self.n_last / max(now - self.t_last, 1e-9), step)
-            self.t_last, self.n_last = now, 0
-        if tc.image_every_steps and step % tc.image_every_steps == 0:
-            tb.add_image("train/images", image_grid(batch, out), step)
-        return terms
-
-
 ETA_AFTER_STEPS = 10   # the log states the estimated time once this many steps are timed
 
 
@@ -670,7 +454,7 @@ def _loop(run: TrainingRun, hooks: Hooks, stop: StopSignals | None = None
     run.module.train()
     bar = tqdm(total=run.total, initial=state.step, desc="train", unit="step",
                disable=not (tc.progress and run.info.main))
-    step_log = _StepLog(run)
+    step_log = StepLog(run)
     val_metrics: dict[str, Any] | None = None
     wrapped_frozen: bool | None = None  # the encoder state the DDP wrapper was built for
     forward: Any = None
@@ -691,7 +475,7 @@ def _loop(run: TrainingRun, hooks: Hooks, stop: StopSignals | None = None
         for batch in run.loader:
             if hooks.on_batch is not None:
                 batch = hooks.on_batch(batch, state.step)
-            out, loss, grad_norm = _optimise(run, forward, _to(batch, run.device,
+            out, loss, grad_norm = _optimise(run, forward, to_device(batch, run.device,
                                                                tc.channels_last))
             terms = step_log(bar, batch, out, loss, grad_norm)
             if hooks.on_step_end is not None:
