@@ -2,6 +2,8 @@
 #   distill eval checkpoint=runs/default/main/checkpoints/best.pt data=data/demo/corridor
 #   distill eval bundle=export/v9 data=data/corridor split=val metrics.bands=[[0.3,1.0],[1,3]]
 #   distill eval teacher_labels=true data=data/demo/corridor metrics.alignment=median
+#   torchrun --nproc_per_node 4 -m distill eval checkpoint=runs/v9/best.pt data=data/nyu device=cuda
+#     (each rank evaluates every 4th batch; metrics.json is one process's, exactly)
 defaults:
   - dataset: default
   - _self_
