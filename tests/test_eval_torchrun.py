@@ -69,3 +69,34 @@ def test_two_ranks_give_the_one_process_metrics_exactly(tmp_path):
     assert b == a      # every number, to the last bit
     # the same worst frames, pictured from the same predictions
     assert (two / "worst_frames.png").read_bytes() == (one / "worst_frames.png").read_bytes()
+
+
+def test_a_trained_student_under_two_ranks_gives_one_process_metrics_exactly(tmp_path):
+    """The same with a network: each rank predicts the batches one process would, so with
+    the same threads per process the predictions, and every metric, are the same bits."""
+    from distill.config import compose
+    from distill.train.trainer import train
+
+    store, _ = _case(tmp_path)
+    train(compose("train", [f"data={store}", f"runs_root={tmp_path / 'runs'}",
+                            "dataset.split=null", "dataset.loader.num_workers=0",
+                            "dataset.size=[32,48]", "dataset.loader.batch_size=2",
+                            "model=mobilenetv3_small", "trainer.freeze_encoder_epochs=0",
+                            "trainer.progress=false", "trainer.image_every_steps=null",
+                            "trainer.max_steps=1", "trainer.val_every_steps=null"]))
+    ckpt = tmp_path / "runs" / "default" / "main" / "checkpoints" / "last.pt"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    outs = {}
+    for n in (1, 2):
+        outs[n] = tmp_path / f"eval{n}"
+        launch = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
+                  "--master_addr", "127.0.0.1", "--master_port", str(_free_port())] \
+            if n == 2 else [sys.executable]
+        r = subprocess.run([*launch, "-m", "distill", "eval", f"checkpoint={ckpt}",
+                            f"data={store}", f"out={outs[n]}", "progress=false", *ARGS],
+                           capture_output=True, text=True, timeout=300, env=env)
+        assert r.returncode == 0, r.stderr[-3000:]
+    a, b = (json.loads((outs[n] / "metrics.json").read_text()) for n in (1, 2))
+    a.pop("run"), b.pop("run")
+    assert a["depth"]["images"] == N and a["seg"] is not None
+    assert b == a
