@@ -53,7 +53,9 @@ semantics:            # labels for the class-aware configurations (A5, A6, L+D+d
   refine_boxes: event # which boxes an event refines: event (its new tracks and the boxes
                       # without a carried mask; all on a coverage/refresh event) | all
   detector: null      # onnx: the detector YAML (distill/runtime/detector.py)
-  segmenter: null     # onnx with refine: the segmenter YAML (distill/runtime/segmenter.py)
+  segmenter: null     # with refine: the segmenter YAML (distill/runtime/segmenter.py); with
+                      # kind=sim it refines the simulated detector's boxes (else the
+                      # simulated masks)
   trigger:            # the event rules (distill/runtime/trigger.py: TriggerConfig); null
                       # switches a rule off
     new_track_classes: [person, glass]   # a detection of these that starts a track

@@ -274,3 +274,17 @@ def test_sam2s_resize_is_the_float_image_stretched_bilinearly():
     # would round to a whole step
     row = x[0, 0, 10]
     assert row[0] == 0 and row[-1] == 1 and np.isclose(row[47] * 255, 42.5)
+
+
+def test_the_run_uses_a_segmenter_yaml_it_is_given_and_never_ignores_one(tmp_path):
+    from distill.eval.replay import build_semantics
+
+    yaml_path = str(_models(tmp_path))
+    sem = build_semantics({"kind": "sim", "refine": True, "segmenter": yaml_path}, 0)
+    assert isinstance(sem.segmenter, OnnxSegmenter)   # the simulated boxes, refined by it
+    plain = build_semantics({"kind": "sim", "refine": True}, 0)
+    assert plain.segmenter is plain.detector              # the simulated masks
+    with pytest.raises(InputError, match="refines only with semantics.refine=true"):
+        build_semantics({"kind": "sim", "segmenter": yaml_path}, 0)
+    with pytest.raises(InputError, match="needs semantics.kind=onnx"):
+        build_semantics({"kind": "sim", "detector": "yolov8n.yaml"}, 0)

@@ -411,8 +411,9 @@ def _backend(kind: str, path: str | None, teacher_kind: str | None):
 
 def build_semantics(sec: Any, seed: int) -> Any:
     """``run.semantics``: None (``kind: none``), or a :class:`Semantics` over the simulated
-    detector (``sim``) or an ONNX detector YAML (``onnx``), refined on events by the
-    simulated or an ONNX segmenter when ``refine`` is true (the paper's P3; else P2)."""
+    detector (``sim``) or an ONNX detector YAML (``onnx``), refined on events when
+    ``refine`` is true (the paper's P3; else P2) by an ONNX segmenter (``segmenter``), or
+    with ``sim`` and no segmenter YAML by the simulated masks."""
     from omegaconf import OmegaConf
 
     from distill.config import to_dataclass
@@ -426,6 +427,12 @@ def build_semantics(sec: Any, seed: int) -> Any:
     if kind == "truth":
         return TrueLabels()
     refine = bool(sec.get("refine"))
+    if sec.get("segmenter") and not refine:   # never ignored in silence
+        raise InputError(f"semantics.segmenter={sec['segmenter']} refines only with "
+                         f"semantics.refine=true (the P3 stack); set it, or drop the segmenter")
+    if sec.get("detector") and kind != "onnx":
+        raise InputError(f"semantics.detector={sec['detector']} is an ONNX detector: it "
+                         f"needs semantics.kind=onnx (kind={kind} detects without it)")
     boxes = str(sec.get("refine_boxes") or "event")
     trigger = EventTrigger(to_dataclass(TriggerConfig, sec.get("trigger") or None,
                                         "run.semantics.trigger"))
@@ -439,7 +446,14 @@ def build_semantics(sec: Any, seed: int) -> Any:
 
         det = SimulatedDetector(to_dataclass(SimDetectorConfig, sec.get("sim") or None,
                                              "run.semantics.sim"), seed)
-        return Semantics(det, det if refine else None, trigger, boxes)
+        seg = None
+        if refine:   # the simulated masks, or a real segmenter on the simulated boxes
+            seg = det
+            if sec.get("segmenter"):
+                from distill.runtime.segmenter import OnnxSegmenter
+
+                seg = OnnxSegmenter(str(sec["segmenter"]))
+        return Semantics(det, seg, trigger, boxes)
     if kind == "onnx":
         from distill.runtime.detector import OnnxDetector
         from distill.runtime.segmenter import OnnxSegmenter
