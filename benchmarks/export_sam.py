@@ -22,16 +22,14 @@ against ``SamPredictor``.
 
 from __future__ import annotations
 
-import argparse
-import sys
 import warnings
 from pathlib import Path
 
 import torch
-import yaml
 from segment_anything import sam_model_registry
 from segment_anything.modeling import Sam
 from segment_anything.utils.onnx import SamOnnxModel
+from segmenter_files import parser, report, write_yaml
 
 
 def export(sam: Sam, out: Path) -> Path:
@@ -56,28 +54,17 @@ def export(sam: Sam, out: Path) -> Path:
                           opset_version=17, do_constant_folding=True,
                           dynamic_axes={"point_coords": {1: "num_points"},
                                         "point_labels": {1: "num_points"}}, dynamo=False)
-    (out / "sam.yaml").write_text(yaml.safe_dump(
-        {"encoder": "encoder.onnx", "decoder": "decoder.onnx",
-         "input": {"size": [size, size]}, "resize": "longest_side"}, sort_keys=False))
-    return out / "sam.yaml"
+    return write_yaml(out, "sam", size, "longest_side")
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--model", default="vit_b", choices=sorted(sam_model_registry),
-                    help="segment-anything's model type (default: %(default)s)")
-    ap.add_argument("--checkpoint", type=Path,
-                    help="its weights (a segment-anything .pth); random weights without it")
-    ap.add_argument("--out", type=Path, required=True, help="the folder to write")
-    args = ap.parse_args(argv)
+    args = parser(__doc__, "--model", "a segment-anything .pth", default="vit_b",
+                  choices=sorted(sam_model_registry),
+                  help="segment-anything's model type (default: %(default)s)").parse_args(argv)
     torch.manual_seed(0)
     sam = sam_model_registry[args.model](
         checkpoint=str(args.checkpoint) if args.checkpoint else None).eval()
-    params = sum(p.numel() for p in sam.parameters())
-    path = export(sam, args.out)
-    print(f"{path}: SAM {args.model}, {params / 1e6:.1f} M weights"
-          f"{'' if args.checkpoint else ' (random)'}", file=sys.stderr)
+    report(export(sam, args.out), f"SAM {args.model}", sam, args.checkpoint)
     return 0
 
 

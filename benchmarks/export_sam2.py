@@ -26,17 +26,15 @@ checks them against ``SAM2ImagePredictor``.
 
 from __future__ import annotations
 
-import argparse
-import sys
 import warnings
 from pathlib import Path
 
 import sam2
 import torch
-import yaml
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 from sam2.modeling.sam2_base import SAM2Base
+from segmenter_files import parser, report, write_yaml
 
 CONFIGS = Path(sam2.__file__).parent / "configs"
 
@@ -135,26 +133,14 @@ def export(model: SAM2Base, out: Path) -> Path:
                           opset_version=17, dynamic_axes={"point_coords": {1: "num_points"},
                                                           "point_labels": {1: "num_points"}},
                           dynamo=False)
-    (out / "sam2.yaml").write_text(yaml.safe_dump(
-        {"encoder": "encoder.onnx", "decoder": "decoder.onnx",
-         "input": {"size": [size, size]}, "resize": "sam2"}, sort_keys=False))
-    return out / "sam2.yaml"
+    return write_yaml(out, "sam2", size, "sam2")
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--config", default="sam2.1_hiera_t.yaml",
-                    help="a sam2 config, by name or path (default: %(default)s)")
-    ap.add_argument("--checkpoint", type=Path,
-                    help="its weights (a sam2 .pt); random weights without it")
-    ap.add_argument("--out", type=Path, required=True, help="the folder to write")
-    args = ap.parse_args(argv)
+    args = parser(__doc__, "--config", "a sam2 .pt", default="sam2.1_hiera_t.yaml",
+                  help="a sam2 config, by name or path (default: %(default)s)").parse_args(argv)
     model = build(config_path(args.config), args.checkpoint)
-    params = sum(p.numel() for p in model.parameters())
-    path = export(model, args.out)
-    print(f"{path}: {args.config}, {params / 1e6:.1f} M weights"
-          f"{'' if args.checkpoint else ' (random)'}", file=sys.stderr)
+    report(export(model, args.out), args.config, model, args.checkpoint)
     return 0
 
 

@@ -17,12 +17,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import numpy as np
-import torch
 from sam2.modeling.sam2_base import SAM2Base
 from sam2.sam2_image_predictor import SAM2ImagePredictor
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+from box_prompt import save_reference, spread_masks  # noqa: E402 (beside this script)
 from export_sam2 import build, config_path, export  # noqa: E402
 
 DIM, TRUNK = 64, 16   # the neck's (and so the decoder's) channels; Hiera's first stage's
@@ -42,32 +41,13 @@ def small_sam2(seed: int = 7) -> SAM2Base:
         cfg.memory_attention.num_layers = 1
 
     model = build(config_path("sam2.1_hiera_t.yaml"), seed=seed, edit=shrink)
-    with torch.no_grad():   # zero-mean mask weights, so a mask is not the whole frame
-        for mlp in model.sam_mask_decoder.output_hypernetworks_mlps:
-            torch.nn.init.normal_(mlp.layers[-1].weight, 0.0, 1.0)
-            torch.nn.init.zeros_(mlp.layers[-1].bias)
+    spread_masks(model.sam_mask_decoder)
     return model
 
 
-def frame() -> np.ndarray:
-    """A dark room with a bright box in it, and noise, 96 x 128 (4:3 like a camera)."""
-    rng = np.random.default_rng(0)
-    rgb = rng.integers(20, 60, (96, 128, 3)).astype(np.uint8)
-    rgb[30:80, 40:100] = rng.integers(180, 240, (50, 60, 3))
-    return rgb
-
-
 def main(out: Path) -> None:
-    out.mkdir(parents=True, exist_ok=True)
     model = small_sam2()
-    rgb, box = frame(), np.array([36, 26, 104, 84], np.float32)
-    np.save(out / "frame.npy", rgb)
-    np.save(out / "box.npy", box)
-    pred = SAM2ImagePredictor(model)
-    pred.set_image(rgb)
-    masks, scores, _ = pred.predict(box=box, multimask_output=True)
-    np.save(out / "reference.npy", masks[int(np.argmax(scores))] > 0)
-    np.save(out / "scores.npy", scores)
+    save_reference(out, SAM2ImagePredictor(model))
     export(model, out)
 
 

@@ -18,7 +18,6 @@ import sys
 from functools import partial
 from pathlib import Path
 
-import numpy as np
 import torch
 from segment_anything.modeling import (
     ImageEncoderViT,
@@ -30,6 +29,7 @@ from segment_anything.modeling import (
 from segment_anything.predictor import SamPredictor
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+from box_prompt import save_reference, spread_masks  # noqa: E402 (beside this script)
 from export_sam import export  # noqa: E402
 
 IMG, PATCH, DIM = 256, 16, 32
@@ -52,31 +52,13 @@ def small_sam() -> Sam:
                                           num_heads=2),
             transformer_dim=DIM, iou_head_depth=2, iou_head_hidden_dim=32),
         pixel_mean=[123.675, 116.28, 103.53], pixel_std=[58.395, 57.12, 57.375])
-    with torch.no_grad():   # zero-mean mask weights, so a mask is not the whole frame
-        for mlp in sam.mask_decoder.output_hypernetworks_mlps:
-            torch.nn.init.normal_(mlp.layers[-1].weight, 0.0, 1.0)
-            torch.nn.init.zeros_(mlp.layers[-1].bias)
+    spread_masks(sam.mask_decoder)
     return sam.eval()
 
 
-def frame() -> np.ndarray:
-    """A dark room with a bright box in it, and noise, 96 x 128 (4:3 like a camera)."""
-    rng = np.random.default_rng(0)
-    rgb = rng.integers(20, 60, (96, 128, 3)).astype(np.uint8)
-    rgb[30:80, 40:100] = rng.integers(180, 240, (50, 60, 3))
-    return rgb
-
-
 def main(out: Path) -> None:
-    out.mkdir(parents=True, exist_ok=True)
     sam = small_sam()
-    rgb, box = frame(), np.array([36, 26, 104, 84], np.float32)
-    np.save(out / "frame.npy", rgb)
-    np.save(out / "box.npy", box)
-    pred = SamPredictor(sam)
-    pred.set_image(rgb)
-    masks, scores, _ = pred.predict(box=box, multimask_output=True)
-    np.save(out / "reference.npy", masks[int(np.argmax(scores))])
+    save_reference(out, SamPredictor(sam))
     export(sam, out)
 
 
