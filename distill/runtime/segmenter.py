@@ -57,7 +57,6 @@ from distill.runtime.detector import Detections, box_iou
 
 # what a prompt decoder takes besides the encoder's outputs (and, optionally, orig_im_size)
 PROMPT_INPUTS = ("point_coords", "point_labels", "mask_input", "has_mask_input")
-DECODER_INPUTS = ("image_embeddings", *PROMPT_INPUTS, "orig_im_size")   # SAM's, in full
 
 RESIZES = ("stretch", "longest_side", "sam2")
 
@@ -166,6 +165,7 @@ class OnnxSegmenter:
                 f"decoder takes the encoder's outputs {features} by name, "
                 f"{list(PROMPT_INPUTS)}, and optionally orig_im_size)")
         self.orig_im_size = "orig_im_size" in names
+        self.fed = [n for n in self.feature_names if n in names]   # what the decoder takes
         shape = self.decoder.get_inputs()[names.index("mask_input")].shape
         self.mask_side = int(shape[-1]) if isinstance(shape[-1], int) else None
         self.calls = 0
@@ -183,7 +183,8 @@ class OnnxSegmenter:
         side = self.mask_side or 4 * min(f.shape[-1] for f in feats.values())
         out, scores = [], []
         for box in np.asarray(boxes, np.float32).reshape(-1, 4):
-            feed = {**feats, "point_coords": (box.reshape(2, 2) * scale)[None],
+            feed = {**{n: feats[n] for n in self.fed},
+                    "point_coords": (box.reshape(2, 2) * scale)[None],
                     "point_labels": np.array([[2, 3]], np.float32),
                     "mask_input": np.zeros((1, 1, side, side), np.float32),
                     "has_mask_input": np.zeros(1, np.float32)}

@@ -81,7 +81,7 @@ def build_teacher(cfg: Any, local_rank: int | None = None) -> Teacher:
                      c.get("name"), bool(c.get("from_preprocessor", True)))
 
 
-def _encode(raw: np.ndarray, where: str) -> tuple[np.ndarray, int]:
+def _encode(raw: np.ndarray) -> tuple[np.ndarray, int]:
     """float16 labels; returns (labels, number of values that were not finite or clipped)."""
     bad = ~np.isfinite(raw) | (np.abs(raw) > FLOAT16_MAX)
     out = np.where(bad, np.nan, raw).astype(np.float16)
@@ -105,7 +105,7 @@ def _check_guard(root: Path, meta: Any, busy: dict | None, me: dict, overwrite: 
 def _write_label(store: FrameStore, ref: Any, raw: np.ndarray) -> int:
     """One frame's label, atomically (a killed run never leaves a torn label behind); the
     number of values stored as NaN."""
-    labels, nbad = _encode(raw, str(ref))
+    labels, nbad = _encode(raw)
     path = store.path(ref, "teacher")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.npy")
